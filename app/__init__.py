@@ -1,0 +1,1 @@
+"""HandTrack desktop app (PySide6). The only package that knows about widgets."""

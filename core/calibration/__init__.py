@@ -1,0 +1,1 @@
+"""Subject entry validation and model calibration."""

@@ -1,0 +1,72 @@
+"""The ``handtrack`` command: a thin layer over the library.
+
+Every sub-command is one function registered with its parser; bad input exits with status 2
+and a one-line ``handtrack: error: ...`` on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from core import __version__
+
+
+class CommandError(Exception):
+    """Raised by a command for a user-facing failure (printed as one line, exit status 2)."""
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from core.simulate.session import simulate_session
+
+    out = simulate_session(
+        args.outdir, args.seed, hand=args.hand, noise_mm=args.noise_mm, occlusion=args.occlusion, compact=args.compact
+    )
+    print(
+        f"simulated subject seed {args.seed} ({args.hand} hand) in {Path(args.outdir)}: "
+        + ", ".join(p.name for p in out.values())
+    )
+    return 0
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="write a synthetic session with ground truth")
+    p.add_argument("outdir")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--hand", choices=("right", "left"), default="right")
+    p.add_argument("--noise-mm", type=float, default=0.4, help="marker noise SD per axis (mm)")
+    p.add_argument("--occlusion", type=float, default=0.03, help="fraction of digit samples lost in bursts")
+    p.add_argument("--compact", action="store_true", help="gzip the angle truth and omit the positions truth")
+    p.set_defaults(func=_cmd_simulate)
+
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="handtrack", description="Whole-hand kinematics from surface markers (EKF).")
+    parser.add_argument("--version", action="version", version=f"handtrack {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for register in REGISTRARS:
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (CommandError, ValueError, OSError) as exc:
+        msg = " ".join(str(exc).split())  # one line
+        print(f"handtrack: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("handtrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""C3D via ezc3d. The ezc3d layout (4 x markers x frames, residuals) stays in this module."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from core.io.atomic import atomic_path
+from core.io.markerdata import MarkerData, TrialFormatError, check_units_mm
+
+_UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+
+
+def _check_header(path: Path) -> None:
+    """Validate the 512-byte header and the file length before ezc3d sees the file."""
+    size = path.stat().st_size
+    if size == 0:
+        raise TrialFormatError(f"{path}: empty file")
+    with path.open("rb") as fh:
+        head = fh.read(512)
+        if len(head) < 512 or head[1] != 0x50:
+            raise TrialFormatError(f"{path}: not a C3D file (bad header)")
+        param_block = head[0]
+        fh.seek((param_block - 1) * 512)
+        phead = fh.read(4)
+    if len(phead) < 4:
+        raise TrialFormatError(f"{path}: truncated C3D file (parameter section missing)")
+    if phead[3] != 84:  # not Intel byte order: leave the length check to ezc3d
+        return
+    n_points, n_analog, first, last = struct.unpack_from("<HHHH", head, 2)
+    scale = struct.unpack_from("<f", head, 12)[0]
+    data_block = struct.unpack_from("<H", head, 16)[0]
+    n_frames = max(0, last - first + 1)
+    word = 4 if scale < 0 else 2
+    need = (data_block - 1) * 512 + n_frames * (4 * n_points + n_analog) * word
+    if size < need:
+        raise TrialFormatError(
+            f"{path}: truncated C3D file ({size} bytes, the header announces {n_frames} frames needing {need})"
+        )
+
+
+def read_c3d(path: str | Path) -> MarkerData:
+    """Read labelled points of a C3D file, converted to mm; negative residual or NaN = missing."""
+    import ezc3d
+
+    path = Path(path)
+    _check_header(path)
+    try:
+        c = ezc3d.c3d(str(path))
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise TrialFormatError(f"{path}: unreadable C3D file ({exc})") from None
+    par = c["parameters"]["POINT"]
+    labels = tuple(str(s).strip() for s in par["LABELS"]["value"])
+    if "LABELS2" in par:
+        labels += tuple(str(s).strip() for s in par["LABELS2"]["value"])
+    rate = float(np.atleast_1d(par["RATE"]["value"])[0]) if "RATE" in par else float("nan")
+    if not np.isfinite(rate) or rate <= 0:
+        raise TrialFormatError(f"{path}: POINT:RATE is missing or zero")
+    units = str(par["UNITS"]["value"][0]).strip().lower() if "UNITS" in par and par["UNITS"]["value"] else "mm"
+    if units not in _UNIT_SCALE:
+        raise TrialFormatError(f"{path}: unknown POINT:UNITS {units!r} (expected mm or m)")
+    raw = np.asarray(c["data"]["points"], dtype=np.float64)
+    if raw.shape[2] == 0:
+        raise TrialFormatError(f"{path}: no frames")
+    labels = labels[: raw.shape[1]]
+    if len(labels) != raw.shape[1]:
+        raise TrialFormatError(f"{path}: {raw.shape[1]} points but {len(labels)} labels")
+    pts = np.transpose(raw[:3], (2, 1, 0)) * _UNIT_SCALE[units]
+    res = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)
+    if res.size:
+        pts[np.transpose(res[0], (1, 0)) < 0] = np.nan
+    first = int(c["header"]["points"]["first_frame"])
+    check_units_mm(pts, str(path))
+    return MarkerData(labels, rate, pts, str(path), first, {"format": "c3d", "units": units})
+
+
+def write_c3d(data: MarkerData, path: str | Path) -> None:
+    """Write ``data`` as a float C3D in mm (missing samples: NaN with residual -1)."""
+    import ezc3d
+
+    path = Path(path)
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [float(data.rate_hz)]
+    c["parameters"]["POINT"]["LABELS"]["value"] = list(data.labels)
+    c["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    n_t, n_m, _ = data.points.shape
+    arr = np.ones((4, n_m, n_t))
+    arr[:3] = np.transpose(data.points, (2, 1, 0))
+    c["data"]["points"] = arr
+    miss = ~np.isfinite(data.points).all(axis=2)
+    res = np.zeros((1, n_m, n_t))
+    res[0][miss.T] = -1.0
+    c["data"]["meta_points"] = {"residuals": res, "camera_masks": np.zeros((7, n_m, n_t), dtype=bool)}
+    with atomic_path(path) as tmp:
+        c.write(str(tmp))

@@ -1,0 +1,134 @@
+"""Hand-model parameters: what a subject's calibration produces and the tracker needs.
+
+Frames (right hand; a left hand is the mirror image, see ``kinematics``):
+
+* **root** — rigid on the bracelet, origin at the wrist centre of rotation; ``x`` along the
+  bracelet's long side (WR4->WR1 ... pointing ulnar), ``y`` distal, ``z`` dorsal.
+* **palm** — the root frame turned by wrist flexion (about root ``-x``) then radial
+  deviation (about the flexed ``+z``). At zero wrist angles it equals the root frame.
+* **digit rest frame** — for each digit, a rotation of the palm frame placed at the MCP
+  (thumb: TM) centre: ``y`` along the proximal segment, ``z`` dorsal, ``x`` the flexion axis
+  direction (flexion turns about ``-x``). The digit plane is its ``y-z`` plane.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.model.layout import DIGITS, digit_marker_labels
+
+MODEL_SCHEMA = "handtrack.model/1"
+
+
+@dataclass(frozen=True)
+class DigitGeometry:
+    """Geometry of one digit in the palm frame.
+
+    Attributes
+    ----------
+    base_mm : MCP centre (thumb: TM centre) in the palm frame, mm.
+    base_rotvec : rotation vector (rad) of the digit rest frame in the palm frame.
+    lengths_mm : three link lengths: base->next joint->next joint->fingertip centre, mm.
+    """
+
+    base_mm: tuple[float, float, float]
+    base_rotvec: tuple[float, float, float]
+    lengths_mm: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class HandModel:
+    """A subject-specific 29-DoF hand model (lengths mm)."""
+
+    hand: str
+    bracelet_length_mm: float
+    bracelet_width_mm: float
+    bracelet_centre_mm: tuple[float, float, float]  # rectangle centre in the root frame
+    digits: dict[str, DigitGeometry]  # keys T I M R L
+    thickness_mm: dict[str, float]  # caliper thickness per digit marker label
+    marker_height_mm: float = 0.0
+    subject: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.hand not in ("right", "left"):
+            raise ValueError(f"hand must be 'right' or 'left', not {self.hand!r}")
+        missing = [d for d in DIGITS if d not in self.digits]
+        if missing:
+            raise ValueError(f"model lacks digits {missing}")
+
+    def marker_radius_mm(self, label: str) -> float:
+        """Distance of a digit marker's centre from its joint (or fingertip) centre."""
+        return 0.5 * float(self.thickness_mm[label]) + float(self.marker_height_mm)
+
+    def tip_radius_mm(self, digit: str) -> float:
+        """Radius of the fingertip sphere (half the tip thickness)."""
+        return 0.5 * float(self.thickness_mm[f"{digit}_TIP"])
+
+    def bracelet_template_mm(self) -> np.ndarray:
+        """Bracelet marker positions WR1..WR4 in the (right-hand canonical) root frame, (4, 3)."""
+        half_l, half_w = 0.5 * self.bracelet_length_mm, 0.5 * self.bracelet_width_mm
+        corners = np.array(
+            [[-half_l, half_w, 0.0], [half_l, half_w, 0.0], [half_l, -half_w, 0.0], [-half_l, -half_w, 0.0]]
+        )
+        return corners + np.asarray(self.bracelet_centre_mm)
+
+    # -- serialisation ---------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["schema"] = MODEL_SCHEMA
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "model") -> HandModel:
+        if d.get("schema") != MODEL_SCHEMA:
+            raise ValueError(f"{source}: not a HandTrack model (schema {d.get('schema')!r}, expected {MODEL_SCHEMA!r})")
+        try:
+            digits = {
+                k: DigitGeometry(
+                    base_mm=tuple(map(float, v["base_mm"])),
+                    base_rotvec=tuple(map(float, v["base_rotvec"])),
+                    lengths_mm=tuple(map(float, v["lengths_mm"])),
+                )
+                for k, v in d["digits"].items()
+            }
+            return cls(
+                hand=d["hand"],
+                bracelet_length_mm=float(d["bracelet_length_mm"]),
+                bracelet_width_mm=float(d["bracelet_width_mm"]),
+                bracelet_centre_mm=tuple(map(float, d["bracelet_centre_mm"])),
+                digits=digits,
+                thickness_mm={k: float(v) for k, v in d["thickness_mm"].items()},
+                marker_height_mm=float(d.get("marker_height_mm", 0.0)),
+                subject=str(d.get("subject", "")),
+                meta=dict(d.get("meta", {})),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: malformed model file ({exc})") from exc
+
+    def save(self, path: str | Path) -> None:
+        """Write atomically (temp file then rename), so no half-written model is left."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".part")
+        tmp.write_text(json.dumps(self.to_dict(), indent=2))
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> HandModel:
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{path}: model file not found") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+        return cls.from_dict(d, source=str(path))
+
+
+def digit_labels_for_thickness() -> tuple[str, ...]:
+    return tuple(lab for d in DIGITS for lab in digit_marker_labels(d))

@@ -1,0 +1,42 @@
+"""A session folder on disk: the subject file, trials, the calibrated model and results."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from core.calibration.subject import Subject, SubjectError
+
+TRIAL_SUFFIXES = (".c3d", ".csv", ".trc", ".tsv")
+
+
+@dataclass(frozen=True)
+class SessionFolder:
+    """What a session folder holds (read-only view; nothing is loaded eagerly but the subject)."""
+
+    path: Path
+    subject: Subject | None
+    subject_error: str | None
+    trials: tuple[Path, ...]
+    model_path: Path | None
+
+    @property
+    def name(self) -> str:
+        """The subject ID when there is a valid subject file, else the folder name."""
+        return self.subject.subject if self.subject else self.path.name
+
+    @classmethod
+    def open(cls, path: str | Path) -> SessionFolder:
+        path = Path(path).resolve()
+        if not path.is_dir():
+            raise ValueError(f"{path}: session folder not found")
+        subject, err = None, None
+        sj = path / "subject.json"
+        if sj.exists():
+            try:
+                subject = Subject.load(sj)
+            except SubjectError as exc:
+                err = str(exc)
+        trials = tuple(sorted(p for p in path.iterdir() if p.suffix.lower() in TRIAL_SUFFIXES and p.is_file()))
+        model = path / "MODEL.json"
+        return cls(path, subject, err, trials, model if model.exists() else None)

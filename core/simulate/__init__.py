@@ -1,0 +1,1 @@
+"""Synthetic subjects and trials with ground truth, generated from the hand model itself."""

@@ -1,0 +1,101 @@
+"""Write a whole synthetic session (subject, trials, ground truth) to a folder."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from core.calibration.subject import Subject
+from core.io.c3d import write_c3d
+from core.io.markerdata import MarkerData
+from core.io.results import write_angles_csv, write_positions_csv
+from core.model.kinematics import HandKinematics
+from core.model.layout import MARKER_LABELS, N_MARKERS
+from core.simulate.subject import make_subject
+from core.simulate.trials import RATE_HZ, Contact, calibration_trajectory, grasp_trajectory, observe, pinch_trajectory
+
+TRIALS = ("calibration", "pinch", "grasp")
+
+
+def subject_of(model) -> Subject:
+    return Subject(
+        model.subject,
+        model.hand,
+        model.bracelet_length_mm,
+        model.bracelet_width_mm,
+        dict(model.thickness_mm),
+        model.marker_height_mm,
+    )
+
+
+def write_contacts(path: Path, contacts: list[Contact], rate_hz: float) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["digit", "start_frame", "end_frame", "start_s", "end_s", "distance_mm"])
+        for c in contacts:
+            w.writerow(
+                [
+                    c.digit,
+                    c.start_frame,
+                    c.end_frame,
+                    f"{c.start_frame / rate_hz:.6f}",
+                    f"{c.end_frame / rate_hz:.6f}",
+                    f"{c.distance_mm:.6f}",
+                ]
+            )
+
+
+def read_contacts(path: str | Path) -> list[Contact]:
+    with Path(path).open() as fh:
+        return [
+            Contact(r["digit"], int(r["start_frame"]), int(r["end_frame"]), float(r["distance_mm"]))
+            for r in csv.DictReader(fh)
+        ]
+
+
+def simulate_session(
+    outdir: str | Path,
+    seed: int,
+    hand: str = "right",
+    noise_mm: float = 0.4,
+    occlusion: float = 0.03,
+    calibration_s: float = 30.0,
+    compact: bool = False,
+) -> dict[str, Path]:
+    """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
+
+    ``truth/`` holds ``model.json`` (the true hand model) and, per trial, ``<trial>_angles.csv``,
+    ``<trial>_positions.csv`` (interfaces.md columns) and ``<trial>_missing.csv``;
+    ``pinch_contacts.csv`` lists the contact intervals. ``compact`` (for the bundled sample)
+    writes the angle truth gzipped and leaves out the positions truth, which the same seed
+    regenerates exactly.
+    """
+    out = Path(outdir)
+    truth_dir = out / "truth"
+    truth_dir.mkdir(parents=True, exist_ok=True)
+    model = make_subject(seed, hand)
+    kin = HandKinematics(model)
+    rng = np.random.default_rng(seed + 1000)
+    subject_of(model).save(out / "subject.json")
+    model.save(truth_dir / "model.json")
+    pinch, contacts = pinch_trajectory(kin, rng)
+    trajectories = {
+        "calibration": calibration_trajectory(rng, calibration_s),
+        "pinch": pinch,
+        "grasp": grasp_trajectory(rng),
+    }
+    written = {"subject": out / "subject.json"}
+    for name, q in trajectories.items():
+        obs, truth = observe(kin, q, rng, noise_mm=noise_mm, occlusion=occlusion)
+        n_missing = (~np.isfinite(obs).all(axis=2)).sum(axis=1)
+        data = MarkerData(MARKER_LABELS, RATE_HZ, obs, str(out / f"{name}.c3d"))
+        write_c3d(data, out / f"{name}.c3d")
+        suffix = ".csv.gz" if compact else ".csv"
+        write_angles_csv(truth_dir / f"{name}_angles{suffix}", q, RATE_HZ, n_missing)
+        if not compact:
+            write_positions_csv(truth_dir / f"{name}_positions.csv", truth[:, N_MARKERS:], RATE_HZ, precision=6)
+        written[name] = out / f"{name}.c3d"
+    write_contacts(truth_dir / "pinch_contacts.csv", contacts, RATE_HZ)
+    return written

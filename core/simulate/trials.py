@@ -1,0 +1,298 @@
+"""Synthetic trials: joint trajectories, contact postures, and the markers a camera would see.
+
+All trajectories are (frames, 29) states in the internal units (mm, rad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from core.model.kinematics import HandKinematics
+from core.model.layout import (
+    FINGERS,
+    MARKER_INDEX,
+    N_MARKERS,
+    N_STATES,
+    POSITION_POINTS,
+    STATE_INDEX,
+    finger_state_slice,
+)
+
+RATE_HZ = 120.0
+_P = {name: 24 + i for i, name in enumerate(POSITION_POINTS)}  # index of a position point in points()
+
+
+def _deg(values: dict[str, float]) -> np.ndarray:
+    q = np.zeros(N_STATES)
+    for k, v in values.items():
+        q[STATE_INDEX[k]] = np.radians(v)
+    return q
+
+
+REST = _deg(
+    {f"{d}_{j}": v for d in FINGERS for j, v in (("MCP_flex", 15), ("PIP_flex", 15), ("DIP_flex", 8))}
+    | {"T_TM_flex": 10, "T_TM_abd": 10, "T_MCP_flex": 10, "T_IP_flex": 10}
+)
+# Joint limits used by the simulator (deg): generous physiological ranges.
+LIMITS_DEG: dict[str, tuple[float, float]] = {
+    "wrist_flex": (-70, 80), "wrist_dev": (-35, 25),
+    **{f"{d}_MCP_flex": (-20, 95) for d in FINGERS}, **{f"{d}_MCP_abd": (-25, 25) for d in FINGERS},
+    **{f"{d}_PIP_flex": (-5, 110) for d in FINGERS}, **{f"{d}_DIP_flex": (-10, 80) for d in FINGERS},
+    "T_TM_flex": (-30, 70), "T_TM_abd": (-30, 70), "T_TM_rot": (-45, 45),
+    "T_MCP_flex": (-15, 75), "T_IP_flex": (-20, 85),
+}  # fmt: skip
+
+
+def min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk profile 0 -> 1 over s in [0, 1]."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def root_motion(
+    n: int, rng: np.random.Generator, rate_hz: float = RATE_HZ, amp_mm: float = 25.0, amp_deg: float = 12.0
+) -> np.ndarray:
+    """Slow smooth root translation and rotation around a pose in front of the subject."""
+    t = np.arange(n) / rate_hz
+    q = np.zeros((n, 6))
+    base = np.array([100.0, 300.0, 150.0])
+    for i in range(6):
+        f1, f2 = rng.uniform(0.05, 0.2), rng.uniform(0.2, 0.45)
+        p1, p2 = rng.uniform(0, 2 * np.pi, 2)
+        wave = 0.7 * np.sin(2 * np.pi * f1 * t + p1) + 0.3 * np.sin(2 * np.pi * f2 * t + p2)
+        q[:, i] = base[i] + amp_mm * wave if i < 3 else np.radians(amp_deg) * wave
+    return q
+
+
+def calibration_trajectory(
+    rng: np.random.Generator, duration_s: float = 30.0, rate_hz: float = RATE_HZ, wrist_s: float = 8.0
+) -> np.ndarray:
+    """Wrist through its range (fingers still) for ``wrist_s``, then every joint moving."""
+    n = int(round(duration_s * rate_hz))
+    t = np.arange(n) / rate_hz
+    q = np.tile(REST, (n, 1))
+    q[:, :6] = root_motion(n, rng, rate_hz)
+    wf, wd = STATE_INDEX["wrist_flex"], STATE_INDEX["wrist_dev"]
+    phase1 = t < wrist_s
+    ramp = min_jerk((t - wrist_s) / 1.0)  # 0 during the wrist phase, 1 a second after
+    env = np.sin(np.pi * np.clip(t / wrist_s, 0, 1))
+    q[:, wf] = np.where(phase1, np.radians(55.0) * np.sin(2 * np.pi * 0.3 * t) * env, 0.0)
+    q[:, wd] = np.where(phase1, np.radians(20.0) * np.sin(2 * np.pi * 0.21 * t + 1.0) * env, 0.0)
+    # phase 2: every joint moving through much of its range
+    spans = {
+        "MCP_flex": (35, 35), "MCP_abd": (0, 12), "PIP_flex": (45, 42), "DIP_flex": (30, 28),
+    }  # fmt: skip
+    targets = {f"{d}_{j}": cs for d in FINGERS for j, cs in spans.items()}
+    targets |= {
+        "T_TM_flex": (15, 22),
+        "T_TM_abd": (20, 20),
+        "T_TM_rot": (0, 15),
+        "T_MCP_flex": (25, 22),
+        "T_IP_flex": (30, 28),
+    }
+    targets |= {"wrist_flex": (0, 15), "wrist_dev": (0, 8)}
+    for name, (centre, amp) in targets.items():
+        i = STATE_INDEX[name]
+        f = rng.uniform(0.25, 0.6)
+        ph = rng.uniform(0, 2 * np.pi)
+        moving = np.radians(centre + amp * np.sin(2 * np.pi * f * (t - wrist_s) + ph))
+        q[:, i] = np.where(phase1, q[:, i], (1 - ramp) * q[:, i] + ramp * moving)
+    return q
+
+
+def _bounds(names: list[str]) -> list[tuple[float, float]]:
+    return [tuple(np.radians(LIMITS_DEG[n])) for n in names]
+
+
+def contact_posture(kin: HandKinematics, digit: str, rng: np.random.Generator) -> np.ndarray:
+    """A posture with the thumb's fingertip sphere touching ``digit``'s pad.
+
+    Solves, with SLSQP, for the finger and thumb angles closest to a nominal pinch posture
+    such that the thumb tip centre lies at half the sum of the tip thicknesses along the
+    palmar normal of the finger's distal phalanx, then polishes the contact with Newton
+    steps to 1e-9 mm.
+    """
+    model = kin.model
+    k = FINGERS.index(digit)
+    fs, ts = finger_state_slice(digit), finger_state_slice("T")
+    idx = np.r_[np.arange(N_STATES)[fs], np.arange(N_STATES)[ts]]
+    names = [list(STATE_INDEX)[i] for i in idx]
+    nominal = REST.copy()
+    nominal[fs] = np.radians([30 + 8 * k, 2.0, 35 + 8 * k, 15]) + np.radians(rng.normal(0, 4, 4))
+    nominal[ts] = np.radians([30 + 6 * k, 35 + 4 * k, 15 + 3 * k, 15, 10]) + np.radians(rng.normal(0, 4, 5))
+    gap = model.tip_radius_mm("T") + model.tip_radius_mm(digit)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q = nominal.copy()
+        q[idx] = x
+        p = kin.points(q)
+        tip = p[_P[f"{digit}_tip"]]
+        pad_normal = tip - p[MARKER_INDEX[f"{digit}_TIP"]]
+        pad_normal /= np.linalg.norm(pad_normal)
+        return p[_P["T_tip"]] - (tip + gap * pad_normal)
+
+    x0 = nominal[idx]
+    res = minimize(
+        lambda x: float(np.sum((x - x0) ** 2)),
+        x0,
+        jac=lambda x: 2 * (x - x0),
+        method="SLSQP",
+        bounds=_bounds(names),
+        constraints=[{"type": "eq", "fun": residual}],
+        options={"maxiter": 300, "ftol": 1e-12},
+    )
+    x = res.x
+    n_f = fs.stop - fs.start
+    for _ in range(20):  # Newton polish on the thumb angles only
+        r = residual(x)
+        if np.linalg.norm(r) < 1e-9:
+            break
+        jac = np.empty((3, 5))
+        for j in range(5):
+            dx = np.zeros_like(x)
+            dx[n_f + j] = 1e-7
+            jac[:, j] = (residual(x + dx) - residual(x - dx)) / 2e-7
+        x[n_f:] -= np.linalg.lstsq(jac, r, rcond=None)[0]
+    if np.linalg.norm(residual(x)) > 1e-6:
+        raise RuntimeError(
+            f"simulator: no thumb-{digit} contact posture found ({np.linalg.norm(residual(x)):.3g} mm off)"
+        )
+    q = nominal.copy()
+    q[idx] = x
+    return q
+
+
+@dataclass(frozen=True)
+class Contact:
+    digit: str
+    start_frame: int  # first frame in contact
+    end_frame: int  # first frame after contact
+    distance_mm: float  # tip-centre distance during contact (half the sum of tip thicknesses)
+
+
+def pinch_trajectory(
+    kin: HandKinematics,
+    rng: np.random.Generator,
+    reps: int = 5,
+    rate_hz: float = RATE_HZ,
+    move_s: float = 0.45,
+    hold_s: float = 1.0,
+    pause_s: float = 0.15,
+) -> tuple[np.ndarray, list[Contact]]:
+    """Thumb tip to each finger tip ``reps`` times (index, middle, ring, little), holding each contact."""
+    segments: list[np.ndarray] = []
+    contacts: list[Contact] = []
+    n_move, n_hold, n_pause = (int(round(s * rate_hz)) for s in (move_s, hold_s, pause_s))
+    frame = 0
+    lead = np.tile(REST, (n_pause * 2, 1))
+    segments.append(lead)
+    frame += len(lead)
+    for digit in FINGERS:
+        for _ in range(reps):
+            qc = contact_posture(kin, digit, rng)
+            s = min_jerk(np.arange(n_move) / (n_move - 1))[:, None]
+            go = REST + s * (qc - REST)
+            hold = np.tile(qc, (n_hold, 1))
+            back = qc + s * (REST - qc)
+            rest = np.tile(REST, (n_pause, 1))
+            segments += [go, hold, back, rest]
+            contacts.append(
+                Contact(
+                    digit,
+                    frame + n_move,
+                    frame + n_move + n_hold,
+                    kin.model.tip_radius_mm("T") + kin.model.tip_radius_mm(digit),
+                )
+            )
+            frame += 2 * n_move + n_hold + n_pause
+    q = np.concatenate(segments)
+    # root and wrist keep moving slowly throughout: tip-to-tip distance does not depend on them
+    q[:, :6] = root_motion(len(q), rng, rate_hz, amp_mm=15.0, amp_deg=8.0)
+    t = np.arange(len(q)) / rate_hz
+    q[:, STATE_INDEX["wrist_flex"]] = np.radians(10 * np.sin(2 * np.pi * 0.1 * t))
+    q[:, STATE_INDEX["wrist_dev"]] = np.radians(5 * np.sin(2 * np.pi * 0.07 * t + 0.5))
+    return q, contacts
+
+
+_GRASPS_DEG = {  # (finger MCP, PIP, DIP), (thumb TM flex, abd, rot, MCP, IP)
+    "bottle": ((45, 55, 30), (30, 45, 10, 20, 20)),
+    "jar_lid": ((35, 40, 25), (20, 55, 5, 10, 15)),
+    "pen": ((40, 60, 30), (35, 30, 15, 25, 30)),
+    "key": ((55, 75, 40), (10, 20, 0, 20, 25)),
+    "scissors": ((30, 45, 20), (25, 35, 10, 30, 35)),
+}
+
+
+def grasp_trajectory(rng: np.random.Generator, reps: int = 1, rate_hz: float = RATE_HZ) -> np.ndarray:
+    """Reach, open, grasp, hold and release five objects, with the forearm travelling forward and back."""
+    n_m, n_h = int(0.6 * rate_hz), int(1.0 * rate_hz)
+    opened = REST.copy()
+    for d in FINGERS:
+        opened[finger_state_slice(d)] = np.radians([-5, 0, 5, 2])
+    for d, a in zip(FINGERS, (8, 2, -4, -10)):
+        opened[STATE_INDEX[f"{d}_MCP_abd"]] = np.radians(a)
+    opened[finger_state_slice("T")] = np.radians([-5, 45, 0, 0, 0])
+    segs = [np.tile(REST, (n_m // 2, 1))]
+    reach = []
+    s = min_jerk(np.arange(n_m) / (n_m - 1))[:, None]
+    for _ in range(reps):
+        for fing, thumb in _GRASPS_DEG.values():
+            g = REST.copy()
+            for d in FINGERS:
+                jitter = rng.normal(0, 4, 3)
+                g[finger_state_slice(d)] = np.radians(
+                    [fing[0] + jitter[0], 0, fing[1] + jitter[1], fing[2] + jitter[2]]
+                )
+            g[finger_state_slice("T")] = np.radians(np.array(thumb) + rng.normal(0, 3, 5))
+            part = [REST + s * (opened - REST), opened + s * (g - opened), np.tile(g, (n_h, 1)), g + s * (REST - g)]
+            segs += part
+            reach.append(sum(len(p) for p in part))
+    q = np.concatenate(segs)
+    q[:, :6] = root_motion(len(q), rng, rate_hz, amp_mm=10.0, amp_deg=6.0)
+    start = n_m // 2
+    for length in reach:  # forearm travels 120 mm forward to each object and back
+        w = np.sin(np.pi * np.arange(length) / length) ** 2
+        q[start : start + length, 1] += 120.0 * w
+        start += length
+    return q
+
+
+def observe(
+    kin: HandKinematics,
+    q: np.ndarray,
+    rng: np.random.Generator,
+    noise_mm: float = 0.4,
+    offset_mm: float = 0.3,
+    occlusion: float = 0.03,
+    clear_start: int = 12,
+) -> tuple[np.ndarray, np.ndarray]:
+    """What a camera system records: markers + fixed placement offsets + noise, with occlusion bursts.
+
+    Returns (markers (T, 24, 3) with NaN for occluded samples, true points (T, 45, 3)).
+    Occlusions come in bursts of 6-48 frames on digit markers (``occlusion`` is the expected
+    fraction of missing digit samples) and rarely on one bracelet marker at a time; the first
+    ``clear_start`` frames are kept complete.
+    """
+    truth = kin.points_many(q)
+    n = len(q)
+    obs = truth[:, :N_MARKERS].copy()
+    offsets = rng.normal(0.0, offset_mm, (N_MARKERS, 3))
+    offsets[:4] = 0.0  # the bracelet is a rigid, known rectangle
+    obs += offsets[None] + rng.normal(0.0, noise_mm, obs.shape)
+    if occlusion > 0:
+        mean_len = 27.0
+        for m in range(N_MARKERS):
+            frac = occlusion if m >= 4 else occlusion / 6
+            for _ in range(rng.poisson(frac * (n - clear_start) / mean_len)):
+                length = int(rng.integers(6, 49))
+                start = int(rng.integers(clear_start, max(clear_start + 1, n - length)))
+                obs[start : start + length, m] = np.nan
+        # never lose two bracelet markers at once: of any overlap, only the first stays lost
+        lost = np.isnan(obs[:, :4, 0])
+        for t in np.flatnonzero(lost.sum(axis=1) > 1):
+            for m in np.flatnonzero(lost[t])[1:]:
+                obs[t, m] = truth[t, m] + rng.normal(0.0, noise_mm, 3)
+    return obs, truth

@@ -1,0 +1,172 @@
+"""Hand model: geometry checked with plain vector algebra on the computed points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from core.model.kinematics import POINT_NAMES, HandKinematics
+from core.model.layout import DIGITS, FINGERS, N_STATES, STATE_INDEX, SUBCHAINS, digit_marker_labels
+from core.simulate.subject import make_subject
+from core.simulate.trials import LIMITS_DEG
+
+P = {n: i for i, n in enumerate(POINT_NAMES[:24])}  # markers by label
+# positions-CSV names share spelling with marker labels (T_MCP ...), so index them past the markers
+POS = {n: 24 + i for i, n in enumerate(POINT_NAMES[24:])}
+
+
+def chain_points(digit: str) -> list[str]:
+    return (
+        ["T_TM", "T_MCP", "T_IP", "T_tip"] if digit == "T" else [f"{digit}_{j}" for j in ("MCP", "PIP", "DIP", "tip")]
+    )
+
+
+def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
+    q = np.zeros((n, N_STATES))
+    q[:, :3] = rng.normal(0, 300, (n, 3))
+    q[:, 3:6] = rng.uniform(-1.2, 1.2, (n, 3))
+    for name, (lo, hi) in LIMITS_DEG.items():
+        q[:, STATE_INDEX[name]] = np.radians(rng.uniform(lo, hi, n))
+    return q
+
+
+@pytest.fixture(params=["right", "left"])
+def kin(request) -> HandKinematics:
+    return HandKinematics(make_subject(7, hand=request.param))
+
+
+def test_segment_lengths_constant_under_motion(kin, rng):
+    pts = kin.points_many(random_states(rng, 200))
+    for d in DIGITS:
+        names = chain_points(d)
+        for (a, b), length in zip(zip(names, names[1:]), kin.model.digits[d].lengths_mm):
+            seg = np.linalg.norm(pts[:, POS[b]] - pts[:, POS[a]], axis=1)
+            np.testing.assert_allclose(seg, length, atol=1e-9)
+        # base joint rigid on the palm: its distance to the wrist centre never changes
+        base = np.linalg.norm(pts[:, POS[names[0]]] - pts[:, POS["wrist"]], axis=1)
+        np.testing.assert_allclose(base, np.linalg.norm(kin.model.digits[d].base_mm), atol=1e-9)
+    # bracelet: a rigid rectangle of the subject's length and width
+    wr = pts[:, :4]
+    np.testing.assert_allclose(np.linalg.norm(wr[:, 0] - wr[:, 1], axis=1), kin.model.bracelet_length_mm, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(wr[:, 1] - wr[:, 2], axis=1), kin.model.bracelet_width_mm, atol=1e-9)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", wr[:, 0] - wr[:, 1], wr[:, 1] - wr[:, 2]), 0.0, atol=1e-9)
+
+
+def _angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    cos = np.einsum("ij,ij->i", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+def test_joint_markers_on_sphere_at_half_flexion(kin, rng):
+    q = random_states(rng, 300)
+    pts = kin.points_many(q)
+    m = kin.model
+    for d in DIGITS:
+        labels = digit_marker_labels(d)
+        centres = chain_points(d)
+        flex_states = (
+            ["T_TM_flex", "T_MCP_flex", "T_IP_flex"]
+            if d == "T"
+            else [f"{d}_MCP_flex", f"{d}_PIP_flex", f"{d}_DIP_flex"]
+        )
+        for j in range(3):
+            v = pts[:, P[labels[j]]] - pts[:, POS[centres[j]]]
+            np.testing.assert_allclose(
+                np.linalg.norm(v, axis=1), m.thickness_mm[labels[j]] / 2 + m.marker_height_mm, atol=1e-9
+            )
+            distal = pts[:, POS[centres[j + 1]]] - pts[:, POS[centres[j]]]
+            theta = np.degrees(q[:, STATE_INDEX[flex_states[j]]])
+            # zero flexion: marker dorsal, perpendicular to the distal segment; it turns by theta/2
+            np.testing.assert_allclose(_angle_deg(v, distal), 90.0 + theta / 2, atol=1e-7)
+            if j < 2:  # marker stays in the digit plane spanned by the next two segments
+                after = pts[:, POS[centres[j + 2]]] - pts[:, POS[centres[j + 1]]]
+                normal = np.cross(distal, after)
+                ok = np.linalg.norm(normal, axis=1) > 1e-3 * 40 * 25  # skip nearly straight joints
+                dist = np.einsum("ij,ij->i", v, normal)[ok] / np.linalg.norm(normal[ok], axis=1)
+                np.testing.assert_allclose(dist, 0.0, atol=1e-7)
+        tip_v = pts[:, P[labels[3]]] - pts[:, POS[centres[3]]]
+        np.testing.assert_allclose(
+            np.linalg.norm(tip_v, axis=1), m.thickness_mm[labels[3]] / 2 + m.marker_height_mm, atol=1e-9
+        )
+        last = pts[:, POS[centres[3]]] - pts[:, POS[centres[2]]]
+        np.testing.assert_allclose(np.einsum("ij,ij->i", tip_v, last), 0.0, atol=1e-7)
+
+
+def test_flexion_is_palmar_and_zero_is_straight():
+    kin = HandKinematics(make_subject(2))
+    q = np.zeros(N_STATES)
+    pts = kin.points(q)
+    for d in FINGERS:  # straight finger at zero: MCP, PIP, DIP, tip collinear
+        c = [pts[POS[n]] for n in chain_points(d)]
+        assert np.linalg.norm(np.cross(c[1] - c[0], c[3] - c[0])) < 1e-9
+    q[STATE_INDEX["I_PIP_flex"]] = np.radians(60)
+    bent = kin.points(q)
+    # the root frame is the lab frame here, z dorsal: flexion moves the tip palmar (down)
+    assert bent[POS["I_tip"], 2] < pts[POS["I_tip"], 2] - 20
+
+
+def test_left_hand_is_exact_mirror(rng):
+    right = HandKinematics(make_subject(5, hand="right"))
+    left = HandKinematics(make_subject(5, hand="left"))
+    mirror = np.diag([-1.0, 1.0, 1.0])
+    for q in random_states(rng, 50):
+        q0 = q.copy()
+        q0[:6] = 0.0
+        np.testing.assert_allclose(left.points(q0), right.points(q0) @ mirror, atol=1e-10)
+        rot = Rotation.from_euler("XYZ", q[3:6]).as_matrix()
+        expected = (right.points(q) - q[:3]) @ rot @ mirror @ rot.T + q[:3]
+        np.testing.assert_allclose(left.points(q), expected, atol=1e-9)
+
+
+def test_root_rotation_is_intrinsic_xyz(rng):
+    kin = HandKinematics(make_subject(4))
+    q = random_states(rng, 1)[0]
+    q0 = q.copy()
+    q0[:6] = 0.0
+    local = kin.points(q0)
+    rot = Rotation.from_euler("XYZ", q[3:6]).as_matrix()
+    np.testing.assert_allclose(kin.points(q), local @ rot.T + q[:3], atol=1e-9)
+
+
+def _fd_jacobian(f, x, h=1e-6):
+    cols = []
+    for i in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[i] = h
+        cols.append((f(x + dx) - f(x - dx)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+def _assert_jacobian_close(analytic, numeric):
+    # relative to each column's size (1 mm/rad floor for columns that are nearly zero)
+    scale = np.maximum(np.linalg.norm(numeric.reshape(-1, numeric.shape[-1]), axis=0), 1.0)
+    err = np.linalg.norm((analytic - numeric).reshape(-1, numeric.shape[-1]), axis=0) / scale
+    assert err.max() < 1e-6, err.max()
+
+
+def test_full_jacobian_matches_finite_differences(kin, rng):
+    for q in random_states(rng, 10):
+        _, jac = kin.markers_and_jacobian(q)
+        analytic = jac.copy()
+        numeric = _fd_jacobian(lambda x: kin.points(x)[:24], q)
+        _assert_jacobian_close(analytic, numeric)
+
+
+def test_subchain_jacobians_match_finite_differences(kin, rng):
+    for q in random_states(rng, 5):
+        for chain in SUBCHAINS:
+            qq = q.copy()
+            if chain.frame in ("root", "palm"):
+                qq[:6] = 0.0
+            if chain.frame == "palm":
+                qq[6:8] = 0.0
+            states = np.array(chain.states)
+            _, jac = kin.subchain_jacobian(qq, states, chain.markers)
+
+            def f(x, qq=qq, states=states, chain=chain):
+                z = qq.copy()
+                z[states] = x
+                return kin.points(z)[list(chain.markers)].reshape(-1)
+
+            _assert_jacobian_close(jac, _fd_jacobian(f, qq[states]))
