@@ -42,7 +42,38 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate]
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from core.calibration.calibrate import calibrate
+    from core.calibration.subject import Subject
+    from core.io import read_trial
+    from core.io.labels import load_label_map
+
+    subject = Subject.load(args.subject)
+    mapping = load_label_map(args.labels)
+    trials = [read_trial(p, rate_hz=args.rate).select(label_map=mapping) for p in args.trials]
+    result = calibrate(subject, trials)
+    print(result.report.text())
+    print(f"{result.frames_used} of {result.frames_total} frames used for the model fit")
+    if result.report.verdict == "fail" and not args.force:
+        names = "; ".join(c.item for c in result.report.failures())
+        raise CommandError(f"calibration failed ({names}); {args.output} not written (--force writes it anyway)")
+    result.model.save(args.output)
+    print(f"wrote {args.output} (quality: {result.report.verdict})")
+    return 0
+
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="fit the subject's hand model from calibration trial(s)")
+    p.add_argument("subject", metavar="SUBJECT.json")
+    p.add_argument("trials", nargs="+", metavar="CALIBRATION_TRIAL")
+    p.add_argument("-o", "--output", required=True, metavar="MODEL.json")
+    p.add_argument("--labels", metavar="MAP.json", help="label map {their label: our label}")
+    p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")
+    p.add_argument("--force", action="store_true", help="write the model even when the quality verdict is fail")
+    p.set_defaults(func=_cmd_calibrate)
+
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate, _add_calibrate]
 
 
 def build_parser() -> argparse.ArgumentParser:

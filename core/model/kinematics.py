@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from core.model.layout import (
     DIGITS,
@@ -77,6 +76,28 @@ class _TreeBuilder:
         self.points.append((name, self.index[frame], np.asarray(local, float)))
 
     def build(self) -> KinematicTree:
+        """Assemble the arrays; the topology (same for every model of one hand) is cached."""
+        key = tuple((f[0], f[1], f[5]) for f in self.frames)
+        topo = _TOPOLOGY.get(key)
+        if topo is None:
+            topo = _TOPOLOGY[key] = self._topology()
+        parent, state, axis, scale, det0, anc, point_frame = topo
+        return KinematicTree(
+            parent=parent,
+            rot0=np.array([f[2] for f in self.frames]),
+            trans0=np.array([f[3] for f in self.frames]),
+            axis=axis,
+            state=state,
+            scale=scale,
+            det0=det0,
+            point_frame=point_frame,
+            point_local=np.array([p[2] for p in self.points]),
+            ancestors=anc,
+            frame_names=tuple(f[0] for f in self.frames),
+            point_names=tuple(p[0] for p in self.points),
+        )
+
+    def _topology(self):
         n = len(self.frames)
         parent = np.array([f[1] for f in self.frames], np.int64)
         state = np.array([f[5] for f in self.frames], np.int64)
@@ -92,20 +113,25 @@ class _TreeBuilder:
         anc = -np.ones((n, depth), np.int64)
         for k, c in enumerate(chains):
             anc[k, : len(c)] = c
-        return KinematicTree(
-            parent=parent,
-            rot0=np.array([f[2] for f in self.frames]),
-            trans0=np.array([f[3] for f in self.frames]),
-            axis=np.array([f[4] for f in self.frames]),
-            state=state,
-            scale=np.array([f[6] for f in self.frames]),
-            det0=np.array([np.sign(np.linalg.det(f[2])) for f in self.frames]),
-            point_frame=np.array([p[1] for p in self.points], np.int64),
-            point_local=np.array([p[2] for p in self.points]),
-            ancestors=anc,
-            frame_names=tuple(f[0] for f in self.frames),
-            point_names=tuple(p[0] for p in self.points),
-        )
+        axis = np.array([f[4] for f in self.frames])
+        scale = np.array([f[6] for f in self.frames])
+        det0 = np.array([np.sign(np.linalg.det(f[2])) for f in self.frames])
+        point_frame = np.array([p[1] for p in self.points], np.int64)
+        return parent, state, axis, scale, det0, anc, point_frame
+
+
+_TOPOLOGY: dict[tuple, tuple] = {}
+
+
+def rotvec_matrix(rotvec) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues); cheaper than scipy for one vector."""
+    v = np.asarray(rotvec, float)
+    angle = float(np.sqrt(v @ v))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = v / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
 
 
 def build_tree(model: HandModel) -> KinematicTree:
@@ -122,7 +148,7 @@ def build_tree(model: HandModel) -> KinematicTree:
     joint_frames: dict[str, str] = {}
     for d in DIGITS:
         g = model.digits[d]
-        r0 = Rotation.from_rotvec(g.base_rotvec).as_matrix()
+        r0 = rotvec_matrix(g.base_rotvec)
         l1, l2, l3 = g.lengths_mm
         labels = digit_marker_labels(d)
         rad = [model.marker_radius_mm(lab) for lab in labels[:3]]

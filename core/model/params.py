@@ -130,5 +130,20 @@ class HandModel:
         return cls.from_dict(d, source=str(path))
 
 
+def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.ndarray:
+    """The rest frame of a finger in the palm frame, by the zero-angle convention.
+
+    ``z`` is the MCP abduction axis (dorsal); ``y`` (zero abduction, zero flexion) points along
+    the line from the wrist centre to the MCP centre, projected on the plane normal to ``z``;
+    ``x = y x z``. So MCP flexion is the elevation of the proximal phalanx out of that plane and
+    abduction its angle from the wrist-MCP line. Returns a rotation matrix (3, 3).
+    """
+    z = np.asarray(abduction_axis, float)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(base_mm, float) - np.dot(base_mm, z) * z
+    y = y / np.linalg.norm(y)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
 def digit_labels_for_thickness() -> tuple[str, ...]:
     return tuple(lab for d in DIGITS for lab in digit_marker_labels(d))

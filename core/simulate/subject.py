@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.model.layout import THICKNESS_LABELS
-from core.model.params import DigitGeometry, HandModel
+from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
 
 # Nominal adult values (mm) used by the simulator; from the example in interfaces.md.
 NOMINAL_THICKNESS_MM: dict[str, float] = {
@@ -20,11 +20,12 @@ NOMINAL_THICKNESS_MM: dict[str, float] = {
 # Palm-frame geometry of a right hand (x ulnar, y distal, z dorsal), mm and degrees.
 _NOMINAL_DIGITS = {
     #      base (mm)              rest rotation: (z, x, y) Euler deg     lengths (mm)
+    # fingers: the Euler angles tilt the abduction axis; the rest of the frame follows the convention
     "T": ((-24.0, 28.0, -12.0), (45.0, -12.0, -65.0), (44.0, 32.0, 26.0)),
-    "I": ((-22.0, 78.0, -3.0), (8.0, 0.0, 0.0), (45.0, 26.0, 19.0)),
-    "M": ((0.0, 82.0, 0.0), (0.0, 0.0, 0.0), (50.0, 30.0, 21.0)),
-    "R": ((18.0, 78.0, -2.0), (-6.0, 0.0, 0.0), (47.0, 28.0, 20.0)),
-    "L": ((34.0, 70.0, -5.0), (-14.0, 0.0, 0.0), (37.0, 21.0, 18.0)),
+    "I": ((-22.0, 78.0, -3.0), (0.0, 4.0, -4.0), (45.0, 26.0, 19.0)),
+    "M": ((0.0, 82.0, 0.0), (0.0, 2.0, 0.0), (50.0, 30.0, 21.0)),
+    "R": ((18.0, 78.0, -2.0), (0.0, 0.0, 4.0), (47.0, 28.0, 20.0)),
+    "L": ((34.0, 70.0, -5.0), (0.0, -3.0, 8.0), (37.0, 21.0, 18.0)),
 }
 
 
@@ -46,7 +47,10 @@ def make_subject(seed: int, hand: str = "right", marker_height_mm: float = 2.0) 
         if d == "M":
             b[0], b[2] = 0.0, 0.0  # the palm frame's y axis points at the middle MCP centre
         e = np.array(eul) + rng.normal(0.0, 3.0, 3)
-        rotvec = Rotation.from_euler("ZXY", e, degrees=True).as_rotvec()
+        rot = Rotation.from_euler("ZXY", e, degrees=True).as_matrix()
+        if d != "T":  # zero-abduction convention of the model (params.finger_rest_rotation)
+            rot = finger_rest_rotation(b, rot[:, 2])
+        rotvec = Rotation.from_matrix(rot).as_rotvec()
         ln = np.array(lengths) * size * (1.0 + 0.03 * rng.standard_normal(3))
         digits[d] = DigitGeometry(tuple(b), tuple(rotvec), tuple(ln))
     return HandModel(

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from core.model.kinematics import HandKinematics
+from core.model.limits import LIMITS_DEG
 from core.model.layout import (
     FINGERS,
     MARKER_INDEX,
@@ -36,14 +37,7 @@ REST = _deg(
     {f"{d}_{j}": v for d in FINGERS for j, v in (("MCP_flex", 15), ("PIP_flex", 15), ("DIP_flex", 8))}
     | {"T_TM_flex": 10, "T_TM_abd": 10, "T_MCP_flex": 10, "T_IP_flex": 10}
 )
-# Joint limits used by the simulator (deg): generous physiological ranges.
-LIMITS_DEG: dict[str, tuple[float, float]] = {
-    "wrist_flex": (-70, 80), "wrist_dev": (-35, 25),
-    **{f"{d}_MCP_flex": (-20, 95) for d in FINGERS}, **{f"{d}_MCP_abd": (-25, 25) for d in FINGERS},
-    **{f"{d}_PIP_flex": (-5, 110) for d in FINGERS}, **{f"{d}_DIP_flex": (-10, 80) for d in FINGERS},
-    "T_TM_flex": (-30, 70), "T_TM_abd": (-30, 70), "T_TM_rot": (-45, 45),
-    "T_MCP_flex": (-15, 75), "T_IP_flex": (-20, 85),
-}  # fmt: skip
+# The simulator keeps to the model's physiological limits (core.model.limits).
 
 
 def min_jerk(s: np.ndarray) -> np.ndarray:

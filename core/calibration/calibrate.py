@@ -1,0 +1,272 @@
+"""Calibration: a subject-specific hand model from caliper thicknesses and calibration trial(s).
+
+Pipeline (Section II.C of Fu & Santello 2010, then a refinement):
+
+1. root frame per frame: rigid fit of the known bracelet rectangle (3 of 4 markers suffice);
+2. digit geometry per frame by the geometric method (``geometry.digit_geometry``);
+3. wrist centre by a pivot fit over automatically found still-finger frames (``wrist``);
+4. an initial model from robust (median) averages of the per-frame geometry, then a bundle
+   adjustment of the whole model over up to ``max_frames`` frames (``fit``);
+5. the quality report (``quality``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from core.calibration import fit
+from core.calibration.geometry import bracelet_frames, digit_geometry
+from core.calibration.quality import Check, QualityReport, grade
+from core.calibration.subject import Subject
+from core.calibration.wrist import fit_wrist_centre
+from core.io.markerdata import MarkerData
+from core.model.layout import DIGIT_NAMES, DIGITS, FINGERS, MARKER_INDEX, MARKER_LABELS, STATE_NAMES, digit_marker_labels
+from core.model.params import DigitGeometry, HandModel
+
+MIN_DURATION_S = 2.0
+_X = np.array([1.0, 0.0, 0.0])
+
+
+class CalibrationError(ValueError):
+    """The trial(s) cannot give a model; the message says what is wrong and what to do."""
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    model: HandModel
+    report: QualityReport
+    frames_used: int
+    frames_total: int
+
+
+def _digit_idx(d: str) -> list[int]:
+    return [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]
+
+
+def _check_handedness(can: np.ndarray, hand: str) -> None:
+    """In canonical coordinates the thumb is radial (x < 0) of the little finger."""
+    thumb = np.nanmedian(can[:, _digit_idx("T"), 0])
+    little = np.nanmedian(can[:, _digit_idx("L"), 0])
+    if not thumb < little:
+        other = "left" if hand == "right" else "right"
+        raise CalibrationError(
+            f"the markers look like a {other} hand, but the subject file says {hand}: "
+            "correct 'hand' in the subject file, or check the bracelet labels WR1-WR4"
+        )
+
+
+def _label_checks(can: np.ndarray) -> list[Check]:
+    checks = []
+    for d in DIGITS:
+        m = can[:, _digit_idx(d)]
+        dist = np.linalg.norm(m - m[:, :1], axis=2)
+        ok = np.isfinite(dist).all(axis=1)
+        steps = np.diff(dist[ok], axis=1) > 0  # (T, 3): each further marker farther from the base
+        frac = 100.0 * float(steps.all(axis=1).mean()) if ok.any() else float("nan")
+        verdict = grade(frac, 90, 75, True)
+        hint = ""
+        if verdict != "pass":
+            labels = digit_marker_labels(d)
+            worst = int(np.argmin(steps.mean(axis=0))) if ok.any() else 0
+            a, b = (labels[0], labels[1]) if worst == 0 else (labels[worst], labels[worst + 1])
+            hint = f"{a} and {b} look swapped or misplaced: check the labels on the {DIGIT_NAMES[d]}"
+        checks.append(Check("labels", f"{DIGIT_NAMES[d]} marker order", frac, "%", verdict, hint))
+    return checks
+
+
+def _dorsal_refs(can: np.ndarray) -> dict[str, np.ndarray]:
+    """Per digit, a direction on its dorsal side (only used to orient the digit planes)."""
+    refs = {}
+    for d in FINGERS:  # finger flexion axes stay near the bracelet's long axis: z = x cross y
+        idx = _digit_idx(d)
+        refs[d] = np.cross(_X, can[:, idx[3]] - can[:, idx[0]])
+    thumb = can[:, _digit_idx("T")].mean(axis=1)
+    palm = can[:, [MARKER_INDEX[f"{d}_MCP"] for d in FINGERS]].mean(axis=1)
+    refs["T"] = thumb - palm  # the thumb's nail faces away from the palm
+    return refs
+
+
+def _palm_from_bases(bases: dict[str, np.ndarray], wrist: np.ndarray) -> np.ndarray:
+    """Rotation of the model's palm frame (2-DoF wrist) pointing y from the wrist at the middle MCP."""
+    y = bases["M"] - wrist
+    y /= np.linalg.norm(y)
+    dev = np.arcsin(np.clip(-y[0], -1, 1))
+    flex = np.arctan2(-y[2], y[1])
+    return Rotation.from_rotvec(-flex * _X).as_matrix() @ Rotation.from_rotvec([0, 0, dev]).as_matrix()
+
+
+def _initial_model(subject: Subject, geo: dict, can: np.ndarray, wrist_c: np.ndarray, ref: int) -> tuple[HandModel, fit.Packing]:
+    """Model from median geometry: bases and frames at the reference frame, lengths over all frames."""
+    base_ref = {d: geo[d].centres[ref, 0] for d in DIGITS}
+    palm = _palm_from_bases(base_ref, wrist_c)
+    digits, axes0 = {}, {}
+    thumb_rot = None
+    for d in DIGITS:
+        g = geo[d]
+        lengths = np.nanmedian(g.lengths_mm, axis=0)
+        base = palm.T @ (base_ref[d] - wrist_c)
+        if d == "M":
+            base = np.array([0.0, np.linalg.norm(base_ref["M"] - wrist_c), 0.0])
+        if d == "T":
+            y = g.centres[ref, 1] - g.centres[ref, 0]
+            y /= np.linalg.norm(y)
+            x = g.plane_normal[ref] - np.dot(g.plane_normal[ref], y) * y
+            x /= np.linalg.norm(x)
+            thumb_rot = palm.T @ np.column_stack([x, y, np.cross(x, y)])
+            rotvec = Rotation.from_matrix(thumb_rot).as_rotvec()
+        else:
+            axes0[d] = np.array([0.0, 0.0, 1.0])
+            rotvec = np.zeros(3)
+        digits[d] = DigitGeometry(tuple(base), tuple(rotvec), tuple(lengths))
+    model = HandModel(
+        hand="right",
+        bracelet_length_mm=subject.bracelet_length_mm,
+        bracelet_width_mm=subject.bracelet_width_mm,
+        bracelet_centre_mm=tuple(-wrist_c),
+        digits=digits,
+        thickness_mm=dict(subject.thickness_mm),
+        marker_height_mm=subject.marker_height_mm,
+        subject=subject.subject,
+    )
+    return model, fit.Packing(model, axes0, thumb_rot)
+
+
+def _pick_frames(ok: np.ndarray, n: int) -> np.ndarray:
+    idx = np.flatnonzero(ok)
+    if len(idx) <= n:
+        return idx
+    return idx[np.linspace(0, len(idx) - 1, n).round().astype(int)]
+
+
+_ROM_THRESHOLDS = {"flex": (40, 20), "abd": (10, 5), "rot": (20, 10), "wrist_dev": (15, 8)}
+
+
+def _rom_checks(angles_deg: np.ndarray) -> list[Check]:
+    checks = []
+    for k, name in enumerate(STATE_NAMES[6:]):
+        lo, hi = np.percentile(angles_deg[:, k], [2, 98])
+        rom = float(hi - lo)
+        if name == "wrist_dev":
+            good, ok = _ROM_THRESHOLDS["wrist_dev"]
+        elif name.startswith("T_TM"):
+            good, ok = _ROM_THRESHOLDS["rot"]
+        elif name.endswith("abd"):
+            good, ok = _ROM_THRESHOLDS["abd"]
+        else:
+            good, ok = _ROM_THRESHOLDS["flex"]
+        verdict = grade(rom, good, ok, True)
+        digit = DIGIT_NAMES.get(name[0], "") if name[1] == "_" else ""
+        label = f"{digit} {name[2:]}" if digit else name
+        hint = "" if verdict == "pass" else f"{label.replace('_', ' ')} barely moved: repeat the trial moving every joint through its range"
+        checks.append(Check("motion", label.replace("_", " "), rom, "deg", verdict, hint))
+    return checks
+
+
+def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240) -> CalibrationResult:
+    """Fit the subject's hand model from one or more calibration trials (already label-mapped)."""
+    if not trials:
+        raise CalibrationError("no calibration trial given")
+    for tr in trials:
+        if tr.labels != MARKER_LABELS:
+            raise CalibrationError(f"{tr.source}: trial must hold the 24 protocol markers in order (use MarkerData.select)")
+        if tr.duration_s < MIN_DURATION_S:
+            raise CalibrationError(f"{tr.source}: trial is {tr.duration_s:.2f} s long; a calibration trial needs at least {MIN_DURATION_S:g} s")
+    can_parts, valid_parts = [], []
+    for tr in trials:
+        bf = bracelet_frames(tr.points[:, :4], subject.bracelet_length_mm, subject.bracelet_width_mm, subject.hand)
+        can_parts.append(bf.to_canonical(tr.points))
+        valid_parts.append(bf.valid)
+        if not bf.valid.any():
+            raise CalibrationError(f"{tr.source}: fewer than 3 bracelet markers in every frame; the root frame cannot be found")
+    can = np.concatenate(can_parts)
+    root_ok = np.concatenate(valid_parts)
+    can[~root_ok] = np.nan
+    _check_handedness(can, subject.hand)
+    checks = _label_checks(can)
+    vis = np.isfinite(can).all(axis=2)
+    for k, lab in enumerate(MARKER_LABELS):
+        pct = 100.0 * float(vis[:, k].mean())
+        v = grade(pct, 90, 70, True)
+        checks.append(Check("visibility", lab, pct, "%", v, "" if v == "pass" else f"{lab} often hidden: check its placement and the camera view"))
+
+    # 2. per-frame geometry
+    refs = _dorsal_refs(can)
+    geo = {}
+    for d in DIGITS:
+        labels = digit_marker_labels(d)
+        radii = np.array([subject.thickness_mm[lab] / 2 + subject.marker_height_mm for lab in labels])
+        geo[d] = digit_geometry(can[:, _digit_idx(d)], radii, refs[d])
+        rms = float(np.nanmedian(geo[d].plane_rms_mm)) if geo[d].valid.any() else float("nan")
+        v = grade(rms, 1.5, 3.0, False)
+        hint = "" if v == "pass" else f"the {DIGIT_NAMES[d]}'s markers are not in one plane: check they sit on its midline and are labelled right"
+        checks.append(Check("digits", DIGIT_NAMES[d], rms, "mm", v, hint))
+        joints = ("TM", "MCP", "IP", "tip") if d == "T" else ("MCP", "PIP", "DIP", "tip")
+        for k in range(3):
+            ln = geo[d].lengths_mm[:, k]
+            sd = float(np.nanstd(ln))
+            v = grade(sd, 3.0, 5.0, False)
+            hint = "" if v == "pass" else f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]} length varies: a marker may be loose or mislabelled"
+            checks.append(Check("links", f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]} (SD)", sd, "mm", v,
+                                hint if v != "pass" else f"mean {np.nanmean(ln):.1f} mm"))
+
+    # 3. wrist centre
+    digit_cols = [i for d in DIGITS for i in _digit_idx(d)]
+    wf = fit_wrist_centre(can[:, digit_cols])
+    notes = []
+    if wf is None:
+        wrist_c = np.array([0.0, 30.0, -22.0])  # typical; the bundle adjustment refines it
+        checks.append(Check("wrist", "wrist rotation, fingers still", 0.0, "deg", "fail",
+                            "no part of the trial turns the wrist with the fingers still: start the trial with wrist movements only"))
+        full = np.flatnonzero(np.isfinite(can[:, digit_cols]).all(axis=(1, 2)))
+        if len(full) == 0:
+            raise CalibrationError("no frame has all 20 digit markers; cannot calibrate")
+        ref = int(full[len(full) // 2])
+    else:
+        wrist_c, ref = wf.centre_mm, wf.reference
+        checks.append(Check("wrist", "pivot fit residual", wf.residual_mm, "mm", grade(wf.residual_mm, 2.0, 4.0, False),
+                            "" if wf.residual_mm <= 2 else "the hand was not rigid during the wrist-only movements"))
+        v = grade(wf.range_deg, 30, 15, True)
+        checks.append(Check("wrist", "wrist rotation, fingers still", wf.range_deg, "deg", v,
+                            "" if v == "pass" else "move the wrist further (flexion-extension and deviation) with the fingers still"))
+        notes.append(f"wrist centre from {len(wf.frames)} still-finger frames")
+
+    # 4. initial model, frame-wise angles, bundle adjustment
+    model0, packing = _initial_model(subject, geo, can, wrist_c, ref)
+    usable = np.isfinite(can[:, digit_cols]).all(axis=(1, 2)) & root_ok
+    frames = _pick_frames(usable, max_frames)
+    if len(frames) < 20:
+        raise CalibrationError(f"only {len(frames)} frames have every digit marker; the trial needs more visible frames")
+    obs = can[frames][:, 4:]
+    angles0, _ = fit.solve_angles(model0, obs, np.zeros(fit.N_ANGLES))
+    ba = fit.bundle_adjust(packing, obs, angles0)
+    frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
+    keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
+    if not keep.all():
+        notes.append(f"{int((~keep).sum())} outlying frames left out of the model fit")
+        ba = fit.bundle_adjust(_repack(packing, ba), obs[keep], ba.angles[keep], iterations=8)
+    for d in DIGITS:
+        cols = [i - 4 for i in _digit_idx(d)]
+        rms = float(np.sqrt(np.nanmean(ba.residual_mm[:, cols] ** 2)))
+        v = grade(rms, 2.0, 4.0, False)
+        checks.append(Check("model", f"{DIGIT_NAMES[d]} marker residual", rms, "mm", v,
+                            "" if v == "pass" else f"the model does not fit the {DIGIT_NAMES[d]}'s markers: check labels and placement"))
+    checks += _rom_checks(np.degrees(ba.angles))
+    model = replace(ba.model, hand=subject.hand)
+    report = QualityReport(tuple(checks), tuple(notes))
+    model = replace(model, meta={"quality": report.to_dict(), "frames_used": int(len(ba.angles)),
+                                 "trials": [tr.source for tr in trials]})
+    return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)))
+
+
+def _repack(packing: fit.Packing, ba: fit.BundleResult) -> fit.Packing:
+    """A packing whose initial point is the previous solution (same gauge references)."""
+    x = ba.params
+    model = packing.model(x)
+    rot_t = Rotation.from_rotvec(model.digits["T"].base_rotvec).as_matrix()
+    axes = {}
+    for d in FINGERS:
+        axes[d] = Rotation.from_rotvec(model.digits[d].base_rotvec).as_matrix()[:, 2]
+    return fit.Packing(model, axes, rot_t)

@@ -1,0 +1,203 @@
+"""Refinement of the geometric calibration: a bundle adjustment of the whole hand model.
+
+Unknowns: the shared model parameters (wrist centre relative to the bracelet, digit bases,
+finger abduction axes, the thumb's rest frame, 15 link lengths) and, for each frame used,
+the 23 wrist and digit angles. Residuals: the 20 digit markers in canonical bracelet
+coordinates. Solved with Levenberg-Marquardt on the normal equations, eliminating the
+per-frame angles with the Schur complement (per-frame Jacobians are the model's analytic
+ones; the shared-parameter Jacobian is by central differences). Markers with large residuals
+are down-weighted (Huber), so a few glitches cannot drag the model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from core.model.kinematics import HandKinematics, rotvec_matrix
+from core.model.layout import DIGITS, FINGERS
+from core.model.limits import state_bounds
+from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
+
+N_ANGLES = 23  # states 6..28
+_LO, _HI = (b[6:] for b in state_bounds())
+DIGIT_ROWS = slice(4, 24)  # the 20 digit markers
+
+
+@dataclass(frozen=True)
+class Packing:
+    """Maps a flat parameter vector to a right-hand :class:`HandModel` (canonical frame)."""
+
+    template: HandModel
+    abd_axis0: dict[str, np.ndarray]
+    thumb_rot0: np.ndarray
+
+    def size(self) -> int:
+        return 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15
+
+    def initial(self) -> np.ndarray:
+        m = self.template
+        x = [np.asarray(m.bracelet_centre_mm), [m.digits["M"].base_mm[1]]]
+        x += [np.asarray(m.digits[d].base_mm) for d in ("T", "I", "R", "L")]
+        x += [np.zeros(2)] * 4 + [np.zeros(3)]
+        x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
+        return np.concatenate(x)
+
+    def model(self, x: np.ndarray) -> HandModel:
+        m = self.template
+        i = 0
+        centre = x[0:3]
+        i = 3
+        bases = {"M": np.array([0.0, x[i], 0.0])}
+        i += 1
+        for d in ("T", "I", "R", "L"):
+            bases[d] = x[i : i + 3]
+            i += 3
+        digits = {}
+        tilts = {}
+        for d in FINGERS:
+            tilts[d] = x[i : i + 2]
+            i += 2
+        thumb_dr = x[i : i + 3]
+        i += 3
+        lengths = {d: x[i + 3 * k : i + 3 * k + 3] for k, d in enumerate(DIGITS)}
+        for d in FINGERS:
+            axis = rotvec_matrix([tilts[d][0], tilts[d][1], 0.0]) @ self.abd_axis0[d]
+            rot = finger_rest_rotation(bases[d], axis)
+            digits[d] = DigitGeometry(tuple(bases[d]), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(lengths[d]))
+        thumb = Rotation.from_rotvec(thumb_dr) * Rotation.from_matrix(self.thumb_rot0)
+        digits["T"] = DigitGeometry(tuple(bases["T"]), tuple(thumb.as_rotvec()), tuple(lengths["T"]))
+        return replace(m, hand="right", bracelet_centre_mm=tuple(centre), digits=digits)
+
+
+def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
+    """Digit markers (T, 20, 3) in canonical bracelet coordinates for per-frame angles (T, 23)."""
+    q = np.zeros((len(angles), 29))
+    q[:, 6:] = angles
+    pts = HandKinematics(model).points_many(q)[:, DIGIT_ROWS]
+    return pts - np.asarray(model.bracelet_centre_mm)
+
+
+def solve_angles(model: HandModel, observed: np.ndarray, start: np.ndarray, iterations: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Frame-wise least-squares inverse kinematics (LM), warm-started frame to frame.
+
+    ``observed`` (T, 20, 3) canonical bracelet coordinates, NaN where missing. Returns the angles
+    (T, 23) and the RMS marker residual per frame (T,).
+    """
+    kin = HandKinematics(model)
+    centre = np.asarray(model.bracelet_centre_mm)
+    q = np.zeros(29)
+    q[6:] = start
+    out = np.empty((len(observed), N_ANGLES))
+    rms = np.empty(len(observed))
+    for t, obs in enumerate(observed):
+        ok = np.isfinite(obs).all(axis=1)
+        lam = 1e-3
+        cost = np.inf
+        for _ in range(iterations):
+            pts, jac = kin.markers_and_jacobian(q)
+            r = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
+            c = float(r @ r)
+            if c > cost:  # reject the step, raise damping
+                q[6:] = prev
+                lam *= 10
+                pts, jac = kin.markers_and_jacobian(q)
+                r = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
+            else:
+                cost = c
+                lam = max(lam / 3, 1e-6)
+            a = jac[DIGIT_ROWS][ok][:, :, 6:].reshape(-1, N_ANGLES)
+            h = a.T @ a
+            step = np.linalg.solve(h + lam * np.diag(np.diag(h) + 1e-9), -(a.T @ r))
+            prev = q[6:].copy()
+            q[6:] = np.clip(q[6:] + step, _LO, _HI)
+            if np.abs(step).max() < 1e-7:
+                break
+        pts = kin.points(q)
+        r = (pts[DIGIT_ROWS] - centre - obs)[ok]
+        out[t] = q[6:]
+        rms[t] = np.sqrt(np.mean(np.sum(r**2, axis=1))) if ok.any() else np.nan
+    return out, rms
+
+
+@dataclass(frozen=True)
+class BundleResult:
+    params: np.ndarray
+    model: HandModel  # right-hand (canonical) model
+    angles: np.ndarray  # (T, 23) per frame used
+    residual_mm: np.ndarray  # (T, 20) marker residual norms (NaN missing)
+    iterations: int
+
+
+def bundle_adjust(packing: Packing, observed: np.ndarray, angles0: np.ndarray, iterations: int = 25,
+                  huber_mm: float = 3.0, tol: float = 1e-6) -> BundleResult:
+    """Levenberg-Marquardt over (shared parameters, per-frame angles) with a Schur complement."""
+    x = packing.initial()
+    ang = angles0.copy()
+    vis = np.isfinite(observed).all(axis=2)  # (T, 20)
+    obs = np.where(vis[..., None], observed, 0.0)
+    n_t, n_p = len(obs), len(x)
+    lam = 1e-2
+    steps = np.full(n_p, 1e-4)
+
+    def residuals(xv: np.ndarray, av: np.ndarray) -> np.ndarray:
+        return (_predict(packing.model(xv), av) - obs) * vis[..., None]
+
+    res = residuals(x, ang)
+    cost = float(np.sum(res**2))
+    it = 0
+    for it in range(1, iterations + 1):
+        model = packing.model(x)
+        kin = HandKinematics(model)
+        norms = np.linalg.norm(res, axis=2)
+        w = np.where(norms > huber_mm, huber_mm / np.maximum(norms, 1e-12), 1.0) * vis  # (T, 20)
+        sw = np.sqrt(w)[..., None]
+        # per-frame analytic Jacobians (T, 60, 23)
+        a = np.empty((n_t, 60, N_ANGLES))
+        q = np.zeros(29)
+        for t in range(n_t):
+            q[6:] = ang[t]
+            _, jac = kin.markers_and_jacobian(q)
+            a[t] = (jac[DIGIT_ROWS, :, 6:] * sw[t][:, :, None]).reshape(60, N_ANGLES)
+        # shared-parameter Jacobian by forward differences (T, 60, P); steps ~1e-4 mm or rad
+        b = np.empty((n_t, 60, n_p))
+        for i in range(n_p):
+            dx = np.zeros(n_p)
+            dx[i] = steps[i]
+            b[:, :, i] = ((residuals(x + dx, ang) - res) / steps[i] * sw).reshape(n_t, 60)
+        r = (res * sw).reshape(n_t, 60)
+        v = np.einsum("tki,tkj->tij", a, a)
+        wm = np.einsum("tki,tkj->tij", b, a)  # (T, P, 23)
+        u = np.einsum("tki,tkj->ij", b, b)
+        ga = np.einsum("tki,tk->ti", a, r)
+        gb = np.einsum("tki,tk->i", b, r)
+        while True:
+            vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(N_ANGLES) + 1e-6 * np.eye(N_ANGLES))
+            vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
+            vinv_g = np.linalg.solve(vd, ga[..., None])[..., 0]  # (T, 23)
+            s = u + lam * (np.diag(np.diag(u)) + 1e-6 * np.eye(n_p)) - np.einsum("tpi,tiq->pq", wm, vinv_wt)
+            rhs = gb - np.einsum("tpi,ti->p", wm, vinv_g)
+            dx = -np.linalg.solve(s, rhs)
+            da = -(vinv_g + np.einsum("tip,p->ti", vinv_wt, dx))
+            da = np.clip(ang + da, _LO, _HI) - ang
+            new_res = residuals(x + dx, ang + da)
+            new_norms = np.linalg.norm(new_res, axis=2)
+            new_cost = float(np.sum(w * new_norms**2))
+            old_cost = float(np.sum(w * norms**2))
+            if new_cost < old_cost:
+                x, ang, res = x + dx, ang + da, new_res
+                lam = max(lam / 3, 1e-7)
+                break
+            lam *= 10
+            if lam > 1e8:
+                break
+        rel = abs(old_cost - new_cost) / max(old_cost, 1e-12)
+        cost = new_cost
+        if lam > 1e8 or rel < tol:
+            break
+    del cost
+    norms = np.linalg.norm(res, axis=2)
+    norms[~vis] = np.nan
+    return BundleResult(x, packing.model(x), ang, norms, it)

@@ -1,0 +1,89 @@
+"""The calibration quality report: numbers, a pass / warn / fail verdict each, and a hint.
+
+Thresholds (documented here, shown in the report):
+
+============================  =========  =========  ==============================================
+check                         pass       warn       why
+============================  =========  =========  ==============================================
+digit plane fit RMS           <= 1.5 mm  <= 3 mm    markers off the digit's midline, or mislabelled
+link length SD over frames    <= 3 mm    <= 5 mm    a loose or mislabelled marker (*)
+model residual RMS per digit  <= 2 mm    <= 4 mm    the fitted model does not explain the markers
+wrist centre fit residual     <= 2 mm    <= 4 mm    the hand was not rigid in the wrist-only part
+wrist rotation, still fingers >= 30 deg  >= 15 deg  too little wrist motion to place its centre
+flexion range per joint       >= 40 deg  >= 20 deg  a joint that hardly moved is poorly calibrated
+abduction / thumb TM range    >= 10 deg  >= 5 deg   (TM: >= 20 / >= 10 deg)
+marker visibility             >= 90 %    >= 70 %    a marker too often hidden
+label order along each digit  >= 90 %    >= 75 %    of frames with MCP < PIP < DIP < TIP from the base
+============================  =========  =========  ==============================================
+
+(*) per-frame lengths from the geometric method, whose base-joint estimate ignores that joint's
+own half-angle tilt (up to ~2 mm SD on simulated data with full MCP flexion); the model itself is
+refined by the bundle adjustment, so this spread measures marker stability, not model error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+VERDICTS = ("pass", "warn", "fail")
+
+
+@dataclass(frozen=True)
+class Check:
+    section: str  # digits | links | wrist | motion | visibility | labels | model
+    item: str  # e.g. "index", "index PIP-DIP", "I_TIP"
+    value: float
+    unit: str
+    verdict: str
+    hint: str = ""
+
+    def line(self) -> str:
+        mark = {"pass": "PASS", "warn": "WARN", "fail": "FAIL"}[self.verdict]
+        text = f"  [{mark}] {self.item:<26} {self.value:8.2f} {self.unit}"
+        return text + (f"  - {self.hint}" if self.hint else "")
+
+
+def grade(value: float, good: float, ok: float, higher_is_better: bool) -> str:
+    if value != value:  # NaN: could not be measured
+        return "fail"
+    if higher_is_better:
+        return "pass" if value >= good else "warn" if value >= ok else "fail"
+    return "pass" if value <= good else "warn" if value <= ok else "fail"
+
+
+@dataclass(frozen=True)
+class QualityReport:
+    checks: tuple[Check, ...]
+    notes: tuple[str, ...] = ()
+
+    @property
+    def verdict(self) -> str:
+        return max((c.verdict for c in self.checks), key=VERDICTS.index, default="pass")
+
+    def failures(self) -> list[Check]:
+        return [c for c in self.checks if c.verdict == "fail"]
+
+    def to_dict(self) -> dict:
+        return {"verdict": self.verdict, "checks": [asdict(c) for c in self.checks], "notes": list(self.notes)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> QualityReport:
+        return cls(tuple(Check(**c) for c in d.get("checks", [])), tuple(d.get("notes", [])))
+
+    def text(self) -> str:
+        titles = {
+            "labels": "Marker labels", "visibility": "Marker visibility", "digits": "Digit plane fit",
+            "links": "Link lengths (mean, SD over frames)", "wrist": "Wrist centre", "motion": "Range of motion covered",
+            "model": "Model fit",
+        }  # fmt: skip
+        out = [f"Calibration quality: {self.verdict.upper()}"]
+        for sec, title in titles.items():
+            rows = [c for c in self.checks if c.section == sec]
+            if not rows:
+                continue
+            bad = [c for c in rows if c.verdict != "pass"]
+            out.append(f"{title}: {len(rows) - len(bad)}/{len(rows)} pass")
+            shown = rows if sec not in ("visibility", "labels") else bad
+            out += [c.line() for c in shown]
+        out += [f"Note: {n}" for n in self.notes]
+        return "\n".join(out)

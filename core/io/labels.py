@@ -1,0 +1,30 @@
+"""Label maps: ``{"their label": "our label"}`` JSON files the operator can edit."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from core.io.markerdata import TrialFormatError
+from core.model.layout import MARKER_LABELS
+
+
+def load_label_map(path: str | Path | None) -> dict[str, str]:
+    """Read and validate a label map; ``None`` gives the identity (no map)."""
+    if path is None:
+        return {}
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise TrialFormatError(f"{path}: label map not found") from None
+    except json.JSONDecodeError as exc:
+        raise TrialFormatError(f"{path}: label map is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if isinstance(data, dict) and isinstance(data.get("labels"), dict):
+        data = data["labels"]  # a map file may carry a description beside the mapping
+    if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+        raise TrialFormatError(f"{path}: a label map must be a JSON object of strings {{\"their label\": \"our label\"}}")
+    unknown = sorted({v for v in data.values() if v not in MARKER_LABELS})
+    if unknown:
+        raise TrialFormatError(f"{path}: label map targets unknown protocol label(s): {', '.join(unknown)}")
+    return dict(data)
