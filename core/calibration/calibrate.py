@@ -23,7 +23,15 @@ from core.calibration.quality import Check, QualityReport, grade
 from core.calibration.subject import Subject
 from core.calibration.wrist import fit_wrist_centre
 from core.io.markerdata import MarkerData
-from core.model.layout import DIGIT_NAMES, DIGITS, FINGERS, MARKER_INDEX, MARKER_LABELS, STATE_NAMES, digit_marker_labels
+from core.model.layout import (
+    DIGIT_NAMES,
+    DIGITS,
+    FINGERS,
+    MARKER_INDEX,
+    MARKER_LABELS,
+    STATE_NAMES,
+    digit_marker_labels,
+)
 from core.model.params import DigitGeometry, HandModel
 
 MIN_DURATION_S = 2.0
@@ -40,6 +48,8 @@ class CalibrationResult:
     report: QualityReport
     frames_used: int
     frames_total: int
+    frame_index: np.ndarray  # frames of the (concatenated) trials used in the model fit
+    angles_rad: np.ndarray  # (frames_used, 23) fitted wrist and digit angles at those frames
 
 
 def _digit_idx(d: str) -> list[int]:
@@ -47,10 +57,17 @@ def _digit_idx(d: str) -> list[int]:
 
 
 def _check_handedness(can: np.ndarray, hand: str) -> None:
-    """In canonical coordinates the thumb is radial (x < 0) of the little finger."""
-    thumb = np.nanmedian(can[:, _digit_idx("T"), 0])
-    little = np.nanmedian(can[:, _digit_idx("L"), 0])
-    if not thumb < little:
+    """Fingers flex palmar: in canonical coordinates their tips go to -z of their MCP markers.
+
+    The bracelet labels fix radial and ulnar for either hand, so a wrong ``hand`` shows up as
+    the dorsal and palmar sides swapped: flexed fingertips would appear on the dorsal side.
+    """
+    rel = np.concatenate([can[:, MARKER_INDEX[f"{d}_TIP"], 2] - can[:, MARKER_INDEX[f"{d}_MCP"], 2] for d in FINGERS])
+    rel = rel[np.isfinite(rel)]
+    if len(rel) == 0:
+        raise CalibrationError("no frame shows a fingertip and its MCP marker together")
+    lo, hi = np.percentile(rel, [5, 95])
+    if -lo < hi:
         other = "left" if hand == "right" else "right"
         raise CalibrationError(
             f"the markers look like a {other} hand, but the subject file says {hand}: "
@@ -98,7 +115,9 @@ def _palm_from_bases(bases: dict[str, np.ndarray], wrist: np.ndarray) -> np.ndar
     return Rotation.from_rotvec(-flex * _X).as_matrix() @ Rotation.from_rotvec([0, 0, dev]).as_matrix()
 
 
-def _initial_model(subject: Subject, geo: dict, can: np.ndarray, wrist_c: np.ndarray, ref: int) -> tuple[HandModel, fit.Packing]:
+def _initial_model(
+    subject: Subject, geo: dict, can: np.ndarray, wrist_c: np.ndarray, ref: int
+) -> tuple[HandModel, fit.Packing]:
     """Model from median geometry: bases and frames at the reference frame, lengths over all frames."""
     base_ref = {d: geo[d].centres[ref, 0] for d in DIGITS}
     palm = _palm_from_bases(base_ref, wrist_c)
@@ -160,7 +179,11 @@ def _rom_checks(angles_deg: np.ndarray) -> list[Check]:
         verdict = grade(rom, good, ok, True)
         digit = DIGIT_NAMES.get(name[0], "") if name[1] == "_" else ""
         label = f"{digit} {name[2:]}" if digit else name
-        hint = "" if verdict == "pass" else f"{label.replace('_', ' ')} barely moved: repeat the trial moving every joint through its range"
+        hint = (
+            ""
+            if verdict == "pass"
+            else f"{label.replace('_', ' ')} barely moved: repeat the trial moving every joint through its range"
+        )
         checks.append(Check("motion", label.replace("_", " "), rom, "deg", verdict, hint))
     return checks
 
@@ -171,16 +194,22 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         raise CalibrationError("no calibration trial given")
     for tr in trials:
         if tr.labels != MARKER_LABELS:
-            raise CalibrationError(f"{tr.source}: trial must hold the 24 protocol markers in order (use MarkerData.select)")
+            raise CalibrationError(
+                f"{tr.source}: trial must hold the 24 protocol markers in order (use MarkerData.select)"
+            )
         if tr.duration_s < MIN_DURATION_S:
-            raise CalibrationError(f"{tr.source}: trial is {tr.duration_s:.2f} s long; a calibration trial needs at least {MIN_DURATION_S:g} s")
+            raise CalibrationError(
+                f"{tr.source}: trial is {tr.duration_s:.2f} s long; a calibration trial needs at least {MIN_DURATION_S:g} s"
+            )
     can_parts, valid_parts = [], []
     for tr in trials:
         bf = bracelet_frames(tr.points[:, :4], subject.bracelet_length_mm, subject.bracelet_width_mm, subject.hand)
         can_parts.append(bf.to_canonical(tr.points))
         valid_parts.append(bf.valid)
         if not bf.valid.any():
-            raise CalibrationError(f"{tr.source}: fewer than 3 bracelet markers in every frame; the root frame cannot be found")
+            raise CalibrationError(
+                f"{tr.source}: fewer than 3 bracelet markers in every frame; the root frame cannot be found"
+            )
     can = np.concatenate(can_parts)
     root_ok = np.concatenate(valid_parts)
     can[~root_ok] = np.nan
@@ -190,7 +219,16 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     for k, lab in enumerate(MARKER_LABELS):
         pct = 100.0 * float(vis[:, k].mean())
         v = grade(pct, 90, 70, True)
-        checks.append(Check("visibility", lab, pct, "%", v, "" if v == "pass" else f"{lab} often hidden: check its placement and the camera view"))
+        checks.append(
+            Check(
+                "visibility",
+                lab,
+                pct,
+                "%",
+                v,
+                "" if v == "pass" else f"{lab} often hidden: check its placement and the camera view",
+            )
+        )
 
     # 2. per-frame geometry
     refs = _dorsal_refs(can)
@@ -201,36 +239,57 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         geo[d] = digit_geometry(can[:, _digit_idx(d)], radii, refs[d])
         rms = float(np.nanmedian(geo[d].plane_rms_mm)) if geo[d].valid.any() else float("nan")
         v = grade(rms, 1.5, 3.0, False)
-        hint = "" if v == "pass" else f"the {DIGIT_NAMES[d]}'s markers are not in one plane: check they sit on its midline and are labelled right"
+        hint = (
+            ""
+            if v == "pass"
+            else f"the {DIGIT_NAMES[d]}'s markers are not in one plane: check they sit on its midline and are labelled right"
+        )
         checks.append(Check("digits", DIGIT_NAMES[d], rms, "mm", v, hint))
-        joints = ("TM", "MCP", "IP", "tip") if d == "T" else ("MCP", "PIP", "DIP", "tip")
-        for k in range(3):
-            ln = geo[d].lengths_mm[:, k]
-            sd = float(np.nanstd(ln))
-            v = grade(sd, 3.0, 5.0, False)
-            hint = "" if v == "pass" else f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]} length varies: a marker may be loose or mislabelled"
-            checks.append(Check("links", f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]} (SD)", sd, "mm", v,
-                                hint if v != "pass" else f"mean {np.nanmean(ln):.1f} mm"))
-
     # 3. wrist centre
     digit_cols = [i for d in DIGITS for i in _digit_idx(d)]
     wf = fit_wrist_centre(can[:, digit_cols])
     notes = []
     if wf is None:
         wrist_c = np.array([0.0, 30.0, -22.0])  # typical; the bundle adjustment refines it
-        checks.append(Check("wrist", "wrist rotation, fingers still", 0.0, "deg", "fail",
-                            "no part of the trial turns the wrist with the fingers still: start the trial with wrist movements only"))
+        checks.append(
+            Check(
+                "wrist",
+                "wrist rotation, fingers still",
+                0.0,
+                "deg",
+                "fail",
+                "no part of the trial turns the wrist with the fingers still: start the trial with wrist movements only",
+            )
+        )
         full = np.flatnonzero(np.isfinite(can[:, digit_cols]).all(axis=(1, 2)))
         if len(full) == 0:
             raise CalibrationError("no frame has all 20 digit markers; cannot calibrate")
         ref = int(full[len(full) // 2])
     else:
         wrist_c, ref = wf.centre_mm, wf.reference
-        checks.append(Check("wrist", "pivot fit residual", wf.residual_mm, "mm", grade(wf.residual_mm, 2.0, 4.0, False),
-                            "" if wf.residual_mm <= 2 else "the hand was not rigid during the wrist-only movements"))
+        checks.append(
+            Check(
+                "wrist",
+                "pivot fit residual",
+                wf.residual_mm,
+                "mm",
+                grade(wf.residual_mm, 2.0, 4.0, False),
+                "" if wf.residual_mm <= 2 else "the hand was not rigid during the wrist-only movements",
+            )
+        )
         v = grade(wf.range_deg, 30, 15, True)
-        checks.append(Check("wrist", "wrist rotation, fingers still", wf.range_deg, "deg", v,
-                            "" if v == "pass" else "move the wrist further (flexion-extension and deviation) with the fingers still"))
+        checks.append(
+            Check(
+                "wrist",
+                "wrist rotation, fingers still",
+                wf.range_deg,
+                "deg",
+                v,
+                ""
+                if v == "pass"
+                else "move the wrist further (flexion-extension and deviation) with the fingers still",
+            )
+        )
         notes.append(f"wrist centre from {len(wf.frames)} still-finger frames")
 
     # 4. initial model, frame-wise angles, bundle adjustment
@@ -238,7 +297,9 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     usable = np.isfinite(can[:, digit_cols]).all(axis=(1, 2)) & root_ok
     frames = _pick_frames(usable, max_frames)
     if len(frames) < 20:
-        raise CalibrationError(f"only {len(frames)} frames have every digit marker; the trial needs more visible frames")
+        raise CalibrationError(
+            f"only {len(frames)} frames have every digit marker; the trial needs more visible frames"
+        )
     obs = can[frames][:, 4:]
     angles0, _ = fit.solve_angles(model0, obs, np.zeros(fit.N_ANGLES))
     ba = fit.bundle_adjust(packing, obs, angles0)
@@ -251,14 +312,39 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         cols = [i - 4 for i in _digit_idx(d)]
         rms = float(np.sqrt(np.nanmean(ba.residual_mm[:, cols] ** 2)))
         v = grade(rms, 2.0, 4.0, False)
-        checks.append(Check("model", f"{DIGIT_NAMES[d]} marker residual", rms, "mm", v,
-                            "" if v == "pass" else f"the model does not fit the {DIGIT_NAMES[d]}'s markers: check labels and placement"))
+        checks.append(
+            Check(
+                "model",
+                f"{DIGIT_NAMES[d]} marker residual",
+                rms,
+                "mm",
+                v,
+                ""
+                if v == "pass"
+                else f"the model does not fit the {DIGIT_NAMES[d]}'s markers: check labels and placement",
+            )
+        )
+    for d in DIGITS:
+        joints = ("TM", "MCP", "IP", "tip") if d == "T" else ("MCP", "PIP", "DIP", "tip")
+        for k in range(3):
+            sd = float(np.nanstd(geo[d].lengths_mm[:, k]))
+            v = grade(sd, 3.0, 5.0, False)
+            model_len = ba.model.digits[d].lengths_mm[k]
+            hint = (
+                f"model {model_len:.1f} mm"
+                if v == "pass"
+                else f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]} length varies over frames: a marker may be loose or mislabelled"
+            )
+            checks.append(Check("links", f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]} (SD)", sd, "mm", v, hint))
     checks += _rom_checks(np.degrees(ba.angles))
     model = replace(ba.model, hand=subject.hand)
     report = QualityReport(tuple(checks), tuple(notes))
-    model = replace(model, meta={"quality": report.to_dict(), "frames_used": int(len(ba.angles)),
-                                 "trials": [tr.source for tr in trials]})
-    return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)))
+    model = replace(
+        model,
+        meta={"quality": report.to_dict(), "frames_used": int(len(ba.angles)), "trials": [tr.source for tr in trials]},
+    )
+    used = frames[keep]
+    return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles)
 
 
 def _repack(packing: fit.Packing, ba: fit.BundleResult) -> fit.Packing:

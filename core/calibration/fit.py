@@ -80,7 +80,9 @@ def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
     return pts - np.asarray(model.bracelet_centre_mm)
 
 
-def solve_angles(model: HandModel, observed: np.ndarray, start: np.ndarray, iterations: int = 12) -> tuple[np.ndarray, np.ndarray]:
+def solve_angles(
+    model: HandModel, observed: np.ndarray, start: np.ndarray, iterations: int = 12
+) -> tuple[np.ndarray, np.ndarray]:
     """Frame-wise least-squares inverse kinematics (LM), warm-started frame to frame.
 
     ``observed`` (T, 20, 3) canonical bracelet coordinates, NaN where missing. Returns the angles
@@ -95,30 +97,30 @@ def solve_angles(model: HandModel, observed: np.ndarray, start: np.ndarray, iter
     for t, obs in enumerate(observed):
         ok = np.isfinite(obs).all(axis=1)
         lam = 1e-3
-        cost = np.inf
+        pts, jac = kin.markers_and_jacobian(q)
+        r = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
+        cost = float(r @ r)
         for _ in range(iterations):
-            pts, jac = kin.markers_and_jacobian(q)
-            r = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
-            c = float(r @ r)
-            if c > cost:  # reject the step, raise damping
-                q[6:] = prev
-                lam *= 10
-                pts, jac = kin.markers_and_jacobian(q)
-                r = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
-            else:
-                cost = c
-                lam = max(lam / 3, 1e-6)
             a = jac[DIGIT_ROWS][ok][:, :, 6:].reshape(-1, N_ANGLES)
             h = a.T @ a
             step = np.linalg.solve(h + lam * np.diag(np.diag(h) + 1e-9), -(a.T @ r))
-            prev = q[6:].copy()
-            q[6:] = np.clip(q[6:] + step, _LO, _HI)
-            if np.abs(step).max() < 1e-7:
-                break
-        pts = kin.points(q)
-        r = (pts[DIGIT_ROWS] - centre - obs)[ok]
+            trial = q.copy()
+            trial[6:] = np.clip(q[6:] + step, _LO, _HI)
+            pts, jac_t = kin.markers_and_jacobian(trial)
+            r_t = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
+            cost_t = float(r_t @ r_t)
+            if cost_t < cost:  # accept: less damping
+                q, r, cost, lam = trial, r_t, cost_t, max(lam / 3, 1e-6)
+                jac = jac_t.copy()
+                if np.abs(step).max() < 1e-7:
+                    break
+            else:  # reject: more damping, same linearisation
+                lam *= 10
+                pts, jac = kin.markers_and_jacobian(q)
+                if lam > 1e6:
+                    break
         out[t] = q[6:]
-        rms[t] = np.sqrt(np.mean(np.sum(r**2, axis=1))) if ok.any() else np.nan
+        rms[t] = np.sqrt(cost / ok.sum()) if ok.any() else np.nan
     return out, rms
 
 
@@ -131,8 +133,14 @@ class BundleResult:
     iterations: int
 
 
-def bundle_adjust(packing: Packing, observed: np.ndarray, angles0: np.ndarray, iterations: int = 25,
-                  huber_mm: float = 3.0, tol: float = 1e-6) -> BundleResult:
+def bundle_adjust(
+    packing: Packing,
+    observed: np.ndarray,
+    angles0: np.ndarray,
+    iterations: int = 25,
+    huber_mm: float = 3.0,
+    tol: float = 1e-6,
+) -> BundleResult:
     """Levenberg-Marquardt over (shared parameters, per-frame angles) with a Schur complement."""
     x = packing.initial()
     ang = angles0.copy()
@@ -146,9 +154,9 @@ def bundle_adjust(packing: Packing, observed: np.ndarray, angles0: np.ndarray, i
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]
 
     res = residuals(x, ang)
-    cost = float(np.sum(res**2))
-    it = 0
+    done = 0
     for it in range(1, iterations + 1):
+        done = it
         model = packing.model(x)
         kin = HandKinematics(model)
         norms = np.linalg.norm(res, axis=2)
@@ -194,10 +202,8 @@ def bundle_adjust(packing: Packing, observed: np.ndarray, angles0: np.ndarray, i
             if lam > 1e8:
                 break
         rel = abs(old_cost - new_cost) / max(old_cost, 1e-12)
-        cost = new_cost
         if lam > 1e8 or rel < tol:
             break
-    del cost
     norms = np.linalg.norm(res, axis=2)
     norms[~vis] = np.nan
-    return BundleResult(x, packing.model(x), ang, norms, it)
+    return BundleResult(x, packing.model(x), ang, norms, done)

@@ -92,7 +92,9 @@ def _normalize(v: np.ndarray) -> np.ndarray:
         return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def digit_geometry(markers: np.ndarray, radii_mm: np.ndarray, dorsal_ref: np.ndarray, iterations: int = 6) -> DigitFrames:
+def digit_geometry(
+    markers: np.ndarray, radii_mm: np.ndarray, dorsal_ref: np.ndarray, iterations: int = 6
+) -> DigitFrames:
     """The paper's per-frame geometric method for one digit.
 
     ``markers`` (T, 4, 3) proximal to distal, ``radii_mm`` (4,) the marker distance from its joint

@@ -39,7 +39,7 @@ class Check:
 
     def line(self) -> str:
         mark = {"pass": "PASS", "warn": "WARN", "fail": "FAIL"}[self.verdict]
-        text = f"  [{mark}] {self.item:<26} {self.value:8.2f} {self.unit}"
+        text = f"  [{mark}] {self.item:<30} {self.value:8.2f} {self.unit:<3}"
         return text + (f"  - {self.hint}" if self.hint else "")
 
 
@@ -73,7 +73,7 @@ class QualityReport:
     def text(self) -> str:
         titles = {
             "labels": "Marker labels", "visibility": "Marker visibility", "digits": "Digit plane fit",
-            "links": "Link lengths (mean, SD over frames)", "wrist": "Wrist centre", "motion": "Range of motion covered",
+            "links": "Link lengths (per-frame SD; model length)", "wrist": "Wrist centre", "motion": "Range of motion covered",
             "model": "Model fit",
         }  # fmt: skip
         out = [f"Calibration quality: {self.verdict.upper()}"]

@@ -26,7 +26,9 @@ class WristFit:
     reference: int
 
 
-def still_frames(digits: np.ndarray, tol_mm: float = 1.5, candidates: int = 40) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+def still_frames(
+    digits: np.ndarray, tol_mm: float = 1.5, candidates: int = 40
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """Largest set of frames whose digit markers (T, K, 3) are a rigid copy of one reference frame.
 
     Candidates are scored on every 4th frame; the winner's members are then found on all frames.

@@ -23,7 +23,7 @@ def load_label_map(path: str | Path | None) -> dict[str, str]:
     if isinstance(data, dict) and isinstance(data.get("labels"), dict):
         data = data["labels"]  # a map file may carry a description beside the mapping
     if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
-        raise TrialFormatError(f"{path}: a label map must be a JSON object of strings {{\"their label\": \"our label\"}}")
+        raise TrialFormatError(f'{path}: a label map must be a JSON object of strings {{"their label": "our label"}}')
     unknown = sorted({v for v in data.values() if v not in MARKER_LABELS})
     if unknown:
         raise TrialFormatError(f"{path}: label map targets unknown protocol label(s): {', '.join(unknown)}")

@@ -11,7 +11,6 @@ import numpy as np
 from scipy.optimize import minimize
 
 from core.model.kinematics import HandKinematics
-from core.model.limits import LIMITS_DEG
 from core.model.layout import (
     FINGERS,
     MARKER_INDEX,
@@ -21,6 +20,7 @@ from core.model.layout import (
     STATE_INDEX,
     finger_state_slice,
 )
+from core.model.limits import LIMITS_DEG
 
 RATE_HZ = 120.0
 _P = {name: 24 + i for i, name in enumerate(POSITION_POINTS)}  # index of a position point in points()

@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from core.model.kinematics import POINT_NAMES, HandKinematics
 from core.model.layout import DIGITS, FINGERS, N_STATES, STATE_INDEX, SUBCHAINS, digit_marker_labels
-from core.simulate.subject import make_subject
 from core.model.limits import LIMITS_DEG
+from core.simulate.subject import make_subject
 
 P = {n: i for i, n in enumerate(POINT_NAMES[:24])}  # markers by label
 # positions-CSV names share spelling with marker labels (T_MCP ...), so index them past the markers

@@ -1,0 +1,223 @@
+"""Calibration against the simulator's ground truth, and its handling of bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from core.calibration.calibrate import CalibrationError, calibrate
+from core.calibration.subject import Subject, SubjectError
+from core.cli import main
+from core.io import write_trial
+from core.io.markerdata import MarkerData
+from core.model.kinematics import HandKinematics, rotvec_matrix
+from core.model.layout import DIGITS, MARKER_INDEX, N_MARKERS, STATE_INDEX
+from tests.core.helpers import calibration_case
+
+JOINT_ROWS = slice(N_MARKERS + 1, None)  # every joint centre and fingertip centre (not the wrist)
+
+
+@pytest.fixture(scope="module", params=[(11, "right"), (12, "right"), (13, "left")], ids=lambda p: f"seed{p[0]}-{p[1]}")
+def calibrated(request):
+    seed, hand = request.param
+    subject, trial, truth, q = calibration_case(seed, hand)
+    return calibrate(subject, [trial]), truth, q
+
+
+def test_joint_centres_within_2mm(calibrated):
+    """Joint centres of the calibrated model vs the true model, posed alike, in the palm frame.
+
+    Finger angles mean the same in both models (same zero convention), so both are posed at the
+    true angles of every frame used. A spherical TM joint's rest frame is a free choice (a gauge),
+    so the thumb is posed at the true angles plus the constant offset between the two models'
+    TM angles (mean of fitted minus true over the frames); MCP and IP are hinges, no offset.
+    """
+    res, truth, q_true = calibrated
+    q = q_true[res.frame_index].copy()
+    q[:, :8] = 0.0  # root and wrist at zero: the palm frame
+    q_cal = q.copy()
+    tm = [STATE_INDEX[n] for n in ("T_TM_flex", "T_TM_abd", "T_TM_rot")]
+    q_cal[:, tm] += np.mean(res.angles_rad[:, np.array(tm) - 6] - q_true[res.frame_index][:, tm], axis=0)
+    est = HandKinematics(res.model).points_many(q_cal)[:, JOINT_ROWS]
+    true = HandKinematics(truth).points_many(q)[:, JOINT_ROWS]
+    rms_per_joint = np.sqrt(np.mean(np.sum((est - true) ** 2, axis=2), axis=0))
+    assert rms_per_joint.max() < 2.0, rms_per_joint.round(2)
+
+
+def test_link_lengths_within_1mm(calibrated):
+    res, truth, _ = calibrated
+    for d in DIGITS:
+        np.testing.assert_allclose(res.model.digits[d].lengths_mm, truth.digits[d].lengths_mm, atol=1.0, err_msg=d)
+
+
+def test_wrist_centre_within_3mm(calibrated):
+    res, truth, _ = calibrated
+    # bracelet_centre_mm is the bracelet centre seen from the wrist centre: same vector both ways
+    assert np.linalg.norm(np.subtract(res.model.bracelet_centre_mm, truth.bracelet_centre_mm)) < 3.0
+
+
+def test_mcp_abduction_axes_within_5deg(calibrated):
+    res, truth, _ = calibrated
+    for d in "IMRL":
+        za = rotvec_matrix(res.model.digits[d].base_rotvec)[:, 2]
+        zb = rotvec_matrix(truth.digits[d].base_rotvec)[:, 2]
+        assert np.degrees(np.arccos(np.clip(za @ zb, -1, 1))) < 5.0, d
+        np.testing.assert_allclose(res.model.digits[d].base_mm, truth.digits[d].base_mm, atol=2.0, err_msg=d)
+
+
+def test_good_trial_passes(calibrated):
+    res, _, _ = calibrated
+    assert res.report.verdict in ("pass", "warn"), res.report.text()
+    assert res.model.meta["quality"]["verdict"] == res.report.verdict
+
+
+def test_finger_that_hardly_moves_fails_its_range_of_motion():
+    ring = [STATE_INDEX[f"R_{j}"] for j in ("MCP_flex", "PIP_flex", "DIP_flex")]
+    subject, trial, _, _ = calibration_case(21, freeze=tuple(ring), duration_s=20)
+    report = calibrate(subject, [trial]).report
+    failed = {c.item for c in report.failures()}
+    assert {"ring MCP flex", "ring PIP flex", "ring DIP flex"} <= failed
+    assert all("repeat the trial" in c.hint for c in report.failures() if c.item.startswith("ring"))
+    assert not any(c.item.startswith("index") for c in report.failures())
+
+
+def _swap(trial: MarkerData, a: str, b: str) -> MarkerData:
+    pts = trial.points.copy()
+    pts[:, [MARKER_INDEX[a], MARKER_INDEX[b]]] = pts[:, [MARKER_INDEX[b], MARKER_INDEX[a]]]
+    return MarkerData(trial.labels, trial.rate_hz, pts, trial.source)
+
+
+def test_swapped_labels_within_a_digit_are_named():
+    subject, trial, _, _ = calibration_case(22, duration_s=12)
+    report = calibrate(subject, [_swap(trial, "I_PIP", "I_DIP")]).report
+    assert report.verdict == "fail"
+    hints = " ".join(c.hint for c in report.failures())
+    assert "I_PIP" in hints and "I_DIP" in hints
+
+
+def test_swapped_labels_across_digits_fail_those_digits():
+    subject, trial, _, _ = calibration_case(23, duration_s=12)
+    report = calibrate(subject, [_swap(trial, "M_TIP", "R_TIP")]).report
+    failed = " ".join(c.item for c in report.failures())
+    assert report.verdict == "fail" and "middle" in failed and "ring" in failed
+    assert "index" not in failed and "thumb" not in failed
+
+
+# --- the CLI: one-line errors, non-zero exit, no MODEL.json -------------------------------
+
+
+@pytest.fixture(scope="module")
+def cli_case(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    subject, trial, _, _ = calibration_case(31, duration_s=12)
+    subject.save(d / "subject.json")
+    write_trial(trial, d / "cal.c3d")
+    short = MarkerData(trial.labels, trial.rate_hz, trial.points[:200], "short")
+    write_trial(short, d / "short.c3d")
+    dead = trial.points.copy()
+    dead[:, MARKER_INDEX["R_DIP"]] = np.nan
+    write_trial(MarkerData(trial.labels, trial.rate_hz, dead, "dead"), d / "dead.c3d")
+    return d
+
+
+def _run_cli(capsys, *args) -> tuple[int, str]:
+    code = main(["calibrate", *map(str, args)])
+    err = capsys.readouterr().err.strip()
+    return code, err
+
+
+def test_cli_calibrate_writes_model(cli_case, capsys, tmp_path):
+    code = main(
+        ["calibrate", str(cli_case / "subject.json"), str(cli_case / "cal.c3d"), "-o", str(tmp_path / "MODEL.json")]
+    )
+    out = capsys.readouterr().out
+    assert code == 0 and (tmp_path / "MODEL.json").exists()
+    assert "Calibration quality:" in out and "Range of motion covered" in out
+    assert json.loads((tmp_path / "MODEL.json").read_text())["schema"] == "handtrack.model/1"
+
+
+def _subject_variant(cli_case, tmp_path, change) -> str:
+    d = json.loads((cli_case / "subject.json").read_text())
+    change(d)
+    path = tmp_path / "subject_bad.json"
+    path.write_text(json.dumps(d))
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("missing_subject", "subject file not found"),
+        ("malformed_subject", "not valid JSON"),
+        ("thickness_range", "thickness_mm.I_PIP: 80 mm is implausible"),
+        ("short_trial", "needs at least 2 s"),
+        ("wrong_hand", "look like a right hand, but the subject file says left"),
+        ("dead_marker", "missing in every frame: R_DIP"),
+    ],
+)
+def test_cli_bad_input(cli_case, tmp_path, capsys, case, expected):
+    subject, trial = str(cli_case / "subject.json"), str(cli_case / "cal.c3d")
+    if case == "missing_subject":
+        subject = str(tmp_path / "nope.json")
+    elif case == "malformed_subject":
+        (tmp_path / "bad.json").write_text('{"subject": "S1", "hand": ')
+        subject = str(tmp_path / "bad.json")
+    elif case == "thickness_range":
+        subject = _subject_variant(cli_case, tmp_path, lambda d: d["thickness_mm"].update(I_PIP=80))
+    elif case == "short_trial":
+        trial = str(cli_case / "short.c3d")
+    elif case == "wrong_hand":
+        subject = _subject_variant(cli_case, tmp_path, lambda d: d.update(hand="left"))
+    elif case == "dead_marker":
+        trial = str(cli_case / "dead.c3d")
+    out = tmp_path / "MODEL.json"
+    code, err = _run_cli(capsys, subject, trial, "-o", out)
+    assert code != 0
+    assert expected in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_cli_failing_quality_writes_nothing_without_force(tmp_path, capsys):
+    ring = [STATE_INDEX[f"R_{j}"] for j in ("MCP_flex", "PIP_flex", "DIP_flex")]
+    subject, trial, _, _ = calibration_case(24, freeze=tuple(ring), duration_s=12)
+    subject.save(tmp_path / "s.json")
+    write_trial(trial, tmp_path / "t.c3d")
+    code, err = _run_cli(capsys, tmp_path / "s.json", tmp_path / "t.c3d", "-o", tmp_path / "M.json")
+    assert code != 0 and "ring PIP flex" in err and not (tmp_path / "M.json").exists()
+    code, _ = _run_cli(capsys, tmp_path / "s.json", tmp_path / "t.c3d", "-o", tmp_path / "M.json", "--force")
+    assert code == 0 and (tmp_path / "M.json").exists()
+
+
+def test_subject_validation_names_the_field():
+    good = json.loads(json.dumps({
+        "subject": "S01", "hand": "right", "bracelet_mm": {"length": 60.0, "width": 35.0}, "marker_height_mm": 0.0,
+        "thickness_mm": {lab: 15.0 for lab in [f"{d}_{j}" for d in "IMRL" for j in ("MCP", "PIP", "DIP", "TIP")]
+                         + ["T_TM", "T_MCP", "T_IP", "T_TIP"]},
+    }))  # fmt: skip
+    assert Subject.from_dict(good).thickness_mm["T_TM"] == 15.0
+    cases = [
+        (lambda d: d.pop("subject"), "subject: missing"),
+        (lambda d: d.update(hand="both"), "hand: 'both'"),
+        (lambda d: d["bracelet_mm"].pop("width"), "bracelet_mm.width"),
+        (lambda d: d["thickness_mm"].pop("L_DIP"), "thickness_mm.L_DIP: missing"),
+        (lambda d: d["thickness_mm"].update(T_IP="16"), "thickness_mm.T_IP: '16' is not a number"),
+        (lambda d: d["thickness_mm"].update(M_MCP=-3), "thickness_mm.M_MCP: -3 must be a positive"),
+        (lambda d: d["thickness_mm"].update(M_TIP=2.0), "thickness_mm.M_TIP: 2 mm is implausible"),
+        (lambda d: d.update(marker_height_mm=float("nan")), "marker_height_mm"),
+        (lambda d: d["thickness_mm"].update(X_PIP=10), "unknown label(s) X_PIP"),
+    ]
+    for change, msg in cases:
+        d = json.loads(json.dumps(good))
+        change(d)
+        with pytest.raises(SubjectError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+            Subject.from_dict(d)
+
+
+def test_trial_without_root_frame_is_an_error():
+    subject, trial, _, _ = calibration_case(25, duration_s=3)
+    pts = trial.points.copy()
+    pts[:, 1:3] = np.nan  # two bracelet markers lost throughout
+    with pytest.raises(CalibrationError, match="fewer than 3 bracelet markers"):
+        calibrate(subject, [MarkerData(trial.labels, trial.rate_hz, pts, "nobracelet")])
