@@ -38,6 +38,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hand", choices=("right", "left"), default="right")
     p.add_argument("--noise-mm", type=float, default=0.4, help="marker noise SD per axis (mm)")
     p.add_argument("--occlusion", type=float, default=0.03, help="fraction of digit samples lost in bursts")
+    p.add_argument("--offset-mm", type=float, default=0.3, help="SD of each digit marker's fixed placement offset (mm)")
     p.add_argument("--compact", action="store_true", help="gzip the angle truth and omit the positions truth")
     p.set_defaults(func=_cmd_simulate)
 
@@ -73,7 +74,70 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_calibrate)
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate, _add_calibrate]
+def _tracker_options(args: argparse.Namespace):
+    from core.tracking.options import TrackerOptions
+
+    return TrackerOptions(
+        scheme=args.scheme,
+        process=args.process,
+        missing=args.missing,
+        joint_limits=not args.no_limits,
+        gate=args.gate,
+        marker_sd_mm=args.marker_sd_mm,
+    )
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from core.io import read_trial
+    from core.io.labels import load_label_map
+    from core.io.results import write_angles_csv, write_positions_csv
+    from core.model.params import HandModel
+    from core.tracking.api import track
+
+    model = HandModel.load(args.model)
+    options = _tracker_options(args)
+    data = read_trial(args.trial, rate_hz=args.rate).select(label_map=load_label_map(args.labels))
+    result = track(model, data, options, smooth=args.smooth)
+    write_angles_csv(args.output, result.states, result.rate_hz, result.n_missing, result.first_frame)
+    if args.positions:
+        write_positions_csv(args.positions, result.positions(model), result.rate_hz, result.first_frame)
+    print(result.summary())
+    return 0
+
+
+def _add_track_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scheme",
+        choices=("cascade", "full"),
+        default="cascade",
+        help="four-filter cascade (paper) or one 29-state EKF",
+    )
+    p.add_argument("--process", choices=("random_walk", "constant_velocity"), default="random_walk")
+    p.add_argument(
+        "--missing",
+        choices=("drop", "extrapolate"),
+        default="drop",
+        help="missing markers: drop rows, or the paper's extrapolation",
+    )
+    p.add_argument("--gate", type=float, default=21.1, help="innovation gate (squared Mahalanobis, 0 = off)")
+    p.add_argument("--marker-sd-mm", type=float, default=0.6)
+    p.add_argument("--no-limits", action="store_true", help="do not keep angles within physiological ranges")
+
+
+def _add_track(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("track", help="track a trial with the EKF")
+    p.add_argument("model", metavar="MODEL.json")
+    p.add_argument("trial", metavar="TRIAL")
+    p.add_argument("-o", "--output", required=True, metavar="ANGLES.csv")
+    p.add_argument("--positions", metavar="POSITIONS.csv")
+    p.add_argument("--smooth", action="store_true", help="add a Rauch-Tung-Striebel backward pass (offline)")
+    p.add_argument("--labels", metavar="MAP.json")
+    p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")
+    _add_track_options(p)
+    p.set_defaults(func=_cmd_track)
+
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate, _add_calibrate, _add_track]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (CommandError, ValueError, OSError) as exc:
+    except (CommandError, ValueError, OSError, InterruptedError) as exc:
         msg = " ".join(str(exc).split())  # one line
         print(f"handtrack: error: {msg}", file=sys.stderr)
         return 2

@@ -23,6 +23,7 @@ import numpy as np
 from core.model.layout import DIGITS, digit_marker_labels
 
 MODEL_SCHEMA = "handtrack.model/1"
+PROTOCOL = "fu-santello-24"  # the 24-marker protocol of interfaces.md
 
 
 @dataclass(frozen=True)
@@ -82,12 +83,15 @@ class HandModel:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["schema"] = MODEL_SCHEMA
+        d["protocol"] = PROTOCOL
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], source: str = "model") -> HandModel:
         if d.get("schema") != MODEL_SCHEMA:
             raise ValueError(f"{source}: not a HandTrack model (schema {d.get('schema')!r}, expected {MODEL_SCHEMA!r})")
+        if d.get("protocol", PROTOCOL) != PROTOCOL:
+            raise ValueError(f"{source}: model is for marker protocol {d.get('protocol')!r}, not {PROTOCOL!r}")
         try:
             digits = {
                 k: DigitGeometry(

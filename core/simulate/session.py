@@ -63,6 +63,7 @@ def simulate_session(
     occlusion: float = 0.03,
     calibration_s: float = 30.0,
     compact: bool = False,
+    offset_mm: float = 0.3,
 ) -> dict[str, Path]:
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
 
@@ -88,7 +89,7 @@ def simulate_session(
     }
     written = {"subject": out / "subject.json"}
     for name, q in trajectories.items():
-        obs, truth = observe(kin, q, rng, noise_mm=noise_mm, occlusion=occlusion)
+        obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion)
         n_missing = (~np.isfinite(obs).all(axis=2)).sum(axis=1)
         data = MarkerData(MARKER_LABELS, RATE_HZ, obs, str(out / f"{name}.c3d"))
         write_c3d(data, out / f"{name}.c3d")

@@ -1,0 +1,133 @@
+"""Track a whole trial: the Python API behind ``handtrack track`` and the app."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.calibration.calibrate import CalibrationError, _check_handedness
+from core.calibration.geometry import bracelet_frames
+from core.io.markerdata import MarkerData, TrialFormatError
+from core.model.kinematics import HandKinematics
+from core.model.layout import MARKER_LABELS, N_MARKERS, N_STATES
+from core.model.params import HandModel
+from core.tracking.options import TrackerOptions
+from core.tracking.smoother import smooth_trial
+from core.tracking.tracker import Tracker
+
+
+@dataclass(frozen=True)
+class TrackingResult:
+    """Per-frame states (T, 29; mm and rad; NaN before initialisation) and bookkeeping."""
+
+    states: np.ndarray
+    rate_hz: float
+    n_missing: np.ndarray  # (T,) markers missing per frame
+    rejected: np.ndarray  # (T,) samples rejected by the innovation gate per frame
+    init_frame: int
+    reinitialisations: int
+    step_us: np.ndarray  # (T,) time per frame of the forward pass
+    smoothed: bool
+    first_frame: int = 0
+
+    @property
+    def median_us(self) -> float:
+        valid = self.step_us[self.init_frame + 1 :] if self.init_frame >= 0 else self.step_us
+        return float(np.median(valid)) if len(valid) else float("nan")
+
+    def positions(self, model: HandModel) -> np.ndarray:
+        """(T, 21, 3) points of the positions CSV (NaN where not tracked)."""
+        ok = np.isfinite(self.states).all(axis=1)
+        out = np.full((len(self.states), 21, 3), np.nan)
+        if ok.any():
+            out[ok] = HandKinematics(model).points_many(self.states[ok])[:, N_MARKERS:]
+        return out
+
+    def summary(self) -> str:
+        n = len(self.states)
+        tracked = int(np.isfinite(self.states).all(axis=1).sum())
+        parts = [
+            f"frames {n}",
+            f"tracked {tracked}",
+            f"rejected samples {int(self.rejected.sum())}",
+            f"median {self.median_us:.1f} us per frame",
+        ]
+        if self.init_frame > 0:
+            parts.append(f"started at frame {self.init_frame} (earlier frames lack the markers to initialise)")
+        if self.reinitialisations:
+            parts.append(f"{self.reinitialisations} sub-chain re-initialisations after long occlusions")
+        if self.smoothed:
+            parts.append("smoothed (RTS)")
+        return ", ".join(parts)
+
+
+def check_model_fits_trial(model: HandModel, data: MarkerData) -> None:
+    """The model's hand must match the trial's (flexion goes palmar in the model's frame)."""
+    if data.labels != MARKER_LABELS:
+        raise TrialFormatError(f"{data.source}: trial must hold the 24 protocol markers (map its labels first)")
+    bf = bracelet_frames(data.points[:, :4], model.bracelet_length_mm, model.bracelet_width_mm, model.hand)
+    if not bf.valid.any():
+        return  # no root frame anywhere: the tracker reports that the trial cannot start
+    can = bf.to_canonical(data.points)
+    try:
+        _check_handedness(can, model.hand)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{data.source}: {exc} (is this model for another hand?)") from None
+
+
+def track(
+    model: HandModel,
+    data: MarkerData,
+    options: TrackerOptions | None = None,
+    smooth: bool = False,
+    on_frame: Callable[[int, np.ndarray | None], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> TrackingResult:
+    """Track ``data`` (label-mapped to the protocol) with ``model``.
+
+    ``on_frame(t, state)`` is called for every frame (state None before initialisation), e.g. to
+    write rows as they come; ``should_stop()`` is polled every 256 frames to cancel.
+    """
+    check_model_fits_trial(model, data)
+    tracker = Tracker(model, data.rate_hz, options)
+    n = data.n_frames
+    states = np.full((n, N_STATES), np.nan)
+    rejected = np.zeros(n, dtype=np.int64)
+    step_us = np.zeros(n)
+    pts = data.points
+    for t in range(n):
+        if should_stop is not None and t % 256 == 0 and should_stop():
+            raise InterruptedError(f"tracking cancelled at frame {t}")
+        t0 = time.perf_counter()
+        x = tracker.step(pts[t])
+        step_us[t] = (time.perf_counter() - t0) * 1e6
+        if x is not None:
+            states[t] = x
+            rejected[t] = tracker.last_rejected
+        if on_frame is not None and not smooth:
+            on_frame(t, x)
+    if tracker.init_frame < 0:
+        raise TrialFormatError(
+            f"{data.source}: no frame has the markers needed to start tracking "
+            "(3 bracelet markers and 3 of every digit's 4)"
+        )
+    if smooth:
+        states, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options, keep_history=True), pts)
+        if on_frame is not None:
+            for t in range(n):
+                on_frame(t, states[t] if np.isfinite(states[t]).all() else None)
+    n_missing = (~np.isfinite(pts).all(axis=2)).sum(axis=1)
+    return TrackingResult(
+        states,
+        data.rate_hz,
+        n_missing,
+        rejected,
+        tracker.init_frame,
+        tracker.reinit_count,
+        step_us,
+        smooth,
+        data.first_frame,
+    )

@@ -1,0 +1,539 @@
+"""Compiled EKF building blocks (numba).
+
+A filter owns a subset ``idx`` of the 29 model states. Its own state vector is
+``[x[idx]]`` (random walk) or ``[x[idx], v[idx]]`` (constant velocity), with covariance ``P``.
+
+The measurement update works on lab-frame marker residuals with the upstream states held at
+their current estimates. With isotropic marker noise this equals the paper's formulation on
+markers transformed into the root or palm frame (a rotation leaves the weighted least squares
+unchanged), without transforming covariances. It is the Kalman update in Woodbury form:
+with ``A = H^T H / r`` and ``b = H^T nu / r`` over the accepted markers,
+``P+ = P - P E (I + A Pxx)^-1 A E^T P`` and ``dx = P+ E b`` (``E`` selects the position
+states) — one ``n x n`` solve instead of inverting the innovation covariance.
+Each marker's innovation is gated first: a sample whose Mahalanobis distance
+``nu^T (H P H^T + r I)^-1 nu`` exceeds ``gate`` is rejected (mislabelled or ghost marker).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from core.model.kinematics import _fk_jac
+
+
+@numba.njit(cache=True, inline="always")
+def _mahalanobis3(s: np.ndarray, nu: np.ndarray) -> float:
+    """nu^T S^-1 nu for a symmetric positive definite 3 x 3 ``s`` (adjugate; no allocation)."""
+    c00 = s[1, 1] * s[2, 2] - s[1, 2] * s[2, 1]
+    c01 = s[1, 2] * s[2, 0] - s[1, 0] * s[2, 2]
+    c02 = s[1, 0] * s[2, 1] - s[1, 1] * s[2, 0]
+    det = s[0, 0] * c00 + s[0, 1] * c01 + s[0, 2] * c02
+    c11 = s[0, 0] * s[2, 2] - s[0, 2] * s[2, 0]
+    c12 = s[0, 1] * s[2, 0] - s[0, 0] * s[2, 1]
+    c22 = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
+    q = (
+        c00 * nu[0] * nu[0]
+        + c11 * nu[1] * nu[1]
+        + c22 * nu[2] * nu[2]
+        + 2.0 * (c01 * nu[0] * nu[1] + c02 * nu[0] * nu[2] + c12 * nu[1] * nu[2])
+    )
+    return q / det
+
+
+@numba.njit(cache=True)
+def _solve_inplace(a: np.ndarray, b: np.ndarray) -> None:
+    """Solve ``a X = b`` in place (``b`` <- X) by Gaussian elimination with partial pivoting."""
+    n = a.shape[0]
+    m = b.shape[1]
+    for col in range(n):
+        piv = col
+        best = abs(a[col, col])
+        for r in range(col + 1, n):
+            if abs(a[r, col]) > best:
+                best = abs(a[r, col])
+                piv = r
+        if piv != col:
+            for j in range(n):
+                a[col, j], a[piv, j] = a[piv, j], a[col, j]
+            for j in range(m):
+                b[col, j], b[piv, j] = b[piv, j], b[col, j]
+        d = a[col, col]
+        for r in range(col + 1, n):
+            f = a[r, col] / d
+            if f != 0.0:
+                for j in range(col, n):
+                    a[r, j] -= f * a[col, j]
+                for j in range(m):
+                    b[r, j] -= f * b[col, j]
+    for col in range(n - 1, -1, -1):
+        d = a[col, col]
+        for j in range(m):
+            acc = b[col, j]
+            for k in range(col + 1, n):
+                acc -= a[col, k] * b[k, j]
+            b[col, j] = acc / d
+
+
+@numba.njit(cache=True)
+def predict(p: np.ndarray, n: int, cv: bool, dt: float, q_diag: np.ndarray) -> None:
+    """Covariance prediction in place. ``q_diag`` (n,): random walk: velocity SD^2 * dt^2 per state;
+    constant velocity: acceleration spectral density per state (white-noise acceleration model)."""
+    if not cv:
+        for i in range(n):
+            p[i, i] += q_diag[i]
+        return
+    # P <- F P F^T with F = [[I, dt I], [0, I]]
+    m = 2 * n
+    for i in range(n):  # rows: P[x] += dt * P[v]
+        for j in range(m):
+            p[i, j] += dt * p[n + i, j]
+    for j in range(n):  # columns
+        for i in range(m):
+            p[i, j] += dt * p[i, n + j]
+    for i in range(n):
+        q = q_diag[i]
+        p[i, i] += q * dt**3 / 3.0
+        p[i, n + i] += q * dt**2 / 2.0
+        p[n + i, i] += q * dt**2 / 2.0
+        p[n + i, n + i] += q * dt
+
+
+@numba.njit(cache=True)
+def update(
+    x: np.ndarray,
+    v: np.ndarray,
+    p: np.ndarray,
+    idx: np.ndarray,
+    cv: bool,
+    rows: np.ndarray,
+    pts: np.ndarray,
+    jac: np.ndarray,
+    z: np.ndarray,
+    valid: np.ndarray,
+    r_var: float,
+    gate: float,
+    accepted: np.ndarray,
+    slide_state: np.ndarray,
+    slide_var: float,
+) -> int:
+    """One EKF measurement update of the filter owning ``idx``; returns how many samples were gated out.
+
+    ``x``/``v`` are the 29-vectors of positions/velocities (updated in place at ``idx``),
+    ``rows`` the marker indices observed by this filter, ``pts``/``jac`` the model's marker
+    positions (24, 3) and Jacobian (24, 3, 29) at the current state, ``z`` (24, 3) observed
+    markers, ``valid`` (24,) which are present. ``accepted`` (24,) is set per marker.
+
+    Measurement noise per marker is ``r_var I + slide_var t t^T``: a skin-stretch joint marker
+    (``slide_state[r]`` = the joint whose half-angle turns it) is less certain along its arc,
+    ``t`` being the arc's tangent (that joint's Jacobian column); alpha = theta / 2 is only an
+    approximation of skin stretch. Its inverse is closed-form (Sherman-Morrison).
+    """
+    n = idx.shape[0]
+    m = 2 * n if cv else n
+    a = np.zeros((n, n))
+    b = np.zeros(n)
+    h = np.empty((3, n))
+    s = np.empty((3, 3))
+    ph = np.empty((n, 3))
+    nu = np.empty(3)
+    tan = np.zeros(3)
+    rinv = np.empty((3, 3))
+    hr = np.empty((n, 3))
+    rejected = 0
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        accepted[r] = False
+        if not valid[r]:
+            continue
+        for i in range(3):
+            nu[i] = z[r, i] - pts[r, i]
+            for j in range(n):
+                h[i, j] = jac[r, i, idx[j]]
+        slide = 0.0
+        ss = slide_state[r]
+        if ss >= 0 and slide_var > 0.0:
+            norm = np.sqrt(jac[r, 0, ss] ** 2 + jac[r, 1, ss] ** 2 + jac[r, 2, ss] ** 2)
+            if norm > 1e-9:
+                slide = slide_var
+                for i in range(3):
+                    tan[i] = jac[r, i, ss] / norm
+        shrink = slide / (r_var + slide)  # Sherman-Morrison: R^-1 = (I - shrink t t^T) / r_var
+        for c1 in range(3):
+            for c2 in range(3):
+                rinv[c1, c2] = ((1.0 if c1 == c2 else 0.0) - shrink * tan[c1] * tan[c2]) / r_var
+        if gate > 0.0:
+            for i in range(n):  # ph = Pxx H^T
+                for c1 in range(3):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += p[i, j] * h[c1, j]
+                    ph[i, c1] = acc
+            for c1 in range(3):
+                for c2 in range(3):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += h[c1, j] * ph[j, c2]
+                    s[c1, c2] = acc + (r_var if c1 == c2 else 0.0) + slide * tan[c1] * tan[c2]
+            d2 = _mahalanobis3(s, nu)
+            if d2 > gate:
+                rejected += 1
+                continue
+        accepted[r] = True
+        for i in range(n):  # hr = H^T R^-1
+            for c1 in range(3):
+                hr[i, c1] = h[0, i] * rinv[0, c1] + h[1, i] * rinv[1, c1] + h[2, i] * rinv[2, c1]
+        for i in range(n):
+            for j in range(n):
+                a[i, j] += hr[i, 0] * h[0, j] + hr[i, 1] * h[1, j] + hr[i, 2] * h[2, j]
+            b[i] += hr[i, 0] * nu[0] + hr[i, 1] * nu[1] + hr[i, 2] * nu[2]
+    # Woodbury: P+ = P - P[:, :n] (I + A Pxx)^-1 A P[:n, :]   (small dense loops: no BLAS call overhead)
+    ipa = np.empty((n, n))
+    g = np.empty((n, m))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += a[i, k] * p[k, j]
+            ipa[i, j] = acc + (1.0 if i == j else 0.0)
+        for j in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += a[i, k] * p[k, j]
+            g[i, j] = acc
+    _solve_inplace(ipa, g)
+    pnew = np.empty((m, m))
+    for i in range(m):  # P+ = P - P[:, :n] G, symmetrised
+        for j in range(i, m):
+            acc_ij = 0.0
+            acc_ji = 0.0
+            for k in range(n):
+                acc_ij += p[i, k] * g[k, j]
+                acc_ji += p[j, k] * g[k, i]
+            val = 0.5 * ((p[i, j] - acc_ij) + (p[j, i] - acc_ji))
+            pnew[i, j] = val
+            pnew[j, i] = val
+    for i in range(m):
+        acc = 0.0
+        for k in range(n):
+            acc += pnew[i, k] * b[k]
+        if i < n:
+            x[idx[i]] += acc
+        elif cv:
+            v[idx[i - n]] += acc
+    for i in range(m):
+        for j in range(m):
+            p[i, j] = pnew[i, j]
+    return rejected
+
+
+@numba.njit(cache=True)
+def step_filters(
+    x,
+    v,
+    p3,
+    sizes,
+    idx_flat,
+    idx_off,
+    rows_flat,
+    rows_off,
+    stage,
+    qd3,
+    active,
+    cv,
+    dt,
+    z,
+    valid,
+    r_var,
+    gates,
+    lo,
+    hi,
+    clip,
+    pts,
+    jac,
+    accepted,
+    slide_state,
+    slide_var,
+    parent,
+    rot0,
+    trans0,
+    axis,
+    state,
+    scale,
+    det0,
+    point_frame,
+    point_local,
+    ancestors,
+    n_markers,
+):
+    """Predict every filter, then update the ``active`` ones in order (one compiled call per frame).
+
+    ``p3[f, :m, :m]`` is filter f's covariance (m = sizes[f]); filters of the same ``stage`` share
+    one model evaluation; ``gates[f]`` is filter f's innovation gate (0: off). Returns the number
+    of gated-out samples.
+    """
+    nf = sizes.shape[0]
+    if cv:
+        for i in range(x.shape[0]):
+            x[i] += v[i] * dt
+    for f in range(nf):
+        n = idx_off[f + 1] - idx_off[f]
+        pf = np.ascontiguousarray(p3[f, : sizes[f], : sizes[f]])
+        predict(pf, n, cv, dt, qd3[f, :n])
+        p3[f, : sizes[f], : sizes[f]] = pf
+    rejected = 0
+    evaluated = -1
+    dirty = True
+    for f in range(nf):
+        if not active[f]:
+            continue
+        if dirty and stage[f] != evaluated:
+            _fk_jac(
+                x,
+                parent,
+                rot0,
+                trans0,
+                axis,
+                state,
+                scale,
+                det0,
+                point_frame,
+                point_local,
+                ancestors,
+                n_markers,
+                pts,
+                jac,
+            )
+            evaluated = stage[f]
+            dirty = False
+        idx = idx_flat[idx_off[f] : idx_off[f + 1]]
+        rows = rows_flat[rows_off[f] : rows_off[f + 1]]
+        pf = np.ascontiguousarray(p3[f, : sizes[f], : sizes[f]])
+        rejected += update(
+            x, v, pf, idx, cv, rows, pts, jac, z, valid, r_var, gates[f], accepted, slide_state, slide_var
+        )
+        p3[f, : sizes[f], : sizes[f]] = pf
+        dirty = True
+        if clip:
+            for j in range(idx.shape[0]):
+                s = idx[j]
+                if x[s] < lo[s]:
+                    x[s] = lo[s]
+                    v[s] = 0.0
+                elif x[s] > hi[s]:
+                    x[s] = hi[s]
+                    v[s] = 0.0
+    return rejected
+
+
+@numba.njit(cache=True)
+def frame_step(
+    z,
+    zc,
+    valid,
+    missing_run,
+    coasting,
+    digit_rows,
+    digit_missing,
+    reinit_frames,
+    extrapolate,
+    gate,
+    x,
+    v,
+    p3,
+    sizes,
+    idx_flat,
+    idx_off,
+    rows_flat,
+    rows_off,
+    stage,
+    qd3,
+    active,
+    gates,
+    cv,
+    dt,
+    r_var,
+    lo,
+    hi,
+    clip,
+    pts,
+    jac,
+    accepted,
+    slide_state,
+    slide_var,
+    parent,
+    rot0,
+    trans0,
+    axis,
+    state,
+    scale,
+    det0,
+    point_frame,
+    point_local,
+    ancestors,
+    n_markers,
+):
+    """One ordinary frame in one call: validity, planning, prediction and updates.
+
+    Fills ``zc``/``valid`` from ``z`` (NaN = missing). Returns -1, having changed no state, when
+    a filter or a digit needs the tracker's slower path this frame (re-initialisation after a
+    long occlusion, or the paper's extrapolation of a partly missing chain); otherwise the
+    number of gated-out samples. ``missing_run``/``coasting`` (per filter) and ``digit_missing``
+    (per digit, rows ``digit_rows``) are bookkeeping, updated here.
+    """
+    for r in range(z.shape[0]):
+        ok = np.isfinite(z[r, 0]) and np.isfinite(z[r, 1]) and np.isfinite(z[r, 2])
+        valid[r] = ok
+        for i in range(3):
+            zc[r, i] = z[r, i] if ok else 0.0
+    nf = sizes.shape[0]
+    for f in range(nf):
+        n_rows = rows_off[f + 1] - rows_off[f]
+        present = 0
+        for k in range(rows_off[f], rows_off[f + 1]):
+            if valid[rows_flat[k]]:
+                present += 1
+        if present > 0 and missing_run[f] >= reinit_frames:
+            return -1
+        if extrapolate and 0 < present < n_rows:
+            return -1
+        active[f] = present > 0
+    for d in range(digit_rows.shape[0]):
+        seen = False
+        for k in range(digit_rows.shape[1]):
+            if valid[digit_rows[d, k]]:
+                seen = True
+        if seen and digit_missing[d] >= reinit_frames:
+            return -1
+    for d in range(digit_rows.shape[0]):
+        seen = False
+        for k in range(digit_rows.shape[1]):
+            if valid[digit_rows[d, k]]:
+                seen = True
+        digit_missing[d] = 0 if seen else digit_missing[d] + 1
+    for f in range(nf):
+        gates[f] = 0.0 if coasting[f] else gate  # first update after coasting: not gated
+        if active[f]:
+            missing_run[f] = 0
+            coasting[f] = False
+        else:
+            missing_run[f] += 1
+            coasting[f] = True
+    return step_filters(
+        x,
+        v,
+        p3,
+        sizes,
+        idx_flat,
+        idx_off,
+        rows_flat,
+        rows_off,
+        stage,
+        qd3,
+        active,
+        cv,
+        dt,
+        zc,
+        valid,
+        r_var,
+        gates,
+        lo,
+        hi,
+        clip,
+        pts,
+        jac,
+        accepted,
+        slide_state,
+        slide_var,
+        parent,
+        rot0,
+        trans0,
+        axis,
+        state,
+        scale,
+        det0,
+        point_frame,
+        point_local,
+        ancestors,
+        n_markers,
+    )
+
+
+@numba.njit(cache=True)
+def coupling_step(
+    x,
+    v,
+    p3,
+    sizes,
+    idx_flat,
+    idx_off,
+    cv,
+    valid,
+    accepted,
+    cp_filter,
+    cp_i,
+    cp_j,
+    cp_tip,
+    cp_rows,
+    stats,
+    forget,
+    min_n,
+    min_sd,
+):
+    """Interphalangeal coupling, learned online (after the filter updates of a frame).
+
+    Coupling c ties a driven state (DIP, thumb IP; local index ``cp_j[c]`` in filter
+    ``cp_filter[c]``) to its driver (PIP, thumb MCP; ``cp_i[c]``). While all the digit's markers
+    ``cp_rows[c]`` are present, the posterior pair enters exponentially weighted sums
+    ``stats[c]`` = (n, sx, sy, sxx, sxy, syy) (factor ``forget`` per frame). While the tip
+    marker ``cp_tip[c]`` is missing (or gated out) and ``n >= min_n``, the scalar pseudo-measurement
+    ``x_j - a x_i - b = 0`` of the regression line is applied, with the regression's residual
+    variance (at least ``min_sd^2``) as its noise. Returns how many were applied.
+    """
+    applied = 0
+    for c in range(cp_filter.shape[0]):
+        st = stats[c]
+        f = cp_filter[c]
+        off = idx_off[f]
+        n_pos = idx_off[f + 1] - off
+        m = sizes[f]
+        i, j = cp_i[c], cp_j[c]
+        gi, gj = idx_flat[off + i], idx_flat[off + j]
+        if not (valid[cp_tip[c]] and accepted[cp_tip[c]]) and st[0] >= min_n:
+            n_eff = st[0]
+            mx, my = st[1] / n_eff, st[2] / n_eff
+            vxx = st[3] / n_eff - mx * mx
+            vxy = st[4] / n_eff - mx * my
+            vyy = st[5] / n_eff - my * my
+            a = min(max(vxy / vxx if vxx > 1e-8 else 0.0, 0.0), 1.5)
+            b = my - a * mx
+            res_var = max(vyy - 2.0 * a * vxy + a * a * vxx, min_sd * min_sd)
+            p = p3[f]
+            s = p[j, j] - 2.0 * a * p[i, j] + a * a * p[i, i] + res_var  # h P h^T + r, h = e_j - a e_i
+            innov = -(x[gj] - a * x[gi] - b)
+            hp = np.empty(m)
+            for col in range(m):
+                hp[col] = p[j, col] - a * p[i, col]
+            for r in range(m):
+                k_r = hp[r] / s  # P h^T = (h P)^T by symmetry
+                if r < n_pos:
+                    x[idx_flat[off + r]] += k_r * innov
+                elif cv:
+                    v[idx_flat[off + r - n_pos]] += k_r * innov
+            for r in range(m):
+                for col in range(m):
+                    p[r, col] -= hp[r] * hp[col] / s
+            applied += 1
+        all_present = True
+        for k in range(cp_rows.shape[1]):
+            if not (valid[cp_rows[c, k]] and accepted[cp_rows[c, k]]):
+                all_present = False
+        if all_present:
+            xi, xj = x[gi], x[gj]
+            st[0] = forget * st[0] + 1.0
+            st[1] = forget * st[1] + xi
+            st[2] = forget * st[2] + xj
+            st[3] = forget * st[3] + xi * xi
+            st[4] = forget * st[4] + xi * xj
+            st[5] = forget * st[5] + xj * xj
+    return applied

@@ -1,0 +1,422 @@
+"""The tracker: the paper's four-filter cascade or one full EKF, stepping frame by frame.
+
+Per frame (cascade): predict every filter; evaluate the model at the prediction and update
+the root filter on the bracelet markers; evaluate again and update index-middle-wrist on the
+index and middle markers; evaluate again and update thumb and ring-little (independent given
+the palm) on their markers. The full filter does one evaluation and one update on all 24.
+
+An ordinary frame is one compiled call (``kernels.frame_step``). The Python path here handles
+the rest: initialisation, re-initialisation of a chain after a long occlusion, the paper's
+extrapolation, held states (for the cascaded smoother) and history (for smoothing).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from core.calibration.geometry import rigid_fit
+from core.model.kinematics import HandKinematics, _fk_jac
+from core.model.layout import (
+    DIGITS,
+    MARKER_INDEX,
+    N_MARKERS,
+    N_STATES,
+    STATE_INDEX,
+    SUBCHAINS,
+    digit_marker_labels,
+    finger_state_slice,
+)
+from core.model.limits import state_bounds
+from core.model.params import HandModel
+from core.tracking import kernels
+from core.tracking.baseline import FramewiseSolver
+from core.tracking.options import TrackerOptions
+
+_DEG = np.pi / 180.0
+MIN_BRACELET = 3
+_STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
+
+
+@dataclass
+class _Filter:
+    name: str
+    idx: np.ndarray  # model states it owns
+    rows: np.ndarray  # markers it observes
+    stage: int  # model evaluation it uses (0: prediction, 1: after root, 2: after wrist)
+    p: np.ndarray  # covariance (a view into Tracker._p3)
+    p0: np.ndarray  # covariance at (re-)initialisation
+    q_diag: np.ndarray  # process noise per owned state
+
+
+def _sd_per_state(opts: TrackerOptions, accel: bool) -> np.ndarray:
+    """Per-state SD in internal units (mm, rad) for velocity (random walk) or acceleration."""
+    suffix = "accel_sd" if accel else "velocity_sd"
+    g = {k: getattr(opts, f"{k}_{suffix}") for k in ("root_translation", "root_rotation", "wrist", "finger", "thumb")}
+    sd = np.empty(N_STATES)
+    sd[0:3] = g["root_translation"]
+    sd[3:6] = g["root_rotation"] * _DEG
+    sd[6:8] = g["wrist"] * _DEG
+    sd[8:24] = g["finger"] * _DEG
+    sd[24:29] = g["thumb"] * _DEG
+    return sd
+
+
+def skin_slide_states() -> np.ndarray:
+    """(24,) for each marker the flexion state whose half-angle slides it along its joint (-1: none)."""
+    out = -np.ones(N_MARKERS, dtype=np.int64)
+    for d in DIGITS:
+        labels = digit_marker_labels(d)
+        flex = (
+            ["T_TM_flex", "T_MCP_flex", "T_IP_flex"]
+            if d == "T"
+            else [f"{d}_MCP_flex", f"{d}_PIP_flex", f"{d}_DIP_flex"]
+        )
+        for lab, st in zip(labels[:3], flex):
+            out[MARKER_INDEX[lab]] = STATE_INDEX[st]
+    return out
+
+
+def usable_for_init(valid: np.ndarray) -> bool:
+    """A frame can start the tracker: 3+ bracelet markers and 3+ of every digit's 4 markers."""
+    if valid[:4].sum() < MIN_BRACELET:
+        return False
+    return all(valid[4 + 4 * k : 8 + 4 * k].sum() >= 3 for k in range(5))
+
+
+class Tracker:
+    """Steps an EKF over marker frames of one subject's model.
+
+    Use :meth:`step` for live data (one (24, 3) frame at a time, lab mm, NaN for missing) or
+    ``core.tracking.api.track`` for a whole trial. Until a frame usable for initialisation
+    arrives, ``step`` returns None.
+    """
+
+    def __init__(
+        self, model: HandModel, rate_hz: float, options: TrackerOptions | None = None, keep_history: bool = False
+    ) -> None:
+        self.model = model
+        self.options = opts = options or TrackerOptions()
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.kin = HandKinematics(model)
+        self.cv = opts.process == "constant_velocity"
+        bounds = state_bounds()
+        self.lo, self.hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
+        self.solver = FramewiseSolver(self.kin, *bounds)
+        self.r_var = opts.marker_sd_mm**2
+        self.gate = float(opts.gate)
+        self.reinit_frames = max(1, int(round(opts.reinit_after_s * self.rate_hz)))
+        self.x = np.zeros(N_STATES)
+        self.v = np.zeros(N_STATES)
+        self.history: list | None = [] if keep_history else None
+        self._prev = [np.zeros(N_STATES), np.zeros(N_STATES)]  # last two posteriors (extrapolation)
+        self.initialised = False
+        self.frame = -1
+        self.init_frame = -1
+        self.rejected_total = 0
+        self.last_rejected = 0
+        self.reinit_count = 0
+        self._build_filters()
+
+    def _build_filters(self) -> None:
+        if self.options.scheme == "cascade":
+            specs = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in SUBCHAINS]
+        else:
+            specs = [("full", tuple(range(N_STATES)), tuple(range(N_MARKERS)), 0)]
+        sd = _sd_per_state(self.options, accel=self.cv)
+        init_sd = np.where(np.arange(N_STATES) < 3, 5.0, 5.0 * _DEG)
+        self.filters: list[_Filter] = []
+        for name, states, rows, stage in specs:
+            idx = np.array(states, dtype=np.int64)
+            if self.cv:  # rates start near zero; q_diag is the acceleration spectral density
+                p0 = np.diag(np.r_[init_sd[idx] ** 2, (sd[idx] * 0.05) ** 2])
+                q_diag = sd[idx] ** 2
+            else:  # random walk: velocity SD x dt per step
+                p0 = np.diag(init_sd[idx] ** 2)
+                q_diag = (sd[idx] * self.dt) ** 2
+            self.filters.append(_Filter(name, idx, np.array(rows, dtype=np.int64), stage, p0, p0, q_diag))
+        nf = len(self.filters)
+        sizes = [f.p0.shape[0] for f in self.filters]
+        self._sizes = np.array(sizes, dtype=np.int64)
+        self._p3 = np.zeros((nf, max(sizes), max(sizes)))
+        self._qd3 = np.zeros((nf, max(sizes)))
+        for k, f in enumerate(self.filters):
+            self._p3[k, : sizes[k], : sizes[k]] = f.p0
+            self._qd3[k, : len(f.idx)] = f.q_diag
+            f.p = self._p3[k, : sizes[k], : sizes[k]]
+        self._idx_flat = np.concatenate([f.idx for f in self.filters])
+        self._idx_off = np.cumsum([0] + [len(f.idx) for f in self.filters]).astype(np.int64)
+        self._rows_flat = np.concatenate([f.rows for f in self.filters])
+        self._rows_off = np.cumsum([0] + [len(f.rows) for f in self.filters]).astype(np.int64)
+        self._stage = np.array([f.stage for f in self.filters], dtype=np.int64)
+        self._active = np.zeros(nf, dtype=np.bool_)
+        self._gates = np.zeros(nf)
+        self._missing_run = np.zeros(nf, dtype=np.int64)  # frames since the filter last had a marker
+        self._coasting = np.zeros(nf, dtype=np.bool_)  # not updated last frame
+        # a digit whose 4 markers were all gone for reinit_after_s is re-solved when it returns
+        self._digit_rows = np.array(
+            [[MARKER_INDEX[lab] for lab in digit_marker_labels(d)] for d in DIGITS], dtype=np.int64
+        )
+        self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
+        self._digit_missing = np.zeros(len(DIGITS), dtype=np.int64)
+        self._pts = np.empty((len(self.kin.point_names), 3))
+        self._jac = np.empty((N_MARKERS, 3, N_STATES))
+        self._accepted = np.zeros(N_MARKERS, dtype=np.bool_)
+        self._zc = np.zeros((N_MARKERS, 3))
+        self._valid = np.zeros(N_MARKERS, dtype=np.bool_)
+        self._slide_state = skin_slide_states()
+        self._slide_var = self.options.skin_slide_sd_mm**2
+        self._setup_coupling()
+
+    def _setup_coupling(self) -> None:
+        """Driver/driven state pairs (PIP->DIP per finger, MCP->IP for the thumb) and their filters."""
+        pairs = [(f"{d}_PIP_flex", f"{d}_DIP_flex", d) for d in "IMRL"] + [("T_MCP_flex", "T_IP_flex", "T")]
+        if not self.options.coupling:
+            pairs = []
+        cf, ci, cj, tip, rows = [], [], [], [], []
+        for drv, dvn, d in pairs:
+            si, sj = STATE_INDEX[drv], STATE_INDEX[dvn]
+            k = next(k for k, f in enumerate(self.filters) if si in f.idx and sj in f.idx)
+            cf.append(k)
+            ci.append(int(np.flatnonzero(self.filters[k].idx == si)[0]))
+            cj.append(int(np.flatnonzero(self.filters[k].idx == sj)[0]))
+            labels = digit_marker_labels(d)
+            tip.append(MARKER_INDEX[labels[3]])
+            rows.append([MARKER_INDEX[lab] for lab in labels])
+        self._cp_filter = np.array(cf, dtype=np.int64)
+        self._cp_i = np.array(ci, dtype=np.int64)
+        self._cp_j = np.array(cj, dtype=np.int64)
+        self._cp_tip = np.array(tip, dtype=np.int64)
+        self._cp_rows = np.array(rows, dtype=np.int64).reshape(len(pairs), 4)
+        self._cp_stats = np.zeros((len(pairs), 6))
+        self._cp_forget = 1.0 - 1.0 / (self.options.coupling_memory_s * self.rate_hz)
+        self._cp_min_n = 0.5 * self.rate_hz  # half a second of fully visible frames first
+
+    def _couple(self, valid: np.ndarray) -> None:
+        if len(self._cp_filter):
+            kernels.coupling_step(
+                self.x,
+                self.v,
+                self._p3,
+                self._sizes,
+                self._idx_flat,
+                self._idx_off,
+                self.cv,
+                valid,
+                self._accepted,
+                self._cp_filter,
+                self._cp_i,
+                self._cp_j,
+                self._cp_tip,
+                self._cp_rows,
+                self._cp_stats,
+                self._cp_forget,
+                self._cp_min_n,
+                self.options.coupling_min_sd_deg * _DEG,
+            )
+
+    # -- initialisation ---------------------------------------------------------------
+    def _root_from_bracelet(self, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        q = np.zeros(N_STATES)
+        local = self.kin.points(q)[:4]  # bracelet markers in the root frame (mirrored for a left hand)
+        rot, trans, _, _ = rigid_fit(local, np.where(valid[:4, None], z[:4], np.nan)[None])
+        q[:3] = trans[0]
+        q[3:6] = Rotation.from_matrix(rot[0]).as_euler("XYZ")
+        return q
+
+    def initialise(self, z: np.ndarray, valid: np.ndarray) -> None:
+        """Root from the bracelet (the geometric rigid fit), then every angle by frame-wise least squares."""
+        q, _ = self.solver.solve(self._root_from_bracelet(z, valid), z, valid, iterations=60)
+        self.x = q
+        self.v[:] = 0.0
+        for f in self.filters:
+            f.p[...] = f.p0
+        self._missing_run[:] = 0
+        self._coasting[:] = False
+        self._digit_missing[:] = 0
+        self._prev = [q.copy(), q.copy()]
+        self.initialised = True
+        self.init_frame = self.frame
+
+    # -- one frame -----------------------------------------------------------------------
+    def step(self, z: np.ndarray, fixed: np.ndarray | None = None) -> np.ndarray | None:
+        """Process one frame; returns the state (29,: mm, rad) or None before initialisation.
+
+        ``fixed`` (29,), optional: states to hold at the given values this frame (NaN = free);
+        a filter all of whose states are held is skipped. The cascaded smoother uses it.
+        """
+        self.frame += 1
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        if self.initialised and self.history is None and fixed is None:
+            rejected = kernels.frame_step(
+                z,
+                self._zc,
+                self._valid,
+                self._missing_run,
+                self._coasting,
+                self._digit_rows,
+                self._digit_missing,
+                self.reinit_frames,
+                self.options.missing == "extrapolate",
+                self.gate,
+                self.x,
+                self.v,
+                self._p3,
+                self._sizes,
+                self._idx_flat,
+                self._idx_off,
+                self._rows_flat,
+                self._rows_off,
+                self._stage,
+                self._qd3,
+                self._active,
+                self._gates,
+                self.cv,
+                self.dt,
+                self.r_var,
+                self.lo,
+                self.hi,
+                self.options.joint_limits,
+                self._pts,
+                self._jac,
+                self._accepted,
+                self._slide_state,
+                self._slide_var,
+                *self.kin._args,
+                N_MARKERS,
+            )
+            if rejected >= 0:
+                self._couple(self._valid)
+                self._finish(rejected)
+                return self.x.copy()
+        valid = np.isfinite(z).all(axis=1)
+        zc = np.where(valid[:, None], z, 0.0)
+        if not self.initialised:
+            if not usable_for_init(valid):
+                self._record(None)
+                return None
+            self.initialise(zc, valid)
+            self._record(None, initial=True)
+            return self.x.copy()
+        self._slow_step(zc, valid, fixed)
+        return self.x.copy()
+
+    def _slow_step(self, zc: np.ndarray, valid: np.ndarray, fixed: np.ndarray | None) -> None:
+        opts = self.options
+        if self.cv:
+            self.x += self.v * self.dt
+        held = np.zeros(N_STATES, dtype=bool) if fixed is None else np.isfinite(fixed)
+        if held.any():
+            self.x[held] = fixed[held]
+        for f in self.filters:
+            kernels.predict(f.p, len(f.idx), self.cv, self.dt, f.q_diag)
+        priors = self._snapshot() if self.history is not None else None
+        for d in range(len(DIGITS)):
+            rows = self._digit_rows[d]
+            if valid[rows].any():
+                if self._digit_missing[d] >= self.reinit_frames and not held[self._digit_states[d]].all():
+                    self._reinit_digit(d, zc, valid)
+                self._digit_missing[d] = 0
+            else:
+                self._digit_missing[d] += 1
+        evaluated_stage, dirty = -1, True  # model evaluation at the current state, and for which stage
+        rejected = 0
+        for k, f in enumerate(self.filters):
+            if held[f.idx].all():
+                continue
+            present = valid[f.rows]
+            if not present.any():
+                self._missing_run[k] += 1
+                self._coasting[k] = True
+                continue
+            if self._missing_run[k] >= self.reinit_frames and present.sum() >= min(3, len(f.rows)):
+                self._reinit_chain(k, zc, valid)
+                dirty = True
+                continue
+            if opts.missing == "extrapolate" and not present.all():
+                p1, p2 = self._prev  # the paper: continue the last change; re-solved after a long run
+                self.x[f.idx] = 2 * p1[f.idx] - p2[f.idx]
+                self._missing_run[k] += 1
+                self._coasting[k] = True
+                dirty = True
+                continue
+            if dirty and f.stage != evaluated_stage:
+                _fk_jac(self.x, *self.kin._args, N_MARKERS, self._pts, self._jac)
+                evaluated_stage, dirty = f.stage, False
+            gate = 0.0 if self._coasting[k] else self.gate  # first update after coasting: not gated
+            rejected += kernels.update(
+                self.x,
+                self.v,
+                f.p,
+                f.idx,
+                self.cv,
+                f.rows,
+                self._pts,
+                self._jac,
+                zc,
+                valid,
+                self.r_var,
+                gate,
+                self._accepted,
+                self._slide_state,
+                self._slide_var,
+            )
+            self._missing_run[k] = 0
+            self._coasting[k] = False
+            dirty = True
+            if opts.joint_limits:
+                clipped = np.clip(self.x[f.idx], self.lo[f.idx], self.hi[f.idx])
+                self.v[f.idx] = np.where(clipped != self.x[f.idx], 0.0, self.v[f.idx])
+                self.x[f.idx] = clipped
+        self._couple(valid)
+        self._finish(rejected)
+        self._record(priors)
+
+    def _finish(self, rejected: int) -> None:
+        self.rejected_total += rejected
+        self.last_rejected = rejected
+        self._prev[1][:] = self._prev[0]
+        self._prev[0][:] = self.x
+
+    def _reinit_chain(self, k: int, z: np.ndarray, valid: np.ndarray) -> None:
+        """Frame-wise least squares for one chain's states after a long occlusion; its P restarts."""
+        f = self.filters[k]
+        self.x, _ = self.solver.solve(self.x, z, valid, states=f.idx, rows=f.rows, iterations=30)
+        self.v[f.idx] = 0.0
+        self._prev[0][f.idx] = self.x[f.idx]  # no rate across the jump: extrapolation restarts at rest
+        f.p[...] = f.p0
+        self._missing_run[k] = 0
+        self._coasting[k] = False
+        self.reinit_count += 1
+
+    def _reinit_digit(self, d: int, z: np.ndarray, valid: np.ndarray) -> None:
+        """A digit back after a long absence: its states by frame-wise least squares, its variances reset."""
+        states = self._digit_states[d]
+        self.x, _ = self.solver.solve(self.x, z, valid, states=states, rows=self._digit_rows[d], iterations=30)
+        self.v[states] = 0.0
+        self._prev[0][states] = self.x[states]
+        for f in self.filters:
+            local = np.flatnonzero(np.isin(f.idx, states))
+            if len(local):
+                n = len(f.idx)
+                for offset in (0, n) if self.cv else (0,):
+                    rows = local + offset
+                    f.p[rows, :] = 0.0
+                    f.p[:, rows] = 0.0
+                    f.p[rows, rows] = f.p0[rows, rows]
+        self.reinit_count += 1
+
+    def _snapshot(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        return [(self.x[f.idx].copy(), self.v[f.idx].copy(), f.p.copy()) for f in self.filters]
+
+    def _record(self, priors, initial: bool = False) -> None:
+        """History for the smoother: per frame None (not tracking), ("init", posterior) or ("step", prior, posterior)."""
+        if self.history is None:
+            return
+        if priors is None:
+            self.history.append(("init", self._snapshot()) if initial else None)
+        else:
+            self.history.append(("step", priors, self._snapshot()))

@@ -1,0 +1,250 @@
+"""Tracking against the simulator's ground truth (seeds not used for tuning), and bad input.
+
+The acceptance conditions of the tracking issue are 0.4 mm marker noise and ~3 % occlusion
+bursts; the ``session`` fixture simulates exactly those (no fixed placement offsets). The
+``offset_session`` adds the simulator's default 0.3 mm placement offsets, under which the
+positional criteria are checked too (offsets bias joint angles by up to a few degrees: a
+marker 0.3 mm off its midline at a 10 mm radius reads as ~2-3 deg; see the closing note).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from core.calibration.calibrate import CalibrationError, calibrate
+from core.calibration.subject import Subject
+from core.cli import main
+from core.io import read_trial
+from core.io.markerdata import MarkerData, TrialFormatError
+from core.io.results import read_angles_csv, read_positions_csv
+from core.model.kinematics import HandKinematics
+from core.model.layout import (
+    ANGLE_COLUMNS,
+    MARKER_INDEX,
+    POSITION_COLUMNS,
+    POSITION_POINTS,
+    STATE_INDEX,
+    digit_marker_labels,
+)
+from core.model.limits import state_bounds
+from core.model.params import HandModel
+from core.simulate.session import read_contacts, simulate_session
+from core.tracking.api import track
+from core.tracking.baseline import FramewiseSolver
+from core.tracking.options import TrackerOptions
+from core.tracking.tracker import Tracker, usable_for_init
+
+TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
+FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
+
+
+@pytest.fixture(scope="module", params=[41, 42], ids=lambda s: f"seed{s}")
+def session(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(f"trk{request.param}")
+    simulate_session(out, seed=request.param, offset_mm=0.0)
+    subject = Subject.load(out / "subject.json")
+    model = calibrate(subject, [read_trial(out / "calibration.c3d").select()]).model
+    return out, model
+
+
+def _truth(out, trial):
+    angles = read_angles_csv(out / "truth" / f"{trial}_angles.csv")[:, 2:-1]
+    return read_positions_csv(out / "truth" / f"{trial}_positions.csv"), angles
+
+
+def _errors(result, model, out, trial):
+    pos, ang = _truth(out, trial)
+    tips = np.sqrt(np.mean(np.sum((result.positions(model)[:, TIPS] - pos[:, TIPS]) ** 2, axis=2), axis=0))
+    flex = [
+        np.sqrt(np.mean((np.degrees(result.states[:, STATE_INDEX[n]]) - ang[:, STATE_INDEX[n]]) ** 2)) for n in FLEX
+    ]
+    return tips, np.array(flex)
+
+
+@pytest.mark.parametrize("trial", ["pinch", "grasp"])
+def test_accuracy_against_truth(session, trial):
+    out, model = session
+    result = track(model, read_trial(out / f"{trial}.c3d").select())
+    tips, flex = _errors(result, model, out, trial)
+    assert tips.max() <= 2.0, tips  # fingertip-centre RMSE, every digit
+    assert flex.max() <= 3.0, dict(zip(FLEX, flex.round(2)))  # PIP, DIP, IP flexion RMSE
+    assert np.isfinite(result.states).all()  # zero frames lost
+
+
+@pytest.fixture(scope="module")
+def offset_session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("trk_offsets")
+    simulate_session(out, seed=43)  # default placement offsets (0.3 mm SD)
+    subject = Subject.load(out / "subject.json")
+    return out, calibrate(subject, [read_trial(out / "calibration.c3d").select()]).model
+
+
+def test_positions_with_placement_offsets(offset_session):
+    out, model = offset_session
+    result = track(model, read_trial(out / "pinch.c3d").select())
+    tips, _ = _errors(result, model, out, "pinch")
+    assert tips.max() <= 2.0, tips
+    test_pinch_contact_error(offset_session)
+
+
+def test_pinch_contact_error(session):
+    out, model = session
+    result = track(model, read_trial(out / "pinch.c3d").select())
+    pos = result.positions(model)
+    for digit in "IMRL":
+        errs = []
+        for c in read_contacts(out / "truth" / "pinch_contacts.csv"):
+            if c.digit == digit:
+                d = np.linalg.norm(
+                    pos[c.start_frame : c.end_frame, TIPS[0]]
+                    - pos[c.start_frame : c.end_frame, POSITION_POINTS.index(f"{digit}_tip")],
+                    axis=1,
+                )
+                errs.append(np.mean(np.abs(d - c.distance_mm)))
+        assert len(errs) == 5 and np.mean(errs) <= 1.5, (digit, errs)
+
+
+def test_smoothing_strictly_better(session):
+    out, model = session
+    data = read_trial(out / "grasp.c3d").select()
+    fwd_tips, fwd_flex = _errors(track(model, data), model, out, "grasp")
+    sm_tips, sm_flex = _errors(track(model, data, smooth=True), model, out, "grasp")
+    assert (sm_tips < fwd_tips).all(), (fwd_tips, sm_tips)
+    assert sm_flex.mean() < fwd_flex.mean()
+
+
+def test_full_filter_and_baseline(session):
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    ekf_tips, _ = _errors(track(model, data), model, out, "pinch")
+    full_tips, _ = _errors(track(model, data, TrackerOptions(scheme="full")), model, out, "pinch")
+    assert full_tips.max() <= 2.0
+    # frame-wise least squares on the same model, warm-started frame to frame
+    kin = HandKinematics(model)
+    solver = FramewiseSolver(kin, *state_bounds())
+    vis = data.visible()
+    z = np.where(vis[..., None], data.points, 0.0)
+    q = track(model, MarkerData(data.labels, data.rate_hz, data.points[:1], "first")).states[0]
+    states = np.empty((data.n_frames, 29))
+    for t in range(data.n_frames):
+        q, _ = solver.solve(q, z[t], vis[t])
+        states[t] = q
+    pos, _ = _truth(out, "pinch")
+    lsq_tips = np.sqrt(np.mean(np.sum((kin.points_many(states)[:, 24:][:, TIPS] - pos[:, TIPS]) ** 2, axis=2), axis=0))
+    assert ekf_tips.mean() <= lsq_tips.mean(), (ekf_tips, lsq_tips)
+
+
+def test_step_api_matches_track(session):
+    out, model = session
+    data = read_trial(out / "grasp.c3d").select()
+    tracker = Tracker(model, data.rate_hz)
+    stepped = np.array([tracker.step(frame) for frame in data.points[:300]])
+    np.testing.assert_array_equal(stepped, track(model, data).states[:300])
+
+
+def test_whole_digit_dropout_recovers_within_5_frames(session):
+    out, model = session
+    data = read_trial(out / "grasp.c3d").select()
+    pos, _ = _truth(out, "grasp")
+    pts = data.points.copy()
+    ring = [MARKER_INDEX[lab] for lab in digit_marker_labels("R")]
+    start, stop = 600, 600 + int(2 * data.rate_hz)  # 2 s with no ring-finger marker at all
+    pts[start:stop, ring] = np.nan
+    result = track(model, MarkerData(data.labels, data.rate_hz, pts, "burst"))
+    err = np.linalg.norm(result.positions(model)[:, TIPS[3]] - pos[:, TIPS[3]], axis=1)
+    baseline = np.sqrt(np.mean(err[:start] ** 2))
+    assert err[stop + 5 : stop + 60].max() <= max(3 * baseline, 2.0), err[stop : stop + 10].round(1)
+    assert result.reinitialisations >= 1
+
+
+def test_first_frames_without_markers_start_later(session):
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pts = data.points.copy()
+    pts[:30, MARKER_INDEX["WR1"]] = np.nan
+    pts[:30, MARKER_INDEX["WR2"]] = np.nan  # only 2 bracelet markers: no root frame
+    result = track(model, MarkerData(data.labels, data.rate_hz, pts, "late"))
+    vis = np.isfinite(pts).all(axis=2)
+    expected = next(t for t in range(len(pts)) if usable_for_init(vis[t]))  # first usable frame
+    assert expected >= 30 and result.init_frame == expected
+    assert np.isnan(result.states[:expected]).all() and np.isfinite(result.states[expected:]).all()
+    assert f"started at frame {expected}" in result.summary()
+
+
+def test_gate_rejects_a_ghost_marker(session):
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pts = data.points.copy()
+    ghost = MARKER_INDEX["I_TIP"]
+    pts[1000:1010, ghost] += np.array([0.0, 0.0, 25.0])  # a reflection 25 mm off for 10 frames
+    clean = track(model, data)
+    dirty = track(model, MarkerData(data.labels, data.rate_hz, pts, "ghost"))
+    assert dirty.rejected[1000:1010].sum() >= 9
+    k = POSITION_POINTS.index("I_tip")
+    drift = np.linalg.norm(dirty.positions(model)[1000:1010, k] - clean.positions(model)[1000:1010, k], axis=1)
+    assert drift.max() < 3.0
+
+
+def test_cli_track_outputs(session, tmp_path, capsys):
+    out, model = session
+    model.save(tmp_path / "MODEL.json")
+    code = main(
+        [
+            "track",
+            str(tmp_path / "MODEL.json"),
+            str(out / "pinch.c3d"),
+            "-o",
+            str(tmp_path / "a.csv"),
+            "--positions",
+            str(tmp_path / "p.csv"),
+        ]
+    )
+    assert code == 0
+    lines = (tmp_path / "a.csv").read_text().splitlines()
+    assert lines[0] == ",".join(ANGLE_COLUMNS) and len(lines) == 1 + read_trial(out / "pinch.c3d").n_frames
+    assert (tmp_path / "p.csv").read_text().splitlines()[0] == ",".join(POSITION_COLUMNS)
+    summary = capsys.readouterr().out
+    assert "rejected samples" in summary and "us per frame" in summary
+    api = track(model, read_trial(out / "pinch.c3d").select())
+    np.testing.assert_allclose(read_angles_csv(tmp_path / "a.csv")[:, 10], np.degrees(api.states[:, 8]), atol=1e-4)
+
+
+def test_cli_bad_inputs(session, tmp_path, capsys):
+    out, model = session
+    model.save(tmp_path / "MODEL.json")
+    data = read_trial(out / "pinch.c3d").select()
+    # a trial missing a required label
+    from core.io import write_trial
+
+    write_trial(MarkerData(data.labels[:-1], data.rate_hz, data.points[:, :-1], "x"), tmp_path / "nolabel.c3d")
+    assert (
+        main(["track", str(tmp_path / "MODEL.json"), str(tmp_path / "nolabel.c3d"), "-o", str(tmp_path / "a.csv")]) == 2
+    )
+    assert "missing required marker label(s): L_TIP" in capsys.readouterr().err
+    # a model for another protocol
+    d = json.loads((tmp_path / "MODEL.json").read_text())
+    d["protocol"] = "vicon-hand-26"
+    (tmp_path / "other.json").write_text(json.dumps(d))
+    assert main(["track", str(tmp_path / "other.json"), str(out / "pinch.c3d"), "-o", str(tmp_path / "a.csv")]) == 2
+    assert "marker protocol 'vicon-hand-26'" in capsys.readouterr().err
+    assert not (tmp_path / "a.csv").exists()
+
+
+def test_model_for_the_other_hand_is_refused(session):
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    left = HandModel.from_dict({**model.to_dict(), "hand": "left"})
+    with pytest.raises(CalibrationError, match="another hand"):
+        track(left, data)
+
+
+def test_no_usable_frame_is_an_error(session):
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pts = data.points[:50].copy()
+    pts[:, :2] = np.nan
+    with pytest.raises(TrialFormatError, match="no frame has the markers needed"):
+        track(model, MarkerData(data.labels, data.rate_hz, pts, "dead"))
