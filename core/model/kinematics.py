@@ -81,15 +81,16 @@ class _TreeBuilder:
         topo = _TOPOLOGY.get(key)
         if topo is None:
             topo = _TOPOLOGY[key] = self._topology()
-        parent, state, axis, scale, det0, anc, point_frame = topo
+        parent, state, axis, scale, anc, point_frame = topo
+        rot0 = np.array([f[2] for f in self.frames])
         return KinematicTree(
             parent=parent,
-            rot0=np.array([f[2] for f in self.frames]),
+            rot0=rot0,
             trans0=np.array([f[3] for f in self.frames]),
             axis=axis,
             state=state,
             scale=scale,
-            det0=det0,
+            det0=np.sign(np.linalg.det(rot0)),  # geometry, not topology: -1 below a left hand's mirror
             point_frame=point_frame,
             point_local=np.array([p[2] for p in self.points]),
             ancestors=anc,
@@ -115,9 +116,8 @@ class _TreeBuilder:
             anc[k, : len(c)] = c
         axis = np.array([f[4] for f in self.frames])
         scale = np.array([f[6] for f in self.frames])
-        det0 = np.array([np.sign(np.linalg.det(f[2])) for f in self.frames])
         point_frame = np.array([p[1] for p in self.points], np.int64)
-        return parent, state, axis, scale, det0, anc, point_frame
+        return parent, state, axis, scale, anc, point_frame
 
 
 _TOPOLOGY: dict[tuple, tuple] = {}

@@ -170,3 +170,13 @@ def test_subchain_jacobians_match_finite_differences(kin, rng):
                 return kin.points(z)[list(chain.markers)].reshape(-1)
 
             _assert_jacobian_close(jac, _fd_jacobian(f, qq[states]))
+
+
+def test_left_and_right_built_in_any_order_keep_their_own_jacobians(rng):
+    """Regression: the cached tree topology must not carry one hand's mirror into the other."""
+    q = random_states(rng, 1)[0]
+    for order in (("right", "left"), ("left", "right")):
+        for hand in order:
+            kin = HandKinematics(make_subject(9, hand=hand))
+            _, jac = kin.markers_and_jacobian(q)
+            _assert_jacobian_close(jac.copy(), _fd_jacobian(lambda x, kin=kin: kin.points(x)[:24], q))
