@@ -340,6 +340,15 @@ def frame_step(
     gate,
     x,
     v,
+    cp_filter,
+    cp_i,
+    cp_j,
+    cp_tip,
+    cp_rows,
+    cp_stats,
+    cp_forget,
+    cp_min_n,
+    cp_min_sd,
     p3,
     sizes,
     idx_flat,
@@ -419,7 +428,7 @@ def frame_step(
         else:
             missing_run[f] += 1
             coasting[f] = True
-    return step_filters(
+    rejected = step_filters(
         x,
         v,
         p3,
@@ -457,6 +466,27 @@ def frame_step(
         ancestors,
         n_markers,
     )
+    coupling_step(
+        x,
+        v,
+        p3,
+        sizes,
+        idx_flat,
+        idx_off,
+        cv,
+        valid,
+        accepted,
+        cp_filter,
+        cp_i,
+        cp_j,
+        cp_tip,
+        cp_rows,
+        cp_stats,
+        cp_forget,
+        cp_min_n,
+        cp_min_sd,
+    )
+    return rejected
 
 
 @numba.njit(cache=True)

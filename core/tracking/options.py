@@ -27,7 +27,8 @@ class TrackerOptions:
         is the chi-square(3) 0.9999 quantile, so a genuine sample is rejected about once in 10^4.
     coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP) to the one
         before it (PIP; thumb MCP) by a line learned online from this trial's fully visible frames
-        (the interphalangeal coupling of real hands); the line's scatter is its uncertainty.
+        (the interphalangeal coupling of real hands), starting from the anatomical prior
+        DIP ~ 2/3 PIP worth half a second of frames; the line's scatter is its uncertainty.
     joint_limits : keep angles within the physiological ranges of ``core.model.limits``.
     reinit_after_s : a sub-chain whose markers were all missing this long is re-initialised by
         frame-wise least squares when they return.
@@ -37,7 +38,7 @@ class TrackerOptions:
     process: str = "random_walk"
     missing: str = "drop"
     marker_sd_mm: float = 0.6
-    skin_slide_sd_mm: float = 8.0
+    skin_slide_sd_mm: float = 2.0
     coupling: bool = True
     coupling_memory_s: float = 20.0  # time constant of the online regression
     coupling_min_sd_deg: float = 2.0

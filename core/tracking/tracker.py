@@ -79,6 +79,19 @@ def skin_slide_states() -> np.ndarray:
     return out
 
 
+def _coupling_prior(
+    n0: float, slope: float = 2 / 3, mean_deg: float = 30.0, sd_deg: float = 20.0, scatter_deg: float = 8.0
+) -> np.ndarray:
+    """Sufficient statistics of ``n0`` pseudo-samples on the line last = ``slope`` x previous joint.
+
+    The interphalangeal coupling of real hands (DIP flexion ~ 2/3 of PIP); the trial's own frames
+    replace it as they accumulate (the sums are forgotten with a time constant).
+    """
+    mx, vx, res = np.radians(mean_deg), np.radians(sd_deg) ** 2, np.radians(scatter_deg) ** 2
+    my = slope * mx
+    return n0 * np.array([1.0, mx, my, vx + mx**2, slope * vx + mx * my, slope**2 * vx + res + my**2])
+
+
 def usable_for_init(valid: np.ndarray) -> bool:
     """A frame can start the tracker: 3+ bracelet markers and 3+ of every digit's 4 markers."""
     if valid[:4].sum() < MIN_BRACELET:
@@ -191,9 +204,10 @@ class Tracker:
         self._cp_j = np.array(cj, dtype=np.int64)
         self._cp_tip = np.array(tip, dtype=np.int64)
         self._cp_rows = np.array(rows, dtype=np.int64).reshape(len(pairs), 4)
-        self._cp_stats = np.zeros((len(pairs), 6))
+        self._cp_stats = np.tile(_coupling_prior(self.rate_hz * 0.5), (len(pairs), 1))
         self._cp_forget = 1.0 - 1.0 / (self.options.coupling_memory_s * self.rate_hz)
         self._cp_min_n = 0.5 * self.rate_hz  # half a second of fully visible frames first
+        self._cp_min_sd = self.options.coupling_min_sd_deg * _DEG
 
     def _couple(self, valid: np.ndarray) -> None:
         if len(self._cp_filter):
@@ -264,6 +278,15 @@ class Tracker:
                 self.gate,
                 self.x,
                 self.v,
+                self._cp_filter,
+                self._cp_i,
+                self._cp_j,
+                self._cp_tip,
+                self._cp_rows,
+                self._cp_stats,
+                self._cp_forget,
+                self._cp_min_n,
+                self._cp_min_sd,
                 self._p3,
                 self._sizes,
                 self._idx_flat,
@@ -289,7 +312,6 @@ class Tracker:
                 N_MARKERS,
             )
             if rejected >= 0:
-                self._couple(self._valid)
                 self._finish(rejected)
                 return self.x.copy()
         valid = np.isfinite(z).all(axis=1)

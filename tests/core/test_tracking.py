@@ -248,3 +248,16 @@ def test_no_usable_frame_is_an_error(session):
     pts[:, :2] = np.nan
     with pytest.raises(TrialFormatError, match="no frame has the markers needed"):
         track(model, MarkerData(data.labels, data.rate_hz, pts, "dead"))
+
+
+def test_compiled_and_python_paths_agree(session):
+    """The one-call compiled frame and the Python path (used with history) give the same states."""
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    for options in (TrackerOptions(), TrackerOptions(scheme="full", process="constant_velocity")):
+        fast = Tracker(model, data.rate_hz, options)
+        slow = Tracker(model, data.rate_hz, options, keep_history=True)
+        a = np.array([fast.step(z) for z in data.points[:1500]])
+        b = np.array([slow.step(z) for z in data.points[:1500]])
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(fast._cp_stats, slow._cp_stats)

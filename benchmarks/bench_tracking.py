@@ -1,0 +1,106 @@
+"""Tracking speed on the sample pinch trial, and `handtrack track` wall time on the 30 s trial.
+
+Run: .venv/bin/python benchmarks/bench_tracking.py
+Per-frame figures: median over frames of the forward step (cascade, full), or total time per
+frame (smoother: forward passes + backward; baseline: frame-wise least squares warm-started),
+each the median of 5 repeats. Not a test: machines are shared and noisy.
+"""
+
+from __future__ import annotations
+
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from core.calibration.calibrate import calibrate  # noqa: E402
+from core.calibration.subject import Subject  # noqa: E402
+from core.io import read_trial  # noqa: E402
+from core.model.kinematics import HandKinematics  # noqa: E402
+from core.model.limits import state_bounds  # noqa: E402
+from core.tracking.api import track  # noqa: E402
+from core.tracking.baseline import FramewiseSolver  # noqa: E402
+from core.tracking.options import TrackerOptions  # noqa: E402
+
+REPEATS = 5
+
+
+def per_frame_forward(model, data, options) -> float:
+    meds = [track(model, data, options).median_us for _ in range(REPEATS)]
+    return statistics.median(meds)
+
+
+def per_frame_total(fn, n_frames) -> float:
+    times = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) / n_frames * 1e6)
+    return statistics.median(times)
+
+
+def baseline(model, data):
+    kin = HandKinematics(model)
+    solver = FramewiseSolver(kin, *state_bounds())
+    vis = data.visible()
+    z = np.where(vis[..., None], data.points, 0.0)
+    q = track(model, data).states[0]
+    step = []
+    for t in range(data.n_frames):
+        t0 = time.perf_counter()
+        q, _ = solver.solve(q, z[t], vis[t])
+        step.append(time.perf_counter() - t0)
+    return float(np.median(step) * 1e6)
+
+
+def main() -> None:
+    subject = Subject.load(ROOT / "sample_data/subject.json")
+    model = calibrate(subject, [read_trial(ROOT / "sample_data/calibration.c3d").select()]).model
+    data = read_trial(ROOT / "sample_data/pinch.c3d").select()
+    track(model, data)  # warm the JIT caches
+    track(model, data, TrackerOptions(scheme="full"))
+    print(f"sample pinch trial: {data.n_frames} frames at {data.rate_hz:g} Hz (the paper's MATLAB: 4360 us per frame)")
+    rows = [
+        ("four-filter cascade (default)", per_frame_forward(model, data, TrackerOptions())),
+        ("full 29-state filter", per_frame_forward(model, data, TrackerOptions(scheme="full"))),
+        ("cascade, constant velocity", per_frame_forward(model, data, TrackerOptions(process="constant_velocity"))),
+        ("cascade, paper's extrapolation", per_frame_forward(model, data, TrackerOptions(missing="extrapolate"))),
+        ("cascade + RTS smoother (total)", per_frame_total(lambda: track(model, data, smooth=True), data.n_frames)),
+        ("frame-wise least squares", statistics.median(baseline(model, data) for _ in range(3))),
+    ]
+    for name, us in rows:
+        print(f"  {name:34s} median {us:8.1f} us per frame")
+    print(f"  baseline / cascade speed ratio: {rows[-1][1] / rows[0][1]:.1f} x")
+
+    exe = Path(sys.executable).with_name("handtrack")
+    with tempfile.TemporaryDirectory() as tmp:
+        model.save(Path(tmp) / "MODEL.json")
+        cmd = [
+            str(exe),
+            "track",
+            str(Path(tmp) / "MODEL.json"),
+            str(ROOT / "sample_data/calibration.c3d"),
+            "-o",
+            str(Path(tmp) / "a.csv"),
+        ]
+        subprocess.run(cmd, check=True, capture_output=True)
+        walls = []
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+    print(
+        f"handtrack track, 30 s sample trial (3600 frames): median {statistics.median(walls):.2f} s wall "
+        f"(min {min(walls):.2f}, max {max(walls):.2f}; including start-up)"
+    )
+
+
+if __name__ == "__main__":
+    main()
