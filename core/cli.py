@@ -93,11 +93,17 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from core.io.results import write_angles_csv, write_positions_csv
     from core.model.params import HandModel
     from core.tracking.api import track
+    from core.tracking.stream import track_file
 
     model = HandModel.load(args.model)
     options = _tracker_options(args)
-    data = read_trial(args.trial, rate_hz=args.rate).select(label_map=load_label_map(args.labels))
-    result = track(model, data, options, smooth=args.smooth)
+    mapping = load_label_map(args.labels)
+    if not args.smooth:  # forward only: stream frames and rows (bounded memory for any length)
+        summary = track_file(model, args.trial, args.output, args.positions, options, mapping, args.rate)
+        print(summary.text())
+        return 0
+    data = read_trial(args.trial, rate_hz=args.rate).select(label_map=mapping)
+    result = track(model, data, options, smooth=True)
     write_angles_csv(args.output, result.states, result.rate_hz, result.n_missing, result.first_frame)
     if args.positions:
         write_positions_csv(args.positions, result.positions(model), result.rate_hz, result.first_frame)

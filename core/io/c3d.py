@@ -47,6 +47,18 @@ def read_c3d(path: str | Path) -> MarkerData:
 
     path = Path(path)
     _check_header(path)
+    with path.open("rb") as fh:
+        last = struct.unpack_from("<H", fh.read(12), 8)[0]
+    if last == 65535:  # more frames than the header can count: ezc3d would stop at 65,535
+        from core.io.c3d_stream import iter_chunks, layout
+
+        lay = layout(path)
+        if lay is not None:
+            pts = np.concatenate(list(iter_chunks(path, lay)))
+            check_units_mm(pts, str(path))
+            return MarkerData(
+                lay.labels, lay.rate_hz, pts, str(path), lay.first_frame, {"format": "c3d", "streamed": True}
+            )
     try:
         c = ezc3d.c3d(str(path))
     except (OSError, ValueError, RuntimeError) as exc:

@@ -176,3 +176,14 @@ def test_failed_write_leaves_nothing(tmp_path):
         raise RuntimeError("disk full")
     assert target.read_text() == "previous result"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
+
+
+def test_c3d_with_more_frames_than_the_header_counts(tmp_path, rng):
+    """ezc3d stops at 65,535 frames (a 16-bit header field); the reader must not lose the rest."""
+    n = 70_000
+    pts = np.repeat(rng.normal(300.0, 80.0, (1, 24, 3)).astype(np.float32).astype(float), n, axis=0)
+    pts[:, 0, 0] += np.arange(n)  # every frame distinct
+    write_trial(MarkerData(MARKER_LABELS, 120.0, pts, "long"), tmp_path / "long.c3d")
+    back = read_trial(tmp_path / "long.c3d")
+    assert back.n_frames == n  # and no padding frames
+    assert np.nanmax(np.abs(back.points - pts.astype(np.float32))) == 0.0

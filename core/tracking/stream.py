@@ -1,0 +1,163 @@
+"""Track a trial file without holding it: frames are read chunk by chunk and rows written as they come.
+
+Memory stays bounded by the chunk size whatever the trial length (a 1-hour trial at 120 Hz
+is 432,000 frames). Float C3D files are memory-mapped (``core.io.c3d_stream``); other
+formats are read whole first (they are text files, rarely that long).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from core.io import read_trial
+from core.io.atomic import atomic_path
+from core.io.c3d_stream import iter_chunks, layout
+from core.io.markerdata import MarkerData, TrialFormatError
+from core.model.kinematics import HandKinematics
+from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS, N_MARKERS, POSITION_COLUMNS
+from core.model.params import HandModel
+from core.tracking.api import check_model_fits_trial
+from core.tracking.options import TrackerOptions
+from core.tracking.tracker import Tracker
+
+_DEG_COLS = slice(3, None)
+
+
+@dataclass(frozen=True)
+class StreamSummary:
+    frames: int
+    tracked: int
+    rejected: int
+    init_frame: int
+    reinitialisations: int
+    median_us: float
+
+    def text(self) -> str:
+        parts = [
+            f"frames {self.frames}",
+            f"tracked {self.tracked}",
+            f"rejected samples {self.rejected}",
+            f"median {self.median_us:.1f} us per frame",
+        ]
+        if self.init_frame > 0:
+            parts.append(f"started at frame {self.init_frame} (earlier frames lack the markers to initialise)")
+        if self.reinitialisations:
+            parts.append(f"{self.reinitialisations} re-initialisations after long occlusions")
+        return ", ".join(parts)
+
+
+def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk: int):
+    """(rate, first_frame, n_frames, chunk iterator factory of protocol-ordered (k, 24, 3) arrays)."""
+    lay = layout(path) if path.suffix.lower() == ".c3d" else None
+    if lay is None:
+        data = read_trial(path, rate_hz=rate_hz).select(label_map=label_map)
+        return (
+            data.rate_hz,
+            data.first_frame,
+            data.n_frames,
+            lambda: (data.points[s : s + chunk] for s in range(0, data.n_frames, chunk)),
+        )
+    # map labels once on an empty trial, then check every required marker appears somewhere
+    probe = MarkerData(lay.labels, lay.rate_hz, np.full((1, len(lay.labels), 3), np.nan), str(path))
+    mapping = dict(label_map)
+    ours = {mapping.get(lab, lab): i for i, lab in enumerate(lay.labels)}
+    try:
+        probe.select(label_map=label_map)
+    except TrialFormatError as exc:
+        if "missing in every frame" not in str(exc):  # the probe has no samples: only label errors count
+            raise
+    idx = np.array([ours[lab] for lab in MARKER_LABELS])
+
+    def chunks() -> Iterator[np.ndarray]:
+        for block in iter_chunks(path, lay, chunk):
+            yield block[:, idx]
+
+    seen = np.zeros(N_MARKERS, dtype=bool)
+    for block in chunks():
+        seen |= np.isfinite(block).all(axis=2).any(axis=0)
+    dead = [lab for lab, s in zip(MARKER_LABELS, seen) if not s]
+    if dead:
+        raise TrialFormatError(f"{path}: marker(s) missing in every frame: {', '.join(dead)}")
+    return lay.rate_hz, lay.first_frame, lay.n_frames, chunks
+
+
+def track_file(
+    model: HandModel,
+    path: str | Path,
+    angles_csv: str | Path,
+    positions_csv: str | Path | None = None,
+    options: TrackerOptions | None = None,
+    label_map: dict[str, str] | None = None,
+    rate_hz: float | None = None,
+    chunk: int = 4096,
+) -> StreamSummary:
+    """Track ``path`` frame by frame and write the CSVs of interfaces.md as rows arrive (atomically)."""
+    path = Path(path)
+    rate, first, n_frames, chunks = _source(path, rate_hz, label_map or {}, chunk)
+    head = next(iter(chunks()))[: int(20 * rate)]
+    check_model_fits_trial(model, MarkerData(MARKER_LABELS, rate, head, str(path)))
+    tracker = Tracker(model, rate, options)
+    kin = HandKinematics(model) if positions_csv else None
+    step_us = np.empty(n_frames, dtype=np.float32)
+    angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + "\n"
+    pos_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 63) + "\n"
+    empty_angles = "%d,%.6f" + "," * 29 + ",%d\n"
+    empty_pos = "%d,%.6f" + "," * 63 + "\n"
+    t = 0
+    tracked = 0
+    with atomic_path(angles_csv) as a_tmp, a_tmp.open("w") as fa:
+        fa.write(",".join(ANGLE_COLUMNS) + "\n")
+        pos_ctx = atomic_path(positions_csv) if positions_csv else None
+        p_tmp = pos_ctx.__enter__() if pos_ctx else None
+        fp = p_tmp.open("w") if p_tmp else None
+        try:
+            if fp:
+                fp.write(",".join(POSITION_COLUMNS) + "\n")
+            for block in chunks():
+                missing = (~np.isfinite(block).all(axis=2)).sum(axis=1)
+                for k in range(len(block)):
+                    t0 = time.perf_counter()
+                    x = tracker.step(block[k])
+                    step_us[t] = (time.perf_counter() - t0) * 1e6
+                    frame = first + t
+                    time_s = frame / rate
+                    if x is None:
+                        fa.write(empty_angles % (frame, time_s, missing[k]))
+                        if fp:
+                            fp.write(empty_pos % (frame, time_s))
+                    else:
+                        tracked += 1
+                        vals = x.copy()
+                        vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
+                        fa.write(angle_fmt % (frame, time_s, *vals, missing[k]))
+                        if fp:
+                            fp.write(pos_fmt % (frame, time_s, *kin.points(x)[N_MARKERS:].reshape(-1)))
+                    t += 1
+            if tracker.init_frame < 0:
+                raise TrialFormatError(
+                    f"{path}: no frame has the markers needed to start tracking "
+                    "(3 bracelet markers and 3 of every digit's 4)"
+                )
+        except BaseException as exc:
+            if fp:
+                fp.close()
+            if pos_ctx:
+                pos_ctx.__exit__(type(exc), exc, exc.__traceback__)
+            raise
+        if fp:
+            fp.close()
+            pos_ctx.__exit__(None, None, None)
+    after_init = step_us[tracker.init_frame + 1 : t] if tracker.init_frame >= 0 else step_us[:t]
+    return StreamSummary(
+        t,
+        tracked,
+        tracker.rejected_total,
+        tracker.init_frame,
+        tracker.reinit_count,
+        float(np.median(after_init)) if len(after_init) else float("nan"),
+    )
