@@ -1,46 +1,150 @@
-"""The main window. For now: open a session folder and show what it holds."""
+"""The main window: the operator's steps on the left, the current step on the right."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Signal
 from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import QFileDialog, QLabel, QListWidget, QMainWindow, QMessageBox, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QFileDialog, QHBoxLayout, QListWidget, QMainWindow, QMessageBox, QStackedWidget, QWidget
 
 from app import settings as app_settings
+from app.pages.calibration_page import CalibrationPage
+from app.pages.session_page import SessionPage
+from app.pages.thickness_page import ThicknessPage
+from app.pages.tracking_page import TrackingPage
 from core import __version__
-from core.session import SessionFolder
+from core.model.params import HandModel
+from core.session import SessionFolder, SessionState
+
+STEPS = ("session", "subject", "calibration", "tracking")
+STEP_TITLES = {
+    "session": "1  Session",
+    "subject": "2  Thicknesses",
+    "calibration": "3  Calibration",
+    "tracking": "4  Tracking & export",
+}
 
 
 class MainWindow(QMainWindow):
-    """Top-level window of HandTrack."""
+    """Top-level window; ``sessionOpened(folder)`` when a session folder is opened."""
 
     sessionOpened = Signal(str)
 
     def __init__(self, session: str | Path | None = None) -> None:
         super().__init__()
         self.setWindowTitle("HandTrack")
-        self.resize(1200, 800)
+        self.resize(1400, 900)
         self.session: SessionFolder | None = None
+        self.state = SessionState()
+        self.model: HandModel | None = None
         central = QWidget(self)
-        layout = QVBoxLayout(central)
-        self.title_label = QLabel("No session open", central)
-        self.title_label.setObjectName("sessionTitle")
-        self.title_label.setStyleSheet("font-size: 22pt; font-weight: 600;")
-        self.detail_label = QLabel("", central)
-        self.detail_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
-        self.trials_list = QListWidget(central)
-        layout.addWidget(self.title_label)
-        layout.addWidget(self.detail_label)
-        layout.addWidget(QLabel("Trials in this session:", central))
-        layout.addWidget(self.trials_list, 1)
+        layout = QHBoxLayout(central)
+        self.steps = QListWidget()
+        self.steps.addItems([STEP_TITLES[s] for s in STEPS])
+        self.steps.setMaximumWidth(200)
+        self.steps.setStyleSheet("QListWidget { font-size: 12pt; } QListWidget::item { padding: 8px; }")
+        self.stack = QStackedWidget()
+        self.session_page = SessionPage()
+        self.subject_page = ThicknessPage()
+        self.calibration_page = CalibrationPage()
+        self.tracking_page = TrackingPage()
+        for page in (self.session_page, self.subject_page, self.calibration_page, self.tracking_page):
+            self.stack.addWidget(page)
+        layout.addWidget(self.steps)
+        layout.addWidget(self.stack, 1)
         self.setCentralWidget(central)
+        self.steps.currentRowChanged.connect(self._go)
+        self.session_page.sessionChosen.connect(self.open_session)
+        self.session_page.detailsEdited.connect(self._details_edited)
+        self.subject_page.subjectSaved.connect(self._subject_saved)
+        self.calibration_page.modelAccepted.connect(self._model_accepted)
+        self.tracking_page.exported.connect(lambda folder: self.statusBar().showMessage(f"Exported to {folder}"))
         self._build_menus()
-        self.statusBar().showMessage("Ready")
+        self.statusBar().showMessage("Ready: open or create a session")
+        self.steps.setCurrentRow(0)
         if session is not None:
             self.open_session(session)
 
+    # -- navigation and session -------------------------------------------------------
+    def _go(self, row: int) -> None:
+        self.stack.setCurrentIndex(row)
+        if self.session is not None and 0 <= row < len(STEPS):
+            self.state.step = STEPS[row]
+            self._autosave()
+
+    def go_to(self, step: str) -> None:
+        self.steps.setCurrentRow(STEPS.index(step))
+
+    def open_session(self, path: str | Path) -> None:
+        path = Path(path)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            session = SessionFolder.open(path)
+        except (ValueError, OSError) as exc:
+            QMessageBox.warning(self, "Cannot open session", f"{exc}\n\nChoose a folder you can write to.")
+            return
+        self.session = session
+        self.state = SessionState.load(session.path)
+        self.session_page.folder_label.setText(str(session.path))
+        self.session_page.operator.setText(self.state.operator)
+        self.session_page.notes.blockSignals(True)
+        self.session_page.notes.setPlainText(self.state.notes)
+        self.session_page.notes.blockSignals(False)
+        if session.subject is not None:
+            self.subject_page.set_subject(session.subject)
+            self.calibration_page.set_subject(session.subject)
+        elif session.subject_error:
+            self.statusBar().showMessage(session.subject_error)
+        cal = [t for t in session.trials if t.stem.lower().startswith("calibration")]
+        chosen = [Path(p) for p in (self.state.calibration_trials or [])] or cal
+        if chosen and chosen[0].exists():
+            self.calibration_page.load_trial(chosen[0])
+        self.tracking_page.add_trials([str(t) for t in session.trials if t not in chosen])
+        if session.model_path is not None:
+            try:
+                self.model = HandModel.load(session.model_path)
+                self.tracking_page.set_model(self.model)
+            except ValueError as exc:
+                QMessageBox.warning(self, "Model not loaded", f"{exc}\n\nCalibrate again to make a new model.")
+        self.setWindowTitle(f"HandTrack — {session.name}")
+        app_settings.remember_session(str(session.path))
+        self.session_page.refresh_recent()
+        self.statusBar().showMessage(f"Opened {session.path}")
+        self.go_to(self.state.step if self.state.step in STEPS else "subject")
+        self.sessionOpened.emit(str(session.path))
+
+    def _autosave(self) -> None:
+        if self.session is not None:
+            self.state.operator = self.session_page.operator.text()
+            self.state.notes = self.session_page.notes.toPlainText()
+            self.state.save(self.session.path)
+
+    def _details_edited(self) -> None:
+        self._autosave()
+
+    def _subject_saved(self, subject) -> None:
+        if self.session is None:
+            QMessageBox.information(self, "No session", "Open or create a session first; the subject is saved in it.")
+            return
+        subject.save(self.session.path / "subject.json")
+        self.calibration_page.set_subject(subject)
+        self.statusBar().showMessage(f"Saved {self.session.path / 'subject.json'}")
+        self.go_to("calibration")
+
+    def _model_accepted(self, model: HandModel) -> None:
+        if self.session is None:
+            return
+        model.save(self.session.path / "MODEL.json")
+        self.model = model
+        self.tracking_page.set_model(model)
+        if self.calibration_page.trial is not None:
+            self.state.calibration_trials = [self.calibration_page.trial.source]
+        self._autosave()
+        self.statusBar().showMessage(f"Model accepted and saved to {self.session.path / 'MODEL.json'}")
+        self.go_to("tracking")
+
+    # -- menus -----------------------------------------------------------------------------
     def _build_menus(self) -> None:
         file_menu = self.menuBar().addMenu("&File")
         open_action = QAction("&Open session…", self)
@@ -61,34 +165,23 @@ class MainWindow(QMainWindow):
         if folder:
             self.open_session(folder)
 
-    def open_session(self, path: str | Path) -> None:
-        try:
-            session = SessionFolder.open(path)
-        except ValueError as exc:
-            QMessageBox.warning(self, "Cannot open session", f"{exc}\n\nChoose a folder that holds a session.")
-            return
-        self.session = session
-        self.title_label.setText(f"Session {session.name}")
-        subj = session.subject
-        if subj is not None:
-            details = f"{subj.hand} hand · bracelet {subj.bracelet_length_mm:g} × {subj.bracelet_width_mm:g} mm · {session.path}"
-        else:
-            details = f"{session.subject_error or 'no subject.json yet'} · {session.path}"
-        self.detail_label.setText(details)
-        self.trials_list.clear()
-        self.trials_list.addItems([p.name for p in session.trials])
-        self.statusBar().showMessage(f"Opened {session.path}")
-        app_settings.remember_session(str(session.path))
-        self.sessionOpened.emit(str(session.path))
-
     def _about(self) -> None:
         import numpy
+        import pyqtgraph
         import PySide6
         import vtkmodules
 
         QMessageBox.about(
             self,
             "About HandTrack",
-            f"HandTrack {__version__}\nWhole-hand kinematics with an extended Kalman filter.\n\n"
-            f"PySide6 {PySide6.__version__} · numpy {numpy.__version__} · VTK {getattr(vtkmodules, '__version__', '?')}",
+            f"HandTrack {__version__}\nWhole-hand kinematics with an extended Kalman filter (after Fu & Santello 2010).\n\n"
+            f"PySide6 {PySide6.__version__} · pyqtgraph {pyqtgraph.__version__} · VTK {vtkmodules.__version__} · numpy {numpy.__version__}",
         )
+
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt API)
+        self._autosave()
+        for job in (self.calibration_page.job, self.tracking_page.job):
+            if job is not None and job.running():
+                job.cancel()
+                job.wait(5000)
+        super().closeEvent(event)

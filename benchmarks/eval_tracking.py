@@ -53,9 +53,14 @@ def main(seeds: list[int], offsets: bool) -> None:
                 for name, res in (("forward", fwd), ("smoothed", sm)):
                     est = res.positions(model)
                     err = np.linalg.norm(est[:, TIPS] - pos[:, TIPS], axis=2)
-                    flex = [np.sqrt(np.mean((np.degrees(res.states[:, STATE_INDEX[n]]) - ang[:, STATE_INDEX[n]]) ** 2)) for n in FLEX]
+                    flex = [
+                        np.sqrt(np.mean((np.degrees(res.states[:, STATE_INDEX[n]]) - ang[:, STATE_INDEX[n]]) ** 2))
+                        for n in FLEX
+                    ]
                     rows[name] = (np.sqrt(np.mean(err**2, axis=0)), flex, err, est)
-                print(f"seed {seed} {trial}: {data.n_frames} frames, {100 * (1 - data.visible()[:, 4:].mean()):.1f} % digit samples missing")
+                print(
+                    f"seed {seed} {trial}: {data.n_frames} frames, {100 * (1 - data.visible()[:, 4:].mean()):.1f} % digit samples missing"
+                )
                 for name in ("forward", "smoothed"):
                     tips, flex, _, _ = rows[name]
                     print(f"  {name:9s} tip RMSE mm {fmt(tips)} | flexion RMSE deg {fmt(flex)}")
@@ -70,8 +75,20 @@ def main(seeds: list[int], offsets: bool) -> None:
                     est = rows["forward"][3]
                     contact = []
                     for d in "IMRL":
-                        e = [np.mean(np.abs(np.linalg.norm(est[c.start_frame : c.end_frame, TIPS[0]] - est[c.start_frame : c.end_frame, POSITION_POINTS.index(f"{d}_tip")], axis=1) - c.distance_mm))
-                             for c in read_contacts(out / "truth" / "pinch_contacts.csv") if c.digit == d]
+                        e = [
+                            np.mean(
+                                np.abs(
+                                    np.linalg.norm(
+                                        est[c.start_frame : c.end_frame, TIPS[0]]
+                                        - est[c.start_frame : c.end_frame, POSITION_POINTS.index(f"{d}_tip")],
+                                        axis=1,
+                                    )
+                                    - c.distance_mm
+                                )
+                            )
+                            for c in read_contacts(out / "truth" / "pinch_contacts.csv")
+                            if c.digit == d
+                        ]
                         contact.append(np.mean(e))
                     print(f"  contact |De - Da| mean mm (I M R L): {fmt(contact)}")
                     kin = HandKinematics(model)

@@ -40,3 +40,37 @@ class SessionFolder:
         trials = tuple(sorted(p for p in path.iterdir() if p.suffix.lower() in TRIAL_SUFFIXES and p.is_file()))
         model = path / "MODEL.json"
         return cls(path, subject, err, trials, model if model.exists() else None)
+
+
+@dataclass
+class SessionState:
+    """What the app remembers about a session (``session.json`` in the folder, autosaved)."""
+
+    operator: str = ""
+    notes: str = ""
+    step: str = "subject"
+    calibration_trials: list[str] | None = None
+    tracked: list[str] | None = None
+
+    @classmethod
+    def load(cls, folder: str | Path) -> SessionState:
+        import json
+
+        path = Path(folder) / "session.json"
+        if not path.exists():
+            return cls()
+        try:
+            d = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            return cls(notes=f"(session.json was unreadable and has been reset: {path})")
+        known = {k: d[k] for k in ("operator", "notes", "step", "calibration_trials", "tracked") if k in d}
+        return cls(**known)
+
+    def save(self, folder: str | Path) -> None:
+        import json
+        from dataclasses import asdict
+
+        from core.io.atomic import atomic_path
+
+        with atomic_path(Path(folder) / "session.json") as tmp:
+            tmp.write_text(json.dumps(asdict(self), indent=2))

@@ -92,6 +92,16 @@ def _coupling_prior(
     return n0 * np.array([1.0, mx, my, vx + mx**2, slope * vx + mx * my, slope**2 * vx + res + my**2])
 
 
+def root_from_bracelet(kin: HandKinematics, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """A state (29,) with the root pose from a rigid fit of the bracelet, every angle zero."""
+    q = np.zeros(N_STATES)
+    local = kin.points(q)[:4]  # bracelet markers in the root frame (mirrored for a left hand)
+    rot, trans, _, _ = rigid_fit(local, np.where(valid[:4, None], z[:4], np.nan)[None])
+    q[:3] = trans[0]
+    q[3:6] = Rotation.from_matrix(rot[0]).as_euler("XYZ")
+    return q
+
+
 def usable_for_init(valid: np.ndarray) -> bool:
     """A frame can start the tracker: 3+ bracelet markers and 3+ of every digit's 4 markers."""
     if valid[:4].sum() < MIN_BRACELET:
@@ -234,12 +244,7 @@ class Tracker:
 
     # -- initialisation ---------------------------------------------------------------
     def _root_from_bracelet(self, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        q = np.zeros(N_STATES)
-        local = self.kin.points(q)[:4]  # bracelet markers in the root frame (mirrored for a left hand)
-        rot, trans, _, _ = rigid_fit(local, np.where(valid[:4, None], z[:4], np.nan)[None])
-        q[:3] = trans[0]
-        q[3:6] = Rotation.from_matrix(rot[0]).as_euler("XYZ")
-        return q
+        return root_from_bracelet(self.kin, z, valid)
 
     def initialise(self, z: np.ndarray, valid: np.ndarray) -> None:
         """Root from the bracelet (the geometric rigid fit), then every angle by frame-wise least squares."""

@@ -1,0 +1,161 @@
+"""Calibration: load the trial, see its dropout, fit the model off the GUI thread, review, accept."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QMessageBox,
+    QPushButton,
+    QSlider,
+    QSplitter,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app.views.dropout_view import DropoutRasterWidget
+from app.views.hand_view import HandViewWidget
+from app.views.report_table import QualityTableWidget
+from app.workers import Job
+from core.calibration.calibrate import CalibrationResult, calibrate
+from core.io import read_trial
+from core.io.markerdata import MarkerData
+from core.model.kinematics import HandKinematics
+from core.model.layout import N_MARKERS
+from core.tracking.tracker import root_from_bracelet
+
+TRIAL_FILTER = "Marker trials (*.c3d *.csv *.trc);;All files (*)"
+
+
+class CalibrationPage(QWidget):
+    """Emits ``calibrationFinished(result)`` when fitted and ``modelAccepted(model)`` on accept."""
+
+    calibrationFinished = Signal(object)
+    modelAccepted = Signal(object)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.subject = None
+        self.trial: MarkerData | None = None
+        self.result: CalibrationResult | None = None
+        self.job: Job | None = None
+        layout = QVBoxLayout(self)
+        row = QHBoxLayout()
+        self.load_button = QPushButton("Load calibration trial…")
+        self.load_button.clicked.connect(self._choose)
+        self.trial_label = QLabel("No trial loaded")
+        self.run_button = QPushButton("Calibrate")
+        self.run_button.setEnabled(False)
+        self.run_button.clicked.connect(self.run)
+        self.accept_button = QPushButton("Accept model")
+        self.accept_button.setEnabled(False)
+        self.accept_button.clicked.connect(self.accept)
+        for w in (self.load_button, self.trial_label):
+            row.addWidget(w)
+        row.addStretch(1)
+        row.addWidget(self.run_button)
+        row.addWidget(self.accept_button)
+        layout.addLayout(row)
+        self.verdict_label = QLabel("")
+        self.verdict_label.setStyleSheet("font-size: 14pt; font-weight: 600;")
+        layout.addWidget(self.verdict_label)
+        split = QSplitter(Qt.Orientation.Vertical)
+        self.raster = DropoutRasterWidget()
+        split.addWidget(self.raster)
+        lower = QSplitter(Qt.Orientation.Horizontal)
+        self.table = QualityTableWidget()
+        lower.addWidget(self.table)
+        view_box = QWidget()
+        vb = QVBoxLayout(view_box)
+        vb.setContentsMargins(0, 0, 0, 0)
+        self.view = HandViewWidget(view_box)
+        vb.addWidget(self.view, 1)
+        self.scrubber = QSlider(Qt.Orientation.Horizontal)
+        self.scrubber.setEnabled(False)
+        self.scrubber.valueChanged.connect(self._show_frame)
+        vb.addWidget(self.scrubber)
+        lower.addWidget(view_box)
+        lower.setSizes([700, 500])
+        split.addWidget(lower)
+        split.setSizes([160, 600])
+        layout.addWidget(split, 1)
+
+    def set_subject(self, subject) -> None:
+        self.subject = subject
+        self.run_button.setEnabled(self.trial is not None and subject is not None)
+
+    def _choose(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Calibration trial", "", TRIAL_FILTER)
+        if path:
+            self.load_trial(path)
+
+    def load_trial(self, path: str | Path) -> bool:
+        try:
+            trial = read_trial(path).select()
+        except ValueError as exc:
+            QMessageBox.warning(
+                self, "Cannot use this trial", f"{exc}\n\nChoose another file, or check its marker labels."
+            )
+            return False
+        self.trial = trial
+        self.trial_label.setText(
+            f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz"
+        )
+        self.raster.set_visibility(trial.visible(), trial.rate_hz)
+        self.scrubber.setRange(0, trial.n_frames - 1)
+        self.scrubber.setEnabled(True)
+        self._show_frame(0)
+        self.run_button.setEnabled(self.subject is not None)
+        return True
+
+    def run(self) -> None:
+        if self.trial is None or self.subject is None:
+            return
+        subject, trial = self.subject, self.trial
+        self.run_button.setEnabled(False)
+        self.verdict_label.setText("Calibrating…")
+        self.job = Job(lambda progress, stop: calibrate(subject, [trial]), self)
+        self.job.jobFinished.connect(self._finished)
+        self.job.jobFailed.connect(self._failed)
+        self.job.start()
+
+    def _finished(self, result: CalibrationResult) -> None:
+        self.result = result
+        self.run_button.setEnabled(True)
+        self.table.set_report(result.report)
+        colour = {"pass": "#2e7d32", "warn": "#ef6c00", "fail": "#c62828"}[result.report.verdict]
+        self.verdict_label.setText(f"Calibration quality: {result.report.verdict.upper()}")
+        self.verdict_label.setStyleSheet(f"font-size: 14pt; font-weight: 600; color: {colour};")
+        self.accept_button.setEnabled(result.report.verdict != "fail")
+        self._show_frame(self.scrubber.value())
+        self.calibrationFinished.emit(result)
+
+    def _failed(self, message: str) -> None:
+        self.run_button.setEnabled(True)
+        self.verdict_label.setText("Calibration failed")
+        QMessageBox.warning(
+            self, "Calibration failed", f"{message}\n\nFix the trial or the subject entries and try again."
+        )
+
+    def _show_frame(self, frame: int) -> None:
+        if self.trial is None:
+            return
+        joints = None
+        if self.result is not None:
+            fi = self.result.frame_index
+            k = int(np.argmin(np.abs(fi - frame)))  # the nearest frame the model was fitted on
+            kin = HandKinematics(self.result.model)
+            q = root_from_bracelet(kin, np.nan_to_num(self.trial.points[fi[k]]), self.trial.visible()[fi[k]])
+            q[6:] = self.result.angles_rad[k]
+            joints = kin.points(q)[N_MARKERS:]
+            frame = int(fi[k])
+        self.view.show_frame(self.trial.points[frame], joints)
+
+    def accept(self) -> None:
+        if self.result is not None:
+            self.modelAccepted.emit(self.result.model)

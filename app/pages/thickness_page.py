@@ -1,0 +1,145 @@
+"""Caliper thicknesses, bracelet and marker height: a form in the order a person measures."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Signal
+from PySide6.QtGui import QDoubleValidator
+from PySide6.QtWidgets import (
+    QComboBox,
+    QFormLayout,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QPushButton,
+    QVBoxLayout,
+    QWidget,
+)
+
+from core.calibration.subject import Subject, SubjectError
+from core.model.layout import DIGIT_NAMES, DIGITS, digit_marker_labels
+
+JOINT_NAMES = {"TM": "TM (base)", "MCP": "MCP", "PIP": "PIP", "DIP": "DIP", "IP": "IP", "TIP": "fingertip"}
+_INVALID = "QLineEdit { border: 2px solid #c62828; background: #ffebee; }"
+
+
+class ThicknessPage(QWidget):
+    """Emits ``subjectSaved(Subject)`` when every field is valid and the operator saves."""
+
+    subjectSaved = Signal(object)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.fields: dict[str, QLineEdit] = {}
+        outer = QVBoxLayout(self)
+        intro = QLabel(
+            "Measure each joint's dorsal-palmar thickness with the caliper, thumb first, "
+            "proximal to distal. All values in millimetres."
+        )
+        intro.setWordWrap(True)
+        outer.addWidget(intro)
+        top = QFormLayout()
+        self.subject_edit = QLineEdit()
+        self.subject_edit.setPlaceholderText("e.g. S01")
+        self.hand_combo = QComboBox()
+        self.hand_combo.addItems(["right", "left"])
+        top.addRow("Subject ID", self.subject_edit)
+        top.addRow("Hand", self.hand_combo)
+        for key, label in (
+            ("bracelet_length", "Bracelet length (WR1-WR2)"),
+            ("bracelet_width", "Bracelet width (WR2-WR3)"),
+            ("marker_height", "Marker height above skin"),
+        ):
+            top.addRow(label, self._field(key))
+        outer.addLayout(top)
+        grid = QGridLayout()
+        for col, d in enumerate(DIGITS):
+            box = QGroupBox(DIGIT_NAMES[d].capitalize())
+            form = QFormLayout(box)
+            for lab in digit_marker_labels(d):
+                form.addRow(JOINT_NAMES[lab.split("_")[1]], self._field(lab))
+            grid.addWidget(box, 0, col)
+        outer.addLayout(grid)
+        self.message = QLabel("")
+        self.message.setObjectName("validationMessage")
+        self.message.setStyleSheet("color: #c62828;")
+        self.message.setWordWrap(True)
+        outer.addWidget(self.message)
+        row = QHBoxLayout()
+        row.addStretch(1)
+        self.save_button = QPushButton("Save subject")
+        self.save_button.clicked.connect(self.save)
+        row.addWidget(self.save_button)
+        outer.addLayout(row)
+        outer.addStretch(1)
+        self.subject_edit.textChanged.connect(self.validate)
+
+    def _field(self, key: str) -> QLineEdit:
+        edit = QLineEdit()
+        edit.setObjectName(f"field_{key}")
+        edit.setValidator(QDoubleValidator(0.0, 1000.0, 2))
+        edit.setMaximumWidth(90)
+        edit.textChanged.connect(self.validate)
+        self.fields[key] = edit
+        return edit
+
+    def set_subject(self, subject: Subject) -> None:
+        self.subject_edit.setText(subject.subject)
+        self.hand_combo.setCurrentText(subject.hand)
+        self.fields["bracelet_length"].setText(f"{subject.bracelet_length_mm:g}")
+        self.fields["bracelet_width"].setText(f"{subject.bracelet_width_mm:g}")
+        self.fields["marker_height"].setText(f"{subject.marker_height_mm:g}")
+        for lab, v in subject.thickness_mm.items():
+            self.fields[lab].setText(f"{v:g}")
+
+    def _as_dict(self) -> dict:
+        def num(key: str):
+            text = self.fields[key].text().strip().replace(",", ".")
+            try:
+                return float(text)
+            except ValueError:
+                return text or None
+
+        return {
+            "subject": self.subject_edit.text().strip(),
+            "hand": self.hand_combo.currentText(),
+            "bracelet_mm": {"length": num("bracelet_length"), "width": num("bracelet_width")},
+            "marker_height_mm": num("marker_height") if self.fields["marker_height"].text().strip() else 0.0,
+            "thickness_mm": {lab: num(lab) for lab in self.fields if "_" in lab and lab[0] in DIGITS},
+        }
+
+    def validate(self) -> Subject | None:
+        """Check the form; mark the first bad field red with a sentence. Returns the Subject or None."""
+        for edit in self.fields.values():
+            edit.setStyleSheet("")
+        d = self._as_dict()
+        d["thickness_mm"] = {k: v for k, v in d["thickness_mm"].items() if v is not None}
+        try:
+            subject = Subject.from_dict(d)
+        except SubjectError as exc:
+            text = str(exc)
+            key = text.split(":")[0].replace("thickness_mm.", "").replace("bracelet_mm.", "bracelet_")
+            key = {"marker_height_mm": "marker_height"}.get(key, key)
+            if key in self.fields:
+                self.fields[key].setStyleSheet(_INVALID)
+                self.fields[key].setToolTip(text)
+            self.message.setText(self._sentence(text))
+            self.save_button.setEnabled(False)
+            return None
+        self.message.setText("")
+        self.save_button.setEnabled(True)
+        return subject
+
+    @staticmethod
+    def _sentence(text: str) -> str:
+        field, _, why = text.partition(": ")
+        name = field.replace("thickness_mm.", "").replace("bracelet_mm.", "bracelet ").replace("_", " ")
+        if why.endswith("missing"):
+            return f"Enter {name}."
+        return f"Check {name}: {why}."
+
+    def save(self) -> None:
+        subject = self.validate()
+        if subject is not None:
+            self.subjectSaved.emit(subject)

@@ -1,0 +1,257 @@
+"""Tracking: one or many trials in a worker (progress, cancel), plots, 3-D playback, export."""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QMessageBox,
+    QProgressBar,
+    QPushButton,
+    QSplitter,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app.views.angle_plots import AnglePlotsWidget
+from app.views.dropout_view import DropoutRasterWidget
+from app.views.hand_view import HandViewWidget
+from app.workers import Job
+from core.io import read_trial
+from core.io.results import write_angles_csv, write_positions_csv
+from core.tracking.api import TrackingResult, track
+from core.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
+
+TRIAL_FILTER = "Marker trials (*.c3d *.csv *.trc);;All files (*)"
+
+
+class SettingsPanel(QGroupBox):
+    """EKF settings with the library's defaults and a reset."""
+
+    def __init__(self, parent=None) -> None:
+        super().__init__("EKF settings", parent)
+        form = QFormLayout(self)
+        self.combos: dict[str, QComboBox] = {}
+        for name, choices in (("scheme", SCHEMES), ("process", PROCESS_MODELS), ("missing", MISSING_MODES)):
+            box = QComboBox()
+            box.addItems(list(choices))
+            form.addRow(name.replace("_", " "), box)
+            self.combos[name] = box
+        self.spins: dict[str, QDoubleSpinBox] = {}
+        for f in fields(TrackerOptions):
+            if f.type in ("float", float) and f.name not in self.combos:
+                spin = QDoubleSpinBox()
+                spin.setRange(0.0, 100000.0)
+                spin.setDecimals(2)
+                form.addRow(f.name.replace("_", " "), spin)
+                self.spins[f.name] = spin
+        self.limits = QCheckBox("keep joint angles within physiological limits")
+        self.coupling = QCheckBox("DIP-PIP coupling while a fingertip marker is hidden")
+        form.addRow(self.limits)
+        form.addRow(self.coupling)
+        reset = QPushButton("Reset to defaults")
+        reset.clicked.connect(self.reset)
+        form.addRow(reset)
+        self.reset()
+
+    def reset(self) -> None:
+        self.set_options(TrackerOptions())
+
+    def set_options(self, opts: TrackerOptions) -> None:
+        for name, box in self.combos.items():
+            box.setCurrentText(getattr(opts, name))
+        for name, spin in self.spins.items():
+            spin.setValue(getattr(opts, name))
+        self.limits.setChecked(opts.joint_limits)
+        self.coupling.setChecked(opts.coupling)
+
+    def options(self) -> TrackerOptions:
+        values = {name: box.currentText() for name, box in self.combos.items()}
+        values |= {name: spin.value() for name, spin in self.spins.items()}
+        return replace(
+            TrackerOptions(), joint_limits=self.limits.isChecked(), coupling=self.coupling.isChecked(), **values
+        )
+
+
+class TrackingPage(QWidget):
+    """Emits ``batchFinished(results)`` ({trial path: TrackingResult}) and ``exported(folder)``."""
+
+    batchFinished = Signal(object)
+    exported = Signal(str)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.model = None
+        self.results: dict[str, TrackingResult] = {}
+        self.trials: dict[str, object] = {}
+        self.positions: dict[str, np.ndarray] = {}  # per trial, computed once for playback
+        self.job: Job | None = None
+        layout = QHBoxLayout(self)
+        left = QVBoxLayout()
+        self.files = QListWidget()
+        add = QPushButton("Add trials…")
+        add.clicked.connect(self._choose)
+        self.track_button = QPushButton("Track")
+        self.track_button.clicked.connect(self.run)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setEnabled(False)
+        self.cancel_button.clicked.connect(self.cancel)
+        self.progress = QProgressBar()
+        self.status = QLabel("")
+        self.status.setWordWrap(True)
+        self.export_button = QPushButton("Export CSVs…")
+        self.export_button.setEnabled(False)
+        self.export_button.clicked.connect(self._choose_export)
+        self.settings = SettingsPanel()
+        for w in (
+            QLabel("Trials to track"),
+            self.files,
+            add,
+            self.track_button,
+            self.cancel_button,
+            self.progress,
+            self.status,
+            self.export_button,
+            self.settings,
+        ):
+            left.addWidget(w)
+        left.addStretch(1)
+        holder = QWidget()
+        holder.setLayout(left)
+        holder.setMaximumWidth(380)
+        layout.addWidget(holder)
+        right = QSplitter(Qt.Orientation.Vertical)
+        self.plots = AnglePlotsWidget()
+        self.raster = DropoutRasterWidget()
+        self.view = HandViewWidget()
+        right.addWidget(self.plots)
+        right.addWidget(self.raster)
+        right.addWidget(self.view)
+        right.setSizes([520, 120, 260])
+        layout.addWidget(right, 1)
+        self.files.currentTextChanged.connect(self.show_trial)
+        self.plots.cursorMoved.connect(self._cursor)
+
+    def set_model(self, model) -> None:
+        self.model = model
+
+    def add_trials(self, paths) -> None:
+        for p in paths:
+            if not self.files.findItems(str(p), Qt.MatchFlag.MatchExactly):
+                self.files.addItem(str(p))
+
+    def _choose(self) -> None:
+        paths, _ = QFileDialog.getOpenFileNames(self, "Trials to track", "", TRIAL_FILTER)
+        self.add_trials(paths)
+
+    def run(self) -> None:
+        if self.model is None:
+            QMessageBox.information(self, "No model yet", "Calibrate and accept a model first.")
+            return
+        paths = [self.files.item(i).text() for i in range(self.files.count())]
+        if not paths:
+            return
+        model, options = self.model, self.settings.options()
+
+        def work(progress, should_stop):
+            done = {}
+            trials = {}
+            for k, path in enumerate(paths):
+                data = read_trial(path).select()
+                base = k * 1000
+
+                def tick(t, _x, n=data.n_frames, base=base):
+                    if t % 500 == 0:
+                        progress(base + int(1000 * t / n), 1000 * len(paths))
+
+                done[path] = track(model, data, options, on_frame=tick, should_stop=should_stop)
+                trials[path] = data
+                progress(base + 1000, 1000 * len(paths))
+            return done, trials
+
+        self.progress.setValue(0)
+        self.track_button.setEnabled(False)
+        self.cancel_button.setEnabled(True)
+        self.status.setText("Tracking…")
+        self.job = Job(work, self)
+        self.job.jobProgressed.connect(
+            lambda done, total: (self.progress.setMaximum(total), self.progress.setValue(done))
+        )
+        self.job.jobFinished.connect(self._finished)
+        self.job.jobFailed.connect(self._failed)
+        self.job.start()
+
+    def cancel(self) -> None:
+        if self.job is not None:
+            self.job.cancel()
+
+    def _finished(self, payload) -> None:
+        results, trials = payload
+        self.results.update(results)
+        self.trials.update(trials)
+        for path, result in results.items():
+            self.positions[path] = result.positions(self.model)
+        self.track_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        self.export_button.setEnabled(bool(self.results))
+        self.status.setText("\n".join(f"{Path(p).name}: {r.summary()}" for p, r in results.items()))
+        if results:
+            first = next(iter(results))
+            self.files.setCurrentRow([self.files.item(i).text() for i in range(self.files.count())].index(first))
+            self.show_trial(first)
+        self.batchFinished.emit(results)
+
+    def _failed(self, message: str) -> None:
+        self.track_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        self.status.setText(message.splitlines()[0])
+        if not message.startswith("cancelled"):
+            QMessageBox.warning(self, "Tracking failed", f"{message}\n\nCheck the trial file and its labels.")
+
+    def show_trial(self, path: str) -> None:
+        result = self.results.get(path)
+        if result is None:
+            return
+        self.plots.set_states(result.states, result.rate_hz)
+        self.raster.set_visibility(self.trials[path].visible(), result.rate_hz)
+        self._cursor(0.0)
+
+    def _cursor(self, seconds: float) -> None:
+        path = self.files.currentItem().text() if self.files.currentItem() else None
+        result = self.results.get(path)
+        if result is None:
+            return
+        t = int(np.clip(round(seconds * result.rate_hz), 0, len(result.states) - 1))
+        joints = self.positions[path][t] if np.isfinite(result.states[t]).all() else None
+        self.view.show_frame(self.trials[path].points[t], joints)
+        self.plots.set_cursor(t / result.rate_hz)
+
+    def _choose_export(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Export to folder")
+        if folder:
+            self.export(folder)
+
+    def export(self, folder: str | Path) -> list[Path]:
+        folder = Path(folder)
+        written = []
+        for path, result in self.results.items():
+            stem = Path(path).stem
+            a, p = folder / f"{stem}_angles.csv", folder / f"{stem}_positions.csv"
+            write_angles_csv(a, result.states, result.rate_hz, result.n_missing, result.first_frame)
+            write_positions_csv(p, self.positions[path], result.rate_hz, result.first_frame)
+            written += [a, p]
+        self.status.setText(f"Exported {len(written)} files to {folder}")
+        self.exported.emit(str(folder))
+        return written

@@ -1,0 +1,39 @@
+"""Marker dropout raster: markers x time, dark where a sample is missing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+
+from core.model.layout import MARKER_LABELS
+
+
+class DropoutRasterWidget(pg.PlotWidget):
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        self.setBackground("w")
+        self.image = pg.ImageItem(axisOrder="row-major")
+        self.addItem(self.image)
+        self.getPlotItem().setLabel("bottom", "time", "s")
+        self.getPlotItem().invertY(True)
+        ax = self.getPlotItem().getAxis("left")
+        # major ticks name each digit's first marker; every marker is a minor tick
+        major = [
+            (i + 0.5, lab.split("_")[0] if "_" in lab else "WR") for i, lab in enumerate(MARKER_LABELS) if i % 4 == 0
+        ]
+        ax.setTicks([major, [(i + 0.5, "") for i in range(len(MARKER_LABELS))]])
+        self.setMinimumHeight(140)
+        self.setMouseEnabled(x=True, y=False)
+
+    def set_visibility(self, visible: np.ndarray, rate_hz: float) -> None:
+        """``visible``: (frames, 24) bool. Long trials are reduced to at most 4000 columns (any dropout kept)."""
+        n = visible.shape[0]
+        step = max(1, int(np.ceil(n / 4000)))
+        cols = -(-n // step)
+        padded = np.ones((cols * step, visible.shape[1]), dtype=bool)
+        padded[:n] = visible
+        reduced = padded.reshape(cols, step, -1).all(axis=1)  # a column is dark if any frame in it is missing
+        img = np.where(reduced.T, 235, 40).astype(np.uint8)
+        self.image.setImage(img, levels=(0, 255))
+        self.image.setRect(0, 0, n / rate_hz, visible.shape[1])
+        self.getPlotItem().setYRange(0, visible.shape[1], padding=0)

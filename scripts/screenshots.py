@@ -1,0 +1,70 @@
+"""Screenshots of every step of the app on a copy of the sample session (for the README).
+
+Run (needs a display; under CI-like machines use Xvfb):
+    xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python scripts/screenshots.py [OUTDIR]
+Writes step1_session.png ... step5_tracking.png (default OUTDIR: resources/screenshots).
+The whole screen is grabbed, so the VTK (OpenGL) view is captured too.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from PySide6.QtCore import QTimer  # noqa: E402
+from PySide6.QtWidgets import QApplication  # noqa: E402
+
+from app.main_window import MainWindow  # noqa: E402
+
+
+def main() -> None:
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "resources" / "screenshots"
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp())
+    session = tmp / "SIM01"
+    shutil.copytree(ROOT / "sample_data", session, ignore=shutil.ignore_patterns("session.json", "MODEL.json"))
+    app = QApplication.instance() or QApplication([])
+    window = MainWindow(session)
+    window.resize(1580, 960)
+    window.move(0, 0)
+    window.show()
+
+    def shoot(name: str) -> None:
+        app.primaryScreen().grabWindow(0).copy(0, 0, 1580, 990).save(str(out / name))
+        print("wrote", out / name)
+
+    steps = []
+
+    def later(ms, fn):
+        steps.append((ms, fn))
+
+    later(1200, lambda: (window.go_to("session"), None))
+    later(600, lambda: shoot("step1_session.png"))
+    later(100, lambda: window.go_to("subject"))
+    later(600, lambda: shoot("step2_thicknesses.png"))
+    later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
+    later(9000, lambda: window.calibration_page.scrubber.setValue(1500))
+    later(800, lambda: shoot("step3_calibration_review.png"))
+    later(100, lambda: window.calibration_page.accept())
+    later(300, lambda: window.tracking_page.run())
+    later(12000, lambda: window.tracking_page.plots.set_cursor(12.0) or window.tracking_page._cursor(12.0))
+    later(800, lambda: shoot("step4_tracking.png"))
+    later(100, lambda: app.quit())
+
+    def run(k=0):
+        if k < len(steps):
+            ms, fn = steps[k]
+            QTimer.singleShot(ms, lambda: (fn(), run(k + 1)))
+
+    run()
+    app.exec()
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

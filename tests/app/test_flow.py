@@ -1,0 +1,175 @@
+"""The operator's whole flow on the sample session, driven through the widgets (pytest-qt)."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QElapsedTimer, Qt, QTimer
+
+from app.main_window import MainWindow
+from core.calibration.subject import Subject
+from core.cli import main
+from core.io.results import read_angles_csv
+from tests.conftest import SAMPLE
+
+
+@pytest.fixture
+def session(tmp_path):
+    folder = tmp_path / "S01"
+    folder.mkdir()
+    for name in ("calibration.c3d", "pinch.c3d"):
+        shutil.copy(SAMPLE / name, folder / name)
+    return folder
+
+
+@pytest.fixture
+def no_dialogs(monkeypatch):
+    shown = []
+    for kind in ("warning", "information"):
+        monkeypatch.setattr(f"PySide6.QtWidgets.QMessageBox.{kind}", lambda *a, shown=shown: shown.append(a[2]))
+    return shown
+
+
+def _type_subject(qtbot, page, subject: Subject) -> None:
+    qtbot.keyClicks(page.subject_edit, subject.subject)
+    for key, value in [
+        ("bracelet_length", subject.bracelet_length_mm),
+        ("bracelet_width", subject.bracelet_width_mm),
+        ("marker_height", subject.marker_height_mm),
+    ] + list(subject.thickness_mm.items()):
+        page.fields[key].clear()
+        qtbot.keyClicks(page.fields[key], f"{value:g}")
+
+
+def test_whole_flow_matches_the_command_line(qtbot, session, tmp_path, no_dialogs):
+    window = MainWindow(session)
+    qtbot.addWidget(window)
+    window.show()
+    assert window.stack.currentWidget() is window.subject_page  # a new session starts at the thicknesses
+    truth = Subject.load(SAMPLE / "subject.json")
+    _type_subject(qtbot, window.subject_page, truth)
+    assert window.subject_page.save_button.isEnabled()
+    qtbot.mouseClick(window.subject_page.save_button, Qt.MouseButton.LeftButton)
+    assert Subject.load(session / "subject.json") == truth
+    assert window.stack.currentWidget() is window.calibration_page
+    cal = window.calibration_page
+    assert cal.trial is not None and cal.run_button.isEnabled()  # calibration.c3d found in the folder
+    with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as sig:
+        qtbot.mouseClick(cal.run_button, Qt.MouseButton.LeftButton)
+    assert sig.args[0].report.verdict in ("pass", "warn")
+    assert cal.table.rowCount() == len(sig.args[0].report.checks)
+    qtbot.mouseClick(cal.accept_button, Qt.MouseButton.LeftButton)
+    assert (session / "MODEL.json").exists() and window.stack.currentWidget() is window.tracking_page
+    trk = window.tracking_page
+    assert trk.files.count() == 1
+    with qtbot.waitSignal(trk.batchFinished, timeout=120_000):
+        qtbot.mouseClick(trk.track_button, Qt.MouseButton.LeftButton)
+    out = tmp_path / "exported"
+    out.mkdir()
+    trk.export(out)
+    # the command line, same model and trial
+    assert (
+        main(["track", str(session / "MODEL.json"), str(session / "pinch.c3d"), "-o", str(tmp_path / "cli.csv")]) == 0
+    )
+    gui, cli = read_angles_csv(out / "pinch_angles.csv"), read_angles_csv(tmp_path / "cli.csv")
+    assert gui.shape == cli.shape
+    np.testing.assert_allclose(gui, cli, atol=2e-4)  # both printed to 4 decimals
+    assert (out / "pinch_positions.csv").exists()
+    assert not no_dialogs
+
+
+def test_bad_thickness_is_a_red_field_and_a_sentence(qtbot, session):
+    window = MainWindow(session)
+    qtbot.addWidget(window)
+    page = window.subject_page
+    _type_subject(qtbot, page, Subject.load(SAMPLE / "subject.json"))
+    page.fields["I_PIP"].clear()
+    qtbot.keyClicks(page.fields["I_PIP"], "80")
+    assert "I PIP" in page.message.text() and "implausible" in page.message.text()
+    assert "c62828" in page.fields["I_PIP"].styleSheet()
+    assert not page.save_button.isEnabled()
+    assert not (session / "subject.json").exists()
+    page.fields["I_PIP"].clear()
+    qtbot.keyClicks(page.fields["I_PIP"], "17.5")
+    assert page.message.text() == "" and page.save_button.isEnabled()
+    assert page.fields["I_PIP"].text() == "17.5"  # the operator's other entries were kept throughout
+    assert page.fields["M_PIP"].text() != ""
+
+
+def test_corrupt_trial_is_a_message_and_keeps_the_loaded_one(qtbot, session, no_dialogs):
+    window = MainWindow(session)
+    qtbot.addWidget(window)
+    before = window.calibration_page.trial
+    (session / "broken.c3d").write_bytes(b"not a c3d file" * 50)
+    assert window.calibration_page.load_trial(session / "broken.c3d") is False
+    assert no_dialogs and "not a C3D file" in no_dialogs[0]
+    assert window.calibration_page.trial is before
+
+
+def _calibrated_window(qtbot, session):
+    shutil.copy(SAMPLE / "subject.json", session / "subject.json")
+    window = MainWindow(session)
+    qtbot.addWidget(window)
+    with qtbot.waitSignal(window.calibration_page.calibrationFinished, timeout=120_000):
+        window.calibration_page.run()
+    window.calibration_page.accept()
+    return window
+
+
+def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
+    """A 10 ms timer in the GUI thread keeps ticking while two trials track in the worker."""
+    window = _calibrated_window(qtbot, session)
+    trk = window.tracking_page
+    shutil.copy(session / "pinch.c3d", session / "copy.c3d")
+    trk.add_trials([str(session / "copy.c3d")])
+    gaps = []
+    clock = QElapsedTimer()
+    clock.start()
+    last = [clock.elapsed()]
+
+    def tick():
+        now = clock.elapsed()
+        gaps.append(now - last[0])
+        last[0] = now
+
+    timer = QTimer()
+    timer.timeout.connect(tick)
+    timer.start(10)
+    with qtbot.waitSignal(trk.batchFinished, timeout=120_000):
+        trk.run()
+    timer.stop()
+    assert len(gaps) > 50
+    assert max(gaps[1:]) < 100, sorted(gaps)[-5:]  # the event loop was never blocked for 100 ms
+
+
+def test_cancel_mid_batch(qtbot, session, no_dialogs):
+    window = _calibrated_window(qtbot, session)
+    trk = window.tracking_page
+    for k in range(3):
+        shutil.copy(session / "pinch.c3d", session / f"copy{k}.c3d")
+    trk.add_trials([str(session / f"copy{k}.c3d") for k in range(3)])
+    with qtbot.assertNotEmitted(trk.batchFinished):
+        trk.run()
+        qtbot.waitUntil(lambda: trk.progress.value() > 0, timeout=60_000)
+        with qtbot.waitSignal(trk.job.jobFailed, timeout=60_000) as failed:
+            trk.cancel()
+    assert failed.args[0].startswith("cancelled")
+    assert trk.track_button.isEnabled() and not trk.cancel_button.isEnabled()
+    assert not trk.results  # nothing half-done is offered for export
+    assert not no_dialogs  # cancelling is not an error dialog
+
+
+def test_reopening_restores_the_session(qtbot, session, no_dialogs):
+    window = _calibrated_window(qtbot, session)
+    window.session_page.operator.setText("MS")
+    window.session_page.operator.editingFinished.emit()
+    window.close()
+    again = MainWindow(session)
+    qtbot.addWidget(again)
+    assert again.stack.currentWidget() is again.tracking_page  # where the operator was
+    assert again.model is not None and again.tracking_page.model is not None
+    assert again.subject_page.subject_edit.text() == "SIM01"
+    assert again.session_page.operator.text() == "MS"
+    assert again.windowTitle().endswith("SIM01")
