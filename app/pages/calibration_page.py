@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtGui import QFont, QPageSize, QPainter, QPdfWriter
 from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
@@ -55,10 +56,14 @@ class CalibrationPage(QWidget):
         self.accept_button = QPushButton("Accept model")
         self.accept_button.setEnabled(False)
         self.accept_button.clicked.connect(self.accept)
+        self.report_button = QPushButton("Export report…")
+        self.report_button.setEnabled(False)
+        self.report_button.clicked.connect(self._choose_report)
         for w in (self.load_button, self.trial_label):
             row.addWidget(w)
         row.addStretch(1)
         row.addWidget(self.run_button)
+        row.addWidget(self.report_button)
         row.addWidget(self.accept_button)
         layout.addLayout(row)
         self.verdict_label = QLabel("")
@@ -75,10 +80,18 @@ class CalibrationPage(QWidget):
         vb.setContentsMargins(0, 0, 0, 0)
         self.view = HandViewWidget(view_box)
         vb.addWidget(self.view, 1)
+        play_row = QHBoxLayout()
+        self.play_button = QPushButton("Play")
+        self.play_button.setCheckable(True)
+        self.play_button.toggled.connect(self._play)
         self.scrubber = QSlider(Qt.Orientation.Horizontal)
         self.scrubber.setEnabled(False)
         self.scrubber.valueChanged.connect(self._show_frame)
-        vb.addWidget(self.scrubber)
+        play_row.addWidget(self.play_button)
+        play_row.addWidget(self.scrubber, 1)
+        vb.addLayout(play_row)
+        self.play_timer = QTimer(self)
+        self.play_timer.timeout.connect(self._advance)
         lower.addWidget(view_box)
         lower.setSizes([700, 500])
         split.addWidget(lower)
@@ -132,6 +145,7 @@ class CalibrationPage(QWidget):
         self.verdict_label.setText(f"Calibration quality: {result.report.verdict.upper()}")
         self.verdict_label.setStyleSheet(f"font-size: 14pt; font-weight: 600; color: {colour};")
         self.accept_button.setEnabled(result.report.verdict != "fail")
+        self.report_button.setEnabled(True)
         self._show_frame(self.scrubber.value())
         self.calibrationFinished.emit(result)
 
@@ -155,6 +169,57 @@ class CalibrationPage(QWidget):
             joints = kin.points(q)[N_MARKERS:]
             frame = int(fi[k])
         self.view.show_frame(self.trial.points[frame], joints)
+
+    def _play(self, on: bool) -> None:
+        if on:
+            self.play_timer.start(33)  # ~30 updates per second, 4 frames a step (real time at 120 Hz)
+        else:
+            self.play_timer.stop()
+        self.play_button.setText("Pause" if on else "Play")
+
+    def _advance(self) -> None:
+        nxt = self.scrubber.value() + 4
+        self.scrubber.setValue(nxt if nxt <= self.scrubber.maximum() else 0)
+
+    def _choose_report(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(
+            self, "Export calibration report", "calibration_report.pdf", "PDF (*.pdf);;PNG image (*.png)"
+        )
+        if path:
+            self.export_report(path)
+
+    def export_report(self, path: str | Path) -> Path:
+        """The review for the lab notebook: verdict, every check with its hint, and a picture of the page."""
+        path = Path(path)
+        picture = self.window().screen().grabWindow(self.window().winId()) if self.window().isVisible() else self.grab()
+        if path.suffix.lower() == ".png":
+            picture.save(str(path))
+            return path
+        writer = QPdfWriter(str(path))
+        writer.setPageSize(QPageSize(QPageSize.PageSizeId.A4))
+        writer.setResolution(150)
+        painter = QPainter(writer)
+        width = writer.width()
+        subject = self.subject.subject if self.subject else "?"
+        y = 60
+        painter.setFont(QFont("Sans", 14, QFont.Weight.Bold))
+        painter.drawText(0, y, f"HandTrack calibration report: {subject}")
+        y += 40
+        painter.setFont(QFont("Sans", 9))
+        painter.drawText(0, y, self.trial_label.text())
+        y += 50
+        painter.setFont(QFont("Monospace", 7))
+        for line in (self.result.report.text() if self.result else "no calibration yet").splitlines():
+            if y > writer.height() - 40:
+                writer.newPage()
+                y = 40
+            painter.drawText(0, y, line)
+            y += 22
+        writer.newPage()
+        scaled = picture.scaledToWidth(width, Qt.TransformationMode.SmoothTransformation)
+        painter.drawPixmap(0, 0, scaled)
+        painter.end()
+        return path
 
     def accept(self) -> None:
         if self.result is not None:

@@ -6,7 +6,8 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QUrl, Signal
+from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -168,6 +169,7 @@ class TrackingPage(QWidget):
         def work(progress, should_stop):
             done = {}
             trials = {}
+            positions = {}
             for k, path in enumerate(paths):
                 data = read_trial(path).select()
                 base = k * 1000
@@ -178,8 +180,9 @@ class TrackingPage(QWidget):
 
                 done[path] = track(model, data, options, on_frame=tick, should_stop=should_stop)
                 trials[path] = data
+                positions[path] = done[path].positions(model)  # here, not in the GUI thread
                 progress(base + 1000, 1000 * len(paths))
-            return done, trials
+            return done, trials, positions
 
         self.progress.setValue(0)
         self.track_button.setEnabled(False)
@@ -198,11 +201,10 @@ class TrackingPage(QWidget):
             self.job.cancel()
 
     def _finished(self, payload) -> None:
-        results, trials = payload
+        results, trials, positions = payload
         self.results.update(results)
         self.trials.update(trials)
-        for path, result in results.items():
-            self.positions[path] = result.positions(self.model)
+        self.positions.update(positions)
         self.track_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
         self.export_button.setEnabled(bool(self.results))
@@ -242,6 +244,7 @@ class TrackingPage(QWidget):
         folder = QFileDialog.getExistingDirectory(self, "Export to folder")
         if folder:
             self.export(folder)
+            QDesktopServices.openUrl(QUrl.fromLocalFile(folder))  # show the operator what was written
 
     def export(self, folder: str | Path) -> list[Path]:
         folder = Path(folder)

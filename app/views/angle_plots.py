@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Signal
+from PySide6.QtWidgets import QGraphicsItem
 
 from core.model.layout import DIGIT_NAMES, STATE_NAMES
 
@@ -36,9 +37,12 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
             else:
                 plot.setXLink(first)
             for k, i in enumerate(idx):
-                self.curves[i] = plot.plot(
-                    pen=pg.mkPen(PENS[k % len(PENS)], width=1.2), name=STATE_NAMES[i].split("_", 1)[1]
-                )
+                curve = plot.plot(pen=pg.mkPen(PENS[k % len(PENS)], width=1), name=STATE_NAMES[i].split("_", 1)[1])
+                curve.setDownsampling(auto=True, method="peak")  # at most ~2 points per pixel column
+                curve.setClipToView(True)
+                # the curves are redrawn from a cached pixmap when only the time cursor moves
+                curve.curve.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
+                self.curves[i] = curve
             line = pg.InfiniteLine(angle=90, movable=True, pen=pg.mkPen("#444", width=1))
             line.sigPositionChanged.connect(self._cursor_dragged)
             plot.addItem(line)
@@ -47,8 +51,12 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
 
     def set_states(self, states_rad: np.ndarray, rate_hz: float) -> None:
         t = np.arange(len(states_rad)) / rate_hz
+        gaps = not np.isfinite(states_rad).all()
         for i, curve in self.curves.items():
-            curve.setData(t, np.degrees(states_rad[:, i]), connect="finite")
+            # NaN-aware paths are slow to draw: only when there are frames before initialisation
+            curve.setData(
+                t, np.degrees(states_rad[:, i]), connect="finite" if gaps else "all", skipFiniteCheck=not gaps
+            )
 
     def set_channel_visible(self, state_index: int, visible: bool) -> None:
         self.curves[state_index].setVisible(visible)

@@ -40,6 +40,7 @@ class HandViewWidget(QVTKRenderWindowInteractor):
         self.renderer = vtkRenderer()
         self.renderer.SetBackground(0.97, 0.97, 0.98)
         self.GetRenderWindow().AddRenderer(self.renderer)
+        self.GetRenderWindow().SetMultiSamples(0)  # software OpenGL in labs without a GPU: keep it light
         self._markers = self._glyphs((0.15, 0.4, 0.85), 3.0)
         self._joints = self._glyphs((0.85, 0.2, 0.2), 2.2)
         self._links_poly = vtkPolyData()
@@ -60,11 +61,18 @@ class HandViewWidget(QVTKRenderWindowInteractor):
             self.renderer.AddActor(actor)
         self._framed = False
 
+    def showEvent(self, event) -> None:  # noqa: N802 (Qt API)
+        """The first OpenGL render (context, shaders) takes ~0.2 s: pay it when the view appears."""
+        super().showEvent(event)
+        if not getattr(self, "_warmed", False):
+            self._warmed = True
+            self.GetRenderWindow().Render()
+
     def _glyphs(self, colour, radius):
         sphere = vtkSphereSource()
         sphere.SetRadius(radius)
-        sphere.SetThetaResolution(12)
-        sphere.SetPhiResolution(12)
+        sphere.SetThetaResolution(8)
+        sphere.SetPhiResolution(6)
         glyph = vtkGlyph3D()
         glyph.SetSourceConnection(sphere.GetOutputPort())
         poly = vtkPolyData()

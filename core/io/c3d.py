@@ -47,18 +47,18 @@ def read_c3d(path: str | Path) -> MarkerData:
 
     path = Path(path)
     _check_header(path)
-    with path.open("rb") as fh:
-        last = struct.unpack_from("<H", fh.read(12), 8)[0]
-    if last == 65535:  # more frames than the header can count: ezc3d would stop at 65,535
-        from core.io.c3d_stream import iter_chunks, layout
+    # Intel float files (what capture systems and ezc3d write) are read by our own reader: ~20x
+    # faster than ezc3d, it lets other threads (the GUI) run while it reads, and it does not stop
+    # at 65,535 frames as ezc3d does. Every other variant goes to ezc3d.
+    from core.io.c3d_stream import iter_chunks, layout
 
-        lay = layout(path)
-        if lay is not None:
-            pts = np.concatenate(list(iter_chunks(path, lay)))
-            check_units_mm(pts, str(path))
-            return MarkerData(
-                lay.labels, lay.rate_hz, pts, str(path), lay.first_frame, {"format": "c3d", "streamed": True}
-            )
+    lay = layout(path)
+    if lay is not None:
+        if lay.n_frames <= 0:
+            raise TrialFormatError(f"{path}: no frames")
+        pts = np.concatenate(list(iter_chunks(path, lay)))
+        check_units_mm(pts, str(path))
+        return MarkerData(lay.labels, lay.rate_hz, pts, str(path), lay.first_frame, {"format": "c3d"})
     try:
         c = ezc3d.c3d(str(path))
     except (OSError, ValueError, RuntimeError) as exc:

@@ -219,7 +219,7 @@ def _matmul3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _frames(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, m, rot):
     """World rotation ``rw``, origin ``ow`` and effective joint axis ``aw`` of every frame.
 
@@ -254,7 +254,7 @@ def _frames(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, 
             aw[k, 2] = 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _fk_jac(q, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors, n_jac, pts, jac):
     nf = parent.shape[0]
     rw = np.empty((nf, 3, 3))
@@ -295,7 +295,7 @@ def _fk_jac(q, parent, rot0, trans0, axis, state, scale, det0, point_frame, poin
             jac[i, 2, s] += sc * (ax * dy - ay * dx)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _fk_many(qs, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors, out):
     jac = np.empty((0, 3, qs.shape[1]))
     for t in range(qs.shape[0]):

@@ -14,7 +14,7 @@ from core.model.kinematics import HandKinematics, _fk_jac
 from core.model.layout import N_MARKERS, N_STATES
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def lsq_frame(
     q0,
     z,
@@ -116,7 +116,7 @@ def lsq_frame(
     return q, np.sqrt(cost / max(nv, 1))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _cost(
     q, z, valid, rows, pts, jac, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors
 ):

@@ -41,7 +41,7 @@ def _mahalanobis3(s: np.ndarray, nu: np.ndarray) -> float:
     return q / det
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _solve_inplace(a: np.ndarray, b: np.ndarray) -> None:
     """Solve ``a X = b`` in place (``b`` <- X) by Gaussian elimination with partial pivoting."""
     n = a.shape[0]
@@ -75,7 +75,7 @@ def _solve_inplace(a: np.ndarray, b: np.ndarray) -> None:
             b[col, j] = acc / d
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def predict(p: np.ndarray, n: int, cv: bool, dt: float, q_diag: np.ndarray) -> None:
     """Covariance prediction in place. ``q_diag`` (n,): random walk: velocity SD^2 * dt^2 per state;
     constant velocity: acceleration spectral density per state (white-noise acceleration model)."""
@@ -99,7 +99,7 @@ def predict(p: np.ndarray, n: int, cv: bool, dt: float, q_diag: np.ndarray) -> N
         p[n + i, n + i] += q * dt
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def update(
     x: np.ndarray,
     v: np.ndarray,
@@ -227,7 +227,7 @@ def update(
     return rejected
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def step_filters(
     x,
     v,
@@ -326,7 +326,7 @@ def step_filters(
     return rejected
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def frame_step(
     z,
     zc,
@@ -489,7 +489,7 @@ def frame_step(
     return rejected
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def coupling_step(
     x,
     v,

@@ -187,3 +187,17 @@ def test_c3d_with_more_frames_than_the_header_counts(tmp_path, rng):
     back = read_trial(tmp_path / "long.c3d")
     assert back.n_frames == n  # and no padding frames
     assert np.nanmax(np.abs(back.points - pts.astype(np.float32))) == 0.0
+
+
+@pytest.mark.parametrize("name", ["calibration.c3d", "pinch.c3d", "grasp.c3d"])
+def test_own_c3d_reader_equals_ezc3d(name):
+    """read_c3d uses its own reader for float files; it must give exactly what ezc3d gives."""
+    from tests.conftest import SAMPLE
+
+    ours = read_trial(SAMPLE / name)
+    c = ezc3d.c3d(str(SAMPLE / name))
+    theirs = np.transpose(c["data"]["points"][:3], (2, 1, 0))
+    theirs[np.transpose(c["data"]["meta_points"]["residuals"][0], (1, 0)) < 0] = np.nan
+    assert ours.labels == tuple(c["parameters"]["POINT"]["LABELS"]["value"])
+    assert ours.rate_hz == c["parameters"]["POINT"]["RATE"]["value"][0]
+    np.testing.assert_array_equal(ours.points, theirs)
