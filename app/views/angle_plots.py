@@ -16,7 +16,10 @@ PENS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00"]
 
 
 class AnglePlotsWidget(pg.GraphicsLayoutWidget):
-    """Emits ``cursorMoved(seconds)`` when the operator drags the time cursor."""
+    """Emits ``cursorMoved(seconds)`` when the operator drags the time cursor.
+
+    Clicking a channel's sample in a legend hides or shows that channel (pyqtgraph's legend).
+    """
 
     cursorMoved = Signal(float)
 
@@ -57,9 +60,6 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
             curve.setData(
                 t, np.degrees(states_rad[:, i]), connect="finite" if gaps else "all", skipFiniteCheck=not gaps
             )
-
-    def set_channel_visible(self, state_index: int, visible: bool) -> None:
-        self.curves[state_index].setVisible(visible)
 
     def set_cursor(self, seconds: float) -> None:
         for line in self.cursors:

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from core.model.layout import DIGITS, digit_marker_labels
+from core.model.layout import DIGITS
 
 MODEL_SCHEMA = "handtrack.model/1"
 PROTOCOL = "fu-santello-24"  # the 24-marker protocol of interfaces.md
@@ -147,7 +147,3 @@ def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.
     y = np.asarray(base_mm, float) - np.dot(base_mm, z) * z
     y = y / np.linalg.norm(y)
     return np.column_stack([np.cross(y, z), y, z])
-
-
-def digit_labels_for_thickness() -> tuple[str, ...]:
-    return tuple(lab for d in DIGITS for lab in digit_marker_labels(d))

@@ -47,21 +47,41 @@ class TrackingResult:
         return out
 
     def summary(self) -> str:
-        n = len(self.states)
         tracked = int(np.isfinite(self.states).all(axis=1).sum())
-        parts = [
-            f"frames {n}",
-            f"tracked {tracked}",
-            f"rejected samples {int(self.rejected.sum())}",
-            f"median {self.median_us:.1f} us per frame",
-        ]
-        if self.init_frame > 0:
-            parts.append(f"started at frame {self.init_frame} (earlier frames lack the markers to initialise)")
-        if self.reinitialisations:
-            parts.append(f"{self.reinitialisations} sub-chain re-initialisations after long occlusions")
-        if self.smoothed:
-            parts.append("smoothed (RTS)")
-        return ", ".join(parts)
+        return summary_line(
+            len(self.states),
+            tracked,
+            int(self.rejected.sum()),
+            self.median_us,
+            self.init_frame,
+            self.reinitialisations,
+            self.smoothed,
+        )
+
+
+def summary_line(
+    frames: int,
+    tracked: int,
+    rejected: int,
+    median_us: float,
+    init_frame: int,
+    reinitialisations: int,
+    smoothed: bool = False,
+) -> str:
+    """The one-line summary `handtrack track` prints."""
+    parts = [
+        f"frames {frames}",
+        f"tracked {tracked}",
+        f"rejected samples {rejected}",
+        f"median {median_us:.1f} us per frame",
+    ]
+    if init_frame > 0:
+        parts.append(f"started at frame {init_frame} (earlier frames lack the markers to initialise)")
+    if reinitialisations:
+        parts.append(f"{reinitialisations} re-initialisations after long occlusions")
+    if smoothed:
+        parts.append("smoothed (RTS)")
+    return ", ".join(parts)
 
 
 def check_model_fits_trial(model: HandModel, data: MarkerData) -> None:

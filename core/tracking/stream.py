@@ -21,7 +21,7 @@ from core.io.markerdata import MarkerData, TrialFormatError
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS, N_MARKERS, POSITION_COLUMNS
 from core.model.params import HandModel
-from core.tracking.api import check_model_fits_trial
+from core.tracking.api import check_model_fits_trial, summary_line
 from core.tracking.options import TrackerOptions
 from core.tracking.tracker import Tracker
 
@@ -38,17 +38,9 @@ class StreamSummary:
     median_us: float
 
     def text(self) -> str:
-        parts = [
-            f"frames {self.frames}",
-            f"tracked {self.tracked}",
-            f"rejected samples {self.rejected}",
-            f"median {self.median_us:.1f} us per frame",
-        ]
-        if self.init_frame > 0:
-            parts.append(f"started at frame {self.init_frame} (earlier frames lack the markers to initialise)")
-        if self.reinitialisations:
-            parts.append(f"{self.reinitialisations} re-initialisations after long occlusions")
-        return ", ".join(parts)
+        return summary_line(
+            self.frames, self.tracked, self.rejected, self.median_us, self.init_frame, self.reinitialisations
+        )
 
 
 def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk: int):

@@ -239,7 +239,7 @@ class Tracker:
                 self._cp_stats,
                 self._cp_forget,
                 self._cp_min_n,
-                self.options.coupling_min_sd_deg * _DEG,
+                self._cp_min_sd,
             )
 
     # -- initialisation ---------------------------------------------------------------
