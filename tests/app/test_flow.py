@@ -55,7 +55,9 @@ def test_whole_flow_matches_the_command_line(qtbot, session, tmp_path, no_dialog
     assert Subject.load(session / "subject.json") == truth
     assert window.stack.currentWidget() is window.calibration_page
     cal = window.calibration_page
-    assert cal.trial is not None and cal.run_button.isEnabled()  # calibration.c3d found in the folder
+    assert cal.trial is not None  # calibration.c3d is picked up from the session folder ...
+    assert cal.load_trial(session / "calibration.c3d")  # ... and the operator can load it explicitly
+    assert cal.run_button.isEnabled() and "3600 frames" in cal.trial_label.text()
     with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as sig:
         qtbot.mouseClick(cal.run_button, Qt.MouseButton.LeftButton)
     assert sig.args[0].report.verdict in ("pass", "warn")
