@@ -19,3 +19,17 @@ def median_us(fn: Callable[[], object], inner: int, repeats: int = 7) -> tuple[f
         per_call.append((time.perf_counter() - t0) / inner * 1e6)
     arr = np.array(per_call)
     return float(np.median(arr)), float(arr.min()), float(arr.max())
+
+
+def median_wall_s(cmd: list[str], runs: int = 5) -> tuple[float, float, float]:
+    """Median, min and max wall time (s) of running ``cmd`` ``runs`` times after one warm-up run."""
+    import subprocess
+    import time as _time
+
+    subprocess.run(cmd, check=True, capture_output=True)  # warm the JIT cache
+    times = []
+    for _ in range(runs):
+        t0 = _time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        times.append(_time.perf_counter() - t0)
+    return float(np.median(times)), min(times), max(times)

@@ -6,12 +6,11 @@ Each run is a fresh process, so the figure includes start-up (imports, cached JI
 
 from __future__ import annotations
 
-import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from _timing import median_wall_s  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,15 +26,10 @@ def main(runs: int = 5) -> None:
             "-o",
             str(Path(tmp) / "MODEL.json"),
         ]
-        subprocess.run(cmd, check=True, capture_output=True)  # warm the JIT cache
-        times = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            times.append(time.perf_counter() - t0)
+        med, lo, hi = median_wall_s(cmd, runs)
     print(
-        f"handtrack calibrate, 30 s sample trial: median {statistics.median(times):.2f} s wall "
-        f"(min {min(times):.2f}, max {max(times):.2f}; {runs} runs, including start-up)"
+        f"handtrack calibrate, 30 s sample trial: median {med:.2f} s wall "
+        f"(min {lo:.2f}, max {hi:.2f}; {runs} runs, including start-up)"
     )
 
 

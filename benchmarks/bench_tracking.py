@@ -9,15 +9,16 @@ each the median of 5 repeats. Not a test: machines are shared and noisy.
 from __future__ import annotations
 
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from _timing import median_wall_s  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT))
 
 from core.calibration.calibrate import calibrate  # noqa: E402
@@ -90,15 +91,10 @@ def main() -> None:
             "-o",
             str(Path(tmp) / "a.csv"),
         ]
-        subprocess.run(cmd, check=True, capture_output=True)
-        walls = []
-        for _ in range(REPEATS):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            walls.append(time.perf_counter() - t0)
+        med, lo, hi = median_wall_s(cmd, REPEATS)
     print(
-        f"handtrack track, 30 s sample trial (3600 frames): median {statistics.median(walls):.2f} s wall "
-        f"(min {min(walls):.2f}, max {max(walls):.2f}; including start-up)"
+        f"handtrack track, 30 s sample trial (3600 frames): median {med:.2f} s wall "
+        f"(min {lo:.2f}, max {hi:.2f}; including start-up)"
     )
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from core.io.atomic import atomic_path
+from core.io.jsonfile import read_json
 from core.model.layout import THICKNESS_LABELS
 
 THICKNESS_RANGE_MM = (3.0, 60.0)
@@ -87,12 +88,7 @@ class Subject:
     @classmethod
     def load(cls, path: str | Path) -> Subject:
         path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise SubjectError(f"{path}: subject file not found") from None
-        except json.JSONDecodeError as exc:
-            raise SubjectError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        d = read_json(path, "subject file", SubjectError)
         try:
             return cls.from_dict(d)
         except SubjectError as exc:

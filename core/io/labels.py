@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from core.io.jsonfile import read_json
 from core.io.markerdata import TrialFormatError
 from core.model.layout import MARKER_LABELS
 
@@ -14,12 +14,7 @@ def load_label_map(path: str | Path | None) -> dict[str, str]:
     if path is None:
         return {}
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise TrialFormatError(f"{path}: label map not found") from None
-    except json.JSONDecodeError as exc:
-        raise TrialFormatError(f"{path}: label map is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    data = read_json(path, "label map", TrialFormatError)
     if isinstance(data, dict) and isinstance(data.get("labels"), dict):
         data = data["labels"]  # a map file may carry a description beside the mapping
     if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from core.io.atomic import atomic_path
+from core.io.jsonfile import read_json
 from core.model.layout import DIGITS
 
 MODEL_SCHEMA = "handtrack.model/1"
@@ -117,21 +119,13 @@ class HandModel:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (temp file then rename), so no half-written model is left."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".part")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2))
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2))
 
     @classmethod
     def load(cls, path: str | Path) -> HandModel:
         path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ValueError(f"{path}: model file not found") from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-        return cls.from_dict(d, source=str(path))
+        return cls.from_dict(read_json(path, "model file"), source=str(path))
 
 
 def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.ndarray:
