@@ -136,6 +136,7 @@ class Tracker:
         self.v = np.zeros(N_STATES)
         self.history: list | None = [] if keep_history else None
         self._prev = [np.zeros(N_STATES), np.zeros(N_STATES)]  # last two posteriors (extrapolation)
+        self._extrapolate = opts.missing == "extrapolate"
         self.initialised = False
         self.frame = -1
         self.init_frame = -1
@@ -405,8 +406,9 @@ class Tracker:
     def _finish(self, rejected: int) -> None:
         self.rejected_total += rejected
         self.last_rejected = rejected
-        self._prev[1][:] = self._prev[0]
-        self._prev[0][:] = self.x
+        if self._extrapolate:  # only the paper's extrapolation reads the last two states
+            self._prev[1][:] = self._prev[0]
+            self._prev[0][:] = self.x
 
     def _reinit_chain(self, k: int, z: np.ndarray, valid: np.ndarray) -> None:
         """Frame-wise least squares for one chain's states after a long occlusion; its P restarts."""
