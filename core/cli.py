@@ -22,7 +22,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from core.simulate.session import simulate_session
 
     out = simulate_session(
-        args.outdir, args.seed, hand=args.hand, noise_mm=args.noise_mm, occlusion=args.occlusion, compact=args.compact
+        args.outdir,
+        args.seed,
+        hand=args.hand,
+        noise_mm=args.noise_mm,
+        occlusion=args.occlusion,
+        offset_mm=args.offset_mm,
+        compact=args.compact,
     )
     print(
         f"simulated subject seed {args.seed} ({args.hand} hand) in {Path(args.outdir)}: "
@@ -143,7 +149,84 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_track)
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate, _add_calibrate, _add_track]
+def _cmd_stream(args: argparse.Namespace) -> int:
+    from core.io import read_trial
+    from core.streaming.replay import replay
+
+    data = read_trial(args.trial, rate_hz=args.rate)
+    name = args.name or f"HandTrack replay {Path(args.trial).stem}"
+    print(
+        f"streaming {name!r} (MoCap, {len(data.labels)} markers, {data.rate_hz * args.rate_scale:g} Hz, "
+        f"{data.n_frames} frames{', looping' if args.loop else ''}); Ctrl-C stops",
+        flush=True,
+    )
+    sent = replay(data, name, args.rate_scale, args.loop, wait_for_consumer_s=args.wait_consumer)
+    print(f"sent {sent} samples")
+    return 0
+
+
+def _add_stream(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("stream", help="replay a trial file as a live LSL MoCap stream at its real rate")
+    p.add_argument("trial", metavar="TRIAL")
+    p.add_argument("--rate-scale", type=float, default=1.0, help="play faster (>1) or slower (<1) than recorded")
+    p.add_argument("--name", help="LSL stream name (default: 'HandTrack replay <trial>')")
+    p.add_argument("--loop", action="store_true", help="start again at the end until stopped")
+    p.add_argument(
+        "--wait-consumer",
+        type=float,
+        default=30.0,
+        metavar="SECONDS",
+        help="wait this long for a receiver before the first sample, so none is missed (0: start at once)",
+    )
+    p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")
+    p.set_defaults(func=_cmd_stream)
+
+
+def _cmd_live(args: argparse.Namespace) -> int:
+    from core.io.labels import load_label_map
+    from core.model.params import HandModel
+    from core.streaming.headless import run_live
+
+    model = HandModel.load(args.model)
+    summary = run_live(
+        model,
+        args.output,
+        args.positions,
+        args.stream,
+        args.duration,
+        _tracker_options(args),
+        load_label_map(args.labels),
+        args.record,
+        None if args.no_publish else args.publish,
+        args.wait,
+    )
+    print(summary.text())
+    return 0
+
+
+def _add_live(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("live", help="track a live LSL marker stream and write the CSVs row by row")
+    p.add_argument("model", metavar="MODEL.json")
+    p.add_argument("-o", "--output", required=True, metavar="ANGLES.csv")
+    p.add_argument("--positions", metavar="POSITIONS.csv")
+    p.add_argument("--stream", metavar="NAME", help="stream name (default: the first stream of type MoCap)")
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long (default: stream end)")
+    p.add_argument("--labels", metavar="MAP.json")
+    p.add_argument("--record", metavar="RECORDING.c3d", help="also record the raw stream (recovered after a crash)")
+    p.add_argument("--publish", default="HandTrack joint angles", help="name of the JointAngles LSL outlet")
+    p.add_argument("--no-publish", action="store_true", help="do not publish the joint angles over LSL")
+    p.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the stream to appear")
+    _add_track_options(p)
+    p.set_defaults(func=_cmd_live)
+
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_simulate,
+    _add_calibrate,
+    _add_track,
+    _add_stream,
+    _add_live,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -160,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (CommandError, ValueError, OSError, InterruptedError) as exc:
+    except (CommandError, ValueError, OSError, InterruptedError, TimeoutError) as exc:
         msg = " ".join(str(exc).split())  # one line
         print(f"handtrack: error: {msg}", file=sys.stderr)
         return 2

@@ -1,0 +1,189 @@
+"""Track a live marker stream: step the EKF on every sample, write rows, publish, measure latency.
+
+:class:`LiveTracker` is a consumer of :class:`core.streaming.source.MarkerSource`: it runs in the
+reader thread, so an estimate exists as soon as its sample has been pulled. Latency is the LSL
+local clock after the estimate minus the (clock-corrected) sample timestamp, i.e. transport plus
+queueing plus the filter step.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from core.model.kinematics import HandKinematics
+from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS, N_MARKERS, N_STATES, POSITION_COLUMNS
+from core.model.params import HandModel
+from core.streaming.channels import protocol_index
+from core.streaming.lsl import angles_outlet, local_clock
+from core.streaming.ring import RingBuffer
+from core.tracking.options import TrackerOptions
+from core.tracking.tracker import Tracker
+
+_N_LINEAR = 3  # root_tx..tz stay mm; the other states go out in degrees
+
+
+def warm_up(model: HandModel, rate_hz: float, options: TrackerOptions | None = None) -> None:
+    """Run a throw-away tracker on synthetic frames so that compiled kernels are loaded before data comes."""
+    kin = HandKinematics(model)
+    z = kin.points(np.zeros(N_STATES))[:N_MARKERS]
+    tracker = Tracker(model, rate_hz, options)
+    gap = z.copy()
+    gap[-1] = np.nan
+    for frame in (z, z, gap, z):
+        tracker.step(frame)
+
+
+class RowWriter:
+    """CSV rows written as they come to ``<path>.partial``, renamed to ``path`` by :meth:`close`.
+
+    A process that dies leaves only the ``.partial`` file, which never looks complete.
+    """
+
+    def __init__(self, path: str | Path, columns: tuple[str, ...], n_values: int, n_tail: int = 0) -> None:
+        self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        self._fh = self.partial.open("w")
+        self._fh.write(",".join(columns) + "\n")
+        tail = ",%d" * n_tail
+        self._fmt = "%d,%.6f" + ",%.4f" * n_values + tail + "\n"
+        self._empty = "%d,%.6f" + "," * n_values + tail + "\n"  # before initialisation: empty fields
+        self.rows = 0
+
+    def write(self, frame: int, time_s: float, values, tail: tuple = ()) -> None:
+        if values is None:
+            self._fh.write(self._empty % (frame, time_s, *tail))
+        else:
+            self._fh.write(self._fmt % (frame, time_s, *values, *tail))
+        self.rows += 1
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def close(self, complete: bool = True) -> None:
+        if self._fh.closed:
+            return
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        if complete:
+            os.replace(self.partial, self.path)
+
+
+class LiveTracker:
+    """Consumer that tracks each sample of a stream whose markers are ``stream_labels``.
+
+    Parameters
+    ----------
+    model, options : as for :class:`core.tracking.tracker.Tracker`.
+    stream_labels : marker labels in stream order; ``label_map`` renames them to the protocol.
+    rate_hz : the stream's nominal rate.
+    angles_csv, positions_csv : written row by row when given.
+    publish : name of a JointAngles LSL outlet to publish on (None: no outlet).
+    display_s : seconds of estimates kept in :attr:`display` for plots.
+    """
+
+    def __init__(
+        self,
+        model: HandModel,
+        stream_labels: tuple[str, ...],
+        rate_hz: float,
+        options: TrackerOptions | None = None,
+        label_map: dict[str, str] | None = None,
+        angles_csv: str | Path | None = None,
+        positions_csv: str | Path | None = None,
+        publish: str | None = None,
+        display_s: float = 20.0,
+        source: str = "stream",
+    ) -> None:
+        if rate_hz <= 0:
+            raise ValueError(f"{source}: the stream has no nominal rate; the filter needs one")
+        self.index = protocol_index(tuple(stream_labels), MARKER_LABELS, label_map or {}, source)
+        self.rate_hz = float(rate_hz)
+        self.tracker = Tracker(model, rate_hz, options)
+        self.kin = HandKinematics(model) if positions_csv else None
+        self.angles = RowWriter(angles_csv, ANGLE_COLUMNS, N_STATES, 1) if angles_csv else None
+        self.positions = RowWriter(positions_csv, POSITION_COLUMNS, 63) if positions_csv else None
+        self.outlet = angles_outlet(publish, ANGLE_COLUMNS[2:], rate_hz) if publish else None
+        # display rows: time_s, 29 states (deg/mm), then 24 visibility flags
+        self.display = RingBuffer(max(64, int(display_s * rate_hz)), 1 + N_STATES + N_MARKERS)
+        cap = 1 << 20
+        self.latency_ms = RingBuffer(cap, 1)
+        self.step_us = RingBuffer(cap, 1)
+        self.t0: float | None = None
+        self._last_frame = -1
+        self.samples = 0
+        self.tracked = 0
+        self.skipped_frames = 0
+
+    def __call__(self, timestamps: np.ndarray, points: np.ndarray) -> None:
+        pts = points[:, self.index]
+        k = len(timestamps)
+        lat = np.empty(k)
+        us = np.empty(k)
+        disp = np.full((k, 1 + N_STATES + N_MARKERS), np.nan)
+        nan_frame = np.full((N_MARKERS, 3), np.nan)
+        for i in range(k):
+            ts = float(timestamps[i])
+            if self.t0 is None:
+                self.t0 = ts
+            frame = int(round((ts - self.t0) * self.rate_hz))
+            missed = frame - self._last_frame - 1
+            for _ in range(min(max(missed, 0), self.tracker.reinit_frames + 1)):
+                self.tracker.step(nan_frame)  # keep the filter's clock: uncertainty grows over a gap
+            self.skipped_frames += max(missed, 0)
+            self._last_frame = max(frame, self._last_frame + 1)
+            frame = self._last_frame
+            z = pts[i]
+            c0 = time.perf_counter()
+            x = self.tracker.step(z)
+            us[i] = (time.perf_counter() - c0) * 1e6
+            visible = np.isfinite(z).all(axis=1)
+            n_missing = int(N_MARKERS - visible.sum())
+            time_s = frame / self.rate_hz
+            out = None
+            if x is not None:
+                out = x.copy()
+                out[_N_LINEAR:] = np.degrees(out[_N_LINEAR:])
+                self.tracked += 1
+                if self.outlet is not None:
+                    self.outlet.push_sample(np.r_[out, n_missing].astype(np.float32), ts)
+            lat[i] = (local_clock() - ts) * 1e3
+            if self.angles is not None:
+                self.angles.write(frame, time_s, out, (n_missing,))
+            if self.positions is not None:
+                self.positions.write(frame, time_s, None if x is None else self.kin.points(x)[N_MARKERS:].reshape(-1))
+            disp[i, 0] = time_s
+            if out is not None:
+                disp[i, 1 : 1 + N_STATES] = out
+            disp[i, 1 + N_STATES :] = visible
+        self.samples += k
+        self.display.extend(disp)
+        self.latency_ms.extend(lat[:, None])
+        self.step_us.extend(us[:, None])
+        if self.angles is not None:
+            self.angles.flush()
+        if self.positions is not None:
+            self.positions.flush()
+
+    def latency_summary(self) -> dict[str, float]:
+        lat, _ = self.latency_ms.latest()
+        us, _ = self.step_us.latest()
+        if len(lat) == 0:
+            return {"samples": 0}
+        return {
+            "samples": float(self.samples),
+            "latency_p50_ms": float(np.percentile(lat, 50)),
+            "latency_p99_ms": float(np.percentile(lat, 99)),
+            "latency_max_ms": float(lat.max()),
+            "step_median_us": float(np.median(us)),
+        }
+
+    def close(self, complete: bool = True) -> None:
+        for w in (self.angles, self.positions):
+            if w is not None:
+                w.close(complete)
+        self.outlet = None
