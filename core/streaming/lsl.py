@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
-import pylsl
-import pylsl.util
+
+os.environ.setdefault("LSLAPICFG", str(Path(__file__).with_name("lsl_api.cfg")))  # read at liblsl's first use
+import pylsl  # noqa: E402
+import pylsl.util  # noqa: E402
 
 from core.io.markerdata import TrialFormatError
 from core.streaming.channels import ChannelDesc, MarkerLayout, parse_layout

@@ -28,7 +28,7 @@ Consumer = Callable[[np.ndarray, np.ndarray], None]  # (timestamps (k,), points 
 
 @dataclass(frozen=True)
 class StreamEvent:
-    """Something the operator should know; ``kind`` is one of connected, gap, lost, back, failed, ended."""
+    """Something the operator should know; ``kind``: connected, gap, nan, lost, back, failed or ended."""
 
     kind: str
     message: str
@@ -73,6 +73,7 @@ class MarkerSource:
         self._thread: threading.Thread | None = None
         self._last_ts: float | None = None
         self.connected = threading.Event()
+        self.nan_check_s = 2.0
 
     # -- control -------------------------------------------------------------------
     def open(self, wait_s: float = 3.0) -> MarkerLayout:
@@ -86,6 +87,8 @@ class MarkerSource:
             raise
         self.layout = self._inlet.layout
         n_m = len(self.layout.labels)
+        self.seen = np.zeros(n_m, dtype=bool)
+        self._nan_checked = False
         rate = self.summary.rate_hz if self.summary.rate_hz > 0 else 100.0
         self.ring = RingBuffer(max(64, int(self._ring_s * rate)), 1 + 3 * n_m)
         return self.layout
@@ -181,12 +184,29 @@ class MarkerSource:
                 self._post("gap", f"{missed} sample(s) missing before sample {self.received + int(np.argmax(big))}")
         self._last_ts = float(ts[-1])
         self.received += len(ts)
+        self._check_nan_only(pts)
         for consume in self.consumers:
             consume(ts, pts)
         rows = np.empty((len(ts), 1 + 3 * pts.shape[1]))
         rows[:, 0] = ts
         rows[:, 1:] = pts.reshape(len(ts), -1)
         self.ring.extend(rows)
+
+    def _check_nan_only(self, pts: np.ndarray) -> None:
+        """Warn once if some markers have sent nothing but NaN over the first ``nan_check_s``."""
+        if self._nan_checked:
+            return
+        self.seen |= np.isfinite(pts).all(axis=2).any(axis=0)
+        rate = self.summary.rate_hz if self.summary.rate_hz > 0 else 100.0
+        if self.received >= self.nan_check_s * rate:
+            self._nan_checked = True
+            dead = [lab for lab, s in zip(self.layout.labels, self.seen) if not s]
+            if dead:
+                self._post(
+                    "nan",
+                    f"marker(s) {', '.join(dead)} sent only NaN in the first {self.nan_check_s:g} s "
+                    "(occluded, or not tracked by the capture system)",
+                )
 
     def _reconnect(self) -> bool:
         if self._stop.wait(0.2):
