@@ -10,19 +10,22 @@ from PySide6.QtWidgets import QFileDialog, QHBoxLayout, QListWidget, QMainWindow
 
 from app import settings as app_settings
 from app.pages.calibration_page import CalibrationPage
+from app.pages.live_page import LivePage
 from app.pages.session_page import SessionPage
 from app.pages.thickness_page import ThicknessPage
 from app.pages.tracking_page import TrackingPage
 from core import __version__
 from core.model.params import HandModel
 from core.session import SessionFolder, SessionState
+from core.streaming.recorder import recover_unfinished
 
-STEPS = ("session", "subject", "calibration", "tracking")
+STEPS = ("session", "subject", "calibration", "tracking", "live")
 STEP_TITLES = {
     "session": "1  Session",
     "subject": "2  Thicknesses",
     "calibration": "3  Calibration",
     "tracking": "4  Tracking & export",
+    "live": "5  Live tracking",
 }
 
 
@@ -49,7 +52,8 @@ class MainWindow(QMainWindow):
         self.subject_page = ThicknessPage()
         self.calibration_page = CalibrationPage()
         self.tracking_page = TrackingPage()
-        for page in (self.session_page, self.subject_page, self.calibration_page, self.tracking_page):
+        self.live_page = LivePage()
+        for page in (self.session_page, self.subject_page, self.calibration_page, self.tracking_page, self.live_page):
             self.stack.addWidget(page)
         layout.addWidget(self.steps)
         layout.addWidget(self.stack, 1)
@@ -84,8 +88,13 @@ class MainWindow(QMainWindow):
         except (ValueError, OSError) as exc:
             QMessageBox.warning(self, "Cannot open session", f"{exc}\n\nChoose a folder you can write to.")
             return
+        recovered = recover_unfinished(session.path)  # recordings cut short by a crash or a killed process
+        if recovered:
+            session = SessionFolder.open(path)
         self.session = session
         self.state = SessionState.load(session.path)
+        self.calibration_page.set_folder(session.path)
+        self.live_page.set_folder(session.path)
         self.session_page.folder_label.setText(str(session.path))
         self.session_page.operator.setText(self.state.operator)
         self.session_page.notes.blockSignals(True)
@@ -105,12 +114,19 @@ class MainWindow(QMainWindow):
             try:
                 self.model = HandModel.load(session.model_path)
                 self.tracking_page.set_model(self.model)
+                self.live_page.set_model(self.model)
             except ValueError as exc:
                 QMessageBox.warning(self, "Model not loaded", f"{exc}\n\nCalibrate again to make a new model.")
         self.setWindowTitle(f"HandTrack — {session.name}")
         app_settings.remember_session(str(session.path))
         self.session_page.refresh_recent()
         self.statusBar().showMessage(f"Opened {session.path}")
+        if recovered:
+            self.recovery_notice = QMessageBox(
+                QMessageBox.Icon.Information, "Recording recovered", "\n".join(recovered), parent=self
+            )
+            self.recovery_notice.open()  # not modal: the operator reads it and goes on
+            self.statusBar().showMessage("; ".join(recovered))
         self.go_to(self.state.step if self.state.step in STEPS else "subject")
         self.sessionOpened.emit(str(session.path))
 
@@ -138,6 +154,7 @@ class MainWindow(QMainWindow):
         model.save(self.session.path / "MODEL.json")
         self.model = model
         self.tracking_page.set_model(model)
+        self.live_page.set_model(model)
         if self.calibration_page.trial is not None:
             self.state.calibration_trials = [self.calibration_page.trial.source]
         self._autosave()
@@ -184,6 +201,8 @@ class MainWindow(QMainWindow):
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt API)
         self._autosave()
+        self.live_page.shutdown()
+        self.calibration_page.close_live_dialog()
         for job in (self.calibration_page.job, self.tracking_page.job):
             if job is not None and job.running():
                 job.cancel()

@@ -160,8 +160,15 @@ def _cmd_stream(args: argparse.Namespace) -> int:
         f"{data.n_frames} frames{', looping' if args.loop else ''}); Ctrl-C stops",
         flush=True,
     )
-    sent = replay(data, name, args.rate_scale, args.loop, wait_for_consumer_s=args.wait_consumer)
-    print(f"sent {sent} samples")
+    late: list[float] = []
+    try:
+        sent = replay(data, name, args.rate_scale, args.loop, wait_for_consumer_s=args.wait_consumer, lateness_ms=late)
+    except KeyboardInterrupt:
+        sent = len(late)
+    import numpy as np
+
+    lateness = f" (left {np.median(late):.2f} ms late in median, p99 {np.percentile(late, 99):.2f} ms)" if late else ""
+    print(f"sent {sent} samples{lateness}")
     return 0
 
 
@@ -188,6 +195,19 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from core.streaming.headless import run_live
 
     model = HandModel.load(args.model)
+    status = None
+    if args.status_json:
+        import json
+
+        def status(d: dict) -> None:
+            print(json.dumps(d), flush=True)
+
+    def terminated(signum, frame):  # SIGTERM (a parent app stopping us) stops as Ctrl-C does
+        raise KeyboardInterrupt
+
+    import signal
+
+    signal.signal(signal.SIGTERM, terminated)
     summary = run_live(
         model,
         args.output,
@@ -199,7 +219,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
         args.record,
         None if args.no_publish else args.publish,
         args.wait,
+        status,
     )
+    if status is not None:
+        status({"event": "summary", "samples": summary.samples, "tracked": summary.tracked} | summary.latency)
     print(summary.text())
     return 0
 
@@ -216,6 +239,7 @@ def _add_live(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--publish", default="HandTrack joint angles", help="name of the JointAngles LSL outlet")
     p.add_argument("--no-publish", action="store_true", help="do not publish the joint angles over LSL")
     p.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the stream to appear")
+    p.add_argument("--status-json", action="store_true", help="print a JSON status line every second (for the GUI)")
     _add_track_options(p)
     p.set_defaults(func=_cmd_live)
 

@@ -49,6 +49,12 @@ class CalibrationPage(QWidget):
         row = QHBoxLayout()
         self.load_button = QPushButton("Load calibration trial…")
         self.load_button.clicked.connect(self._choose)
+        self.live_button = QPushButton("Record live…")
+        self.live_button.setToolTip("Record the calibration trial from a motion-capture stream (LSL)")
+        self.live_button.setEnabled(False)
+        self.live_button.clicked.connect(self.open_live_dialog)
+        self.folder: Path | None = None
+        self.live_dialog = None
         self.trial_label = QLabel("No trial loaded")
         self.run_button = QPushButton("Calibrate")
         self.run_button.setEnabled(False)
@@ -59,7 +65,7 @@ class CalibrationPage(QWidget):
         self.report_button = QPushButton("Export report…")
         self.report_button.setEnabled(False)
         self.report_button.clicked.connect(self._choose_report)
-        for w in (self.load_button, self.trial_label):
+        for w in (self.load_button, self.live_button, self.trial_label):
             row.addWidget(w)
         row.addStretch(1)
         row.addWidget(self.run_button)
@@ -101,6 +107,25 @@ class CalibrationPage(QWidget):
     def set_subject(self, subject) -> None:
         self.subject = subject
         self.run_button.setEnabled(self.trial is not None and subject is not None)
+
+    def set_folder(self, folder: str | Path) -> None:
+        """The session folder: live recordings are saved there."""
+        self.folder = Path(folder)
+        self.live_button.setEnabled(True)
+
+    def open_live_dialog(self) -> None:
+        from app.pages.live_record_dialog import LiveRecordDialog
+
+        if self.folder is None:
+            return
+        if self.live_dialog is None:
+            self.live_dialog = LiveRecordDialog(self.folder, parent=self)
+            self.live_dialog.recordingSaved.connect(self.load_trial)
+        self.live_dialog.show()
+
+    def close_live_dialog(self) -> None:
+        if self.live_dialog is not None:
+            self.live_dialog.close()
 
     def _choose(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Calibration trial", "", TRIAL_FILTER)

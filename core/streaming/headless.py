@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from core.io.markerdata import TrialFormatError
 from core.model.params import HandModel
@@ -55,6 +58,21 @@ def choose_stream(name: str | None, wait_s: float) -> StreamSummary:
             raise TrialFormatError(f"no LSL marker stream {what} found within {wait_s:g} s")
 
 
+def _status(live: LiveTracker, source: MarkerSource) -> dict:
+    lat, _ = live.latency_ms.latest(int(5 * live.rate_hz))
+    out = {
+        "event": "status",
+        "state": source.state,
+        "samples": live.samples,
+        "tracked": live.tracked,
+        "rejected": live.tracker.rejected_total,
+        "gap_samples": source.gap_samples,
+    }
+    if len(lat):
+        out |= {"latency_p50_ms": float(np.median(lat)), "latency_p99_ms": float(np.percentile(lat, 99))}
+    return out
+
+
 def say(message: str) -> None:
     print(f"handtrack: {message}", file=sys.stderr, flush=True)
 
@@ -70,8 +88,14 @@ def run_live(
     record: str | Path | None = None,
     publish: str | None = None,
     wait_s: float = 10.0,
+    status: Callable[[dict], None] | None = None,
+    status_every_s: float = 1.0,
 ) -> LiveSummary:
-    """Track a live stream until ``duration_s`` has passed or it has ended; Ctrl-C also stops cleanly."""
+    """Track a live stream until ``duration_s`` has passed or it has ended; Ctrl-C also stops cleanly.
+
+    ``status(dict)``, when given, is called once when tracking starts (``event: ready``) and then
+    every ``status_every_s`` with counts and the latency over the last 5 s (``event: status``).
+    """
     if record is not None and partial_dir(record).exists():
         info = recover(partial_dir(record), record)
         say(f"recovered an unfinished recording: {info.samples} samples -> {info.c3d}")
@@ -98,13 +122,19 @@ def run_live(
         source.consumers.append(recorder.append)
     source.consumers.append(live)
     source.start()
+    if status is not None:
+        status({"event": "ready", "stream": summary.name, "rate_hz": summary.rate_hz, "publish": publish})
+    next_status = time.monotonic() + status_every_s
     ok = False
     try:
         t_end = None if duration_s is None else time.monotonic() + duration_s
         while source.alive and (t_end is None or time.monotonic() < t_end):
-            source.wait(0.2)
+            source.wait(0.1)
             for ev in source.drain_events():
                 say(ev.message)
+            if status is not None and time.monotonic() >= next_status:
+                next_status += status_every_s
+                status(_status(live, source))
         source.stop()
         for ev in source.drain_events():
             say(ev.message)

@@ -124,6 +124,16 @@ class MarkerInlet:
         self._inlet.close_stream()
 
 
+def open_values_inlet(name: str, stream_type: str, wait_s: float) -> tuple[pylsl.StreamInlet, int, float]:
+    """(open inlet, channel count, nominal rate) of the stream ``name`` of type ``stream_type``."""
+    for info in pylsl.resolve_byprop("name", name, 1, wait_s):
+        if info.type() == stream_type:
+            inlet = pylsl.StreamInlet(info, max_buflen=60, recover=False, processing_flags=pylsl.proc_clocksync)
+            inlet.open_stream(timeout=wait_s)
+            return inlet, info.channel_count(), info.nominal_srate()
+    raise TrialFormatError(f"no LSL stream {name!r} of type {stream_type} found within {wait_s:g} s")
+
+
 def marker_outlet(
     name: str, labels: tuple[str, ...], rate_hz: float, source_id: str | None = None
 ) -> pylsl.StreamOutlet:

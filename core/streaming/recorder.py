@@ -173,6 +173,18 @@ def _remove(folder: Path) -> None:
     folder.rmdir()
 
 
+def recover_unfinished(folder: str | Path) -> list[str]:
+    """Recover every cut-short recording in ``folder``; one line per recording for the operator."""
+    lines = []
+    for part in unfinished_recordings(folder):
+        try:
+            info = recover(part)
+            lines.append(f"recovered {info.samples} samples of an unfinished recording into {info.c3d.name}")
+        except (TrialFormatError, OSError, ValueError) as exc:
+            lines.append(f"could not recover {part.name}: {exc} (left as it is)")
+    return lines
+
+
 def unfinished_recordings(folder: str | Path) -> list[Path]:
     """Partial recordings (``*.recording`` folders) left in ``folder`` by a recording that was cut short."""
     folder = Path(folder)

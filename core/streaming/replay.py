@@ -20,13 +20,15 @@ def replay(
     stop: threading.Event | None = None,
     on_start: Callable[[float], None] | None = None,
     wait_for_consumer_s: float = 0.0,
+    lateness_ms: list[float] | None = None,
 ) -> int:
     """Push every frame of ``data`` (NaN where missing) at ``rate_hz * rate_scale``; return frames sent.
 
     Sample ``i`` carries the timestamp ``t0 + i / (rate_hz * rate_scale)`` (LSL local clock), so a
     recording can be compared with the file sample for sample. ``on_start(t0)`` is called just
     before the first sample; with ``wait_for_consumer_s`` the replay first waits that long for an
-    inlet to connect. The outlet keeps the trial's labels, so a label map applies on the receiving side.
+    inlet to connect. ``lateness_ms``, if given, receives how late each sample left (ms after its
+    timestamp): a loaded machine delays the sender too, and that counts in a receiver's latency. The outlet keeps the trial's labels, so a label map applies on the receiving side.
     """
     if rate_scale <= 0:
         raise ValueError(f"rate scale must be positive, got {rate_scale}")
@@ -47,6 +49,8 @@ def replay(
             if ahead > 0 and stop.wait(ahead):
                 return sent
             outlet.push_sample(flat[i], ts)
+            if lateness_ms is not None:
+                lateness_ms.append((local_clock() - ts) * 1e3)
             sent += 1
         if not loop:
             break

@@ -74,6 +74,7 @@ class MarkerSource:
         self._last_ts: float | None = None
         self.connected = threading.Event()
         self.nan_check_s = 2.0
+        self._consumers_lock = threading.Lock()
 
     # -- control -------------------------------------------------------------------
     def open(self, wait_s: float = 3.0) -> MarkerLayout:
@@ -110,6 +111,17 @@ class MarkerSource:
             self._thread.join(timeout_s)
         if self.state not in ("failed", "ended"):
             self.state = "stopped"
+
+    def add_consumer(self, consumer: Consumer) -> None:
+        """Hand every later chunk to ``consumer`` too (safe while running)."""
+        with self._consumers_lock:
+            self.consumers.append(consumer)
+
+    def remove_consumer(self, consumer: Consumer) -> None:
+        """Stop handing chunks to ``consumer``; when this returns it is not being called."""
+        with self._consumers_lock:
+            if consumer in self.consumers:
+                self.consumers.remove(consumer)
 
     @property
     def alive(self) -> bool:
@@ -185,8 +197,9 @@ class MarkerSource:
         self._last_ts = float(ts[-1])
         self.received += len(ts)
         self._check_nan_only(pts)
-        for consume in self.consumers:
-            consume(ts, pts)
+        with self._consumers_lock:
+            for consume in self.consumers:
+                consume(ts, pts)
         rows = np.empty((len(ts), 1 + 3 * pts.shape[1]))
         rows[:, 0] = ts
         rows[:, 1:] = pts.reshape(len(ts), -1)

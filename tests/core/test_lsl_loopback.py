@@ -284,3 +284,23 @@ def test_label_missing_from_protocol_and_nan_only_markers(model):
     src.stop()
     nan = [e for e in events if e.kind == "nan"]
     assert nan and "WR3, extra sent only NaN" in nan[0].message
+
+
+def test_cli_live_without_a_stream_is_one_line(tmp_path, capsys):
+    from core.cli import main
+
+    code = main(
+        [
+            "live",
+            str(SAMPLE / "truth" / "model.json"),
+            "-o",
+            str(tmp_path / "a.csv"),
+            "--stream",
+            _name("none"),
+            "--wait",
+            "1",
+        ]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err[-1].startswith("handtrack: error: no LSL marker stream named")
+    assert not list(tmp_path.iterdir())

@@ -1,0 +1,156 @@
+"""Live tracking at 480 Hz: a 60 s simulated trial streamed over LSL (loopback) by another process.
+
+Run: xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python benchmarks/bench_live.py [--seconds 60] [--headless]
+
+Measures, for the headless tracker in this process and then for the live page of the GUI (its
+tracking engine is a ``handtrack live`` process; the page redraws rolling plots, dropout raster and
+3-D hand from LSL buffers on a 33 ms timer):
+- samples sent by the stream process vs received and tracked (dropped = sent - received);
+- latency from each sample's LSL timestamp to its estimate (median, p99, max);
+- redraws per second of the live page (overall, and the slowest 1-s window).
+Figures depend on the machine; this is a script that prints them, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from core.io.c3d import write_c3d  # noqa: E402
+from core.io.markerdata import MarkerData  # noqa: E402
+from core.model.kinematics import HandKinematics  # noqa: E402
+from core.model.layout import MARKER_LABELS  # noqa: E402
+from core.model.params import HandModel  # noqa: E402
+from core.simulate.trials import observe, pinch_trajectory  # noqa: E402
+
+RATE_HZ = 480.0
+
+
+def make_trial(model: HandModel, seconds: float, path: Path) -> int:
+    kin = HandKinematics(model)
+    rng = np.random.default_rng(480)
+    q, _ = pinch_trajectory(kin, rng, reps=int(seconds // 7) + 2, rate_hz=RATE_HZ)
+    q = q[: int(seconds * RATE_HZ)]
+    obs, _ = observe(kin, q, rng, noise_mm=0.4, occlusion=0.03)
+    write_c3d(MarkerData(MARKER_LABELS, RATE_HZ, obs, "bench480"), path)
+    return len(q)
+
+
+def spawn(path: Path, name: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "core", "stream", str(path), "--name", name, "--wait-consumer", "120"]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+
+def sent_count(proc: subprocess.Popen) -> int:
+    """Samples the stream process sent; prints how late it sent them (part of any receiver's latency)."""
+    out, _ = proc.communicate(timeout=120)
+    for line in out.splitlines():
+        if line.startswith("sent "):
+            print(f"  stream process: {line}")
+            return int(line.split()[1])
+    raise RuntimeError(f"stream process said: {out}")
+
+
+def report(label: str, sent: int, live, extra: str = "") -> None:
+    lat, _ = live.latency_ms.latest()
+    lat = lat[:, 0]
+    us, _ = live.step_us.latest()
+    print(
+        f"{label}: sent {sent}, received {live.samples}, dropped {sent - live.samples}, tracked {live.tracked}; "
+        f"latency median {np.median(lat):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, max {lat.max():.1f} ms; "
+        f"filter step median {np.median(us):.0f} us{extra}"
+    )
+
+
+def run_headless(model: HandModel, path: Path) -> None:
+    from core.streaming.headless import choose_stream
+    from core.streaming.live import LiveTracker, warm_up
+    from core.streaming.source import MarkerSource
+
+    name = f"bench-{uuid.uuid4().hex[:6]}"
+    proc = spawn(path, name)
+    summary = choose_stream(name, 20)
+    warm_up(model, summary.rate_hz)
+    src = MarkerSource(summary, give_up_s=1.5)
+    layout = src.open()
+    live = LiveTracker(model, layout.labels, summary.rate_hz)
+    src.add_consumer(live)
+    src.start()
+    src.wait(None)
+    report("headless", sent_count(proc), live)
+
+
+def run_gui(model: HandModel, path: Path, folder: Path) -> None:
+    from PySide6.QtWidgets import QApplication
+
+    from app.pages.live_page import LivePage
+    from core.streaming.headless import choose_stream
+
+    app = QApplication.instance() or QApplication([])
+    page = LivePage()
+    page.resize(1400, 850)
+    page.show()
+    page.set_model(model)
+    page.set_folder(folder)
+    page.record_box.setChecked(True)
+    name = f"bench-{uuid.uuid4().hex[:6]}"
+    proc = spawn(path, name)
+    summary = choose_stream(name, 20)
+    page.start(summary)
+    while page.state != "running":
+        app.processEvents()
+        time.sleep(0.005)
+    per_second = []
+    t_last, r_last = time.monotonic(), page.redraws
+    t_start, r_start = t_last, r_last
+    while proc.poll() is None:  # the app's own event loop does the work; this only samples its counters
+        app.processEvents()
+        time.sleep(0.002)
+        now = time.monotonic()
+        if now - t_last >= 1.0:
+            per_second.append((page.redraws - r_last) / (now - t_last))
+            t_last, r_last = now, page.redraws
+    elapsed = time.monotonic() - t_start
+    redraws = page.redraws - r_start
+    sent = sent_count(proc)
+    page.stop()
+    while page.state == "stopping":
+        app.processEvents()
+        time.sleep(0.01)
+    s = page.summary
+    body = per_second[1:-1] or per_second
+    print(
+        f"GUI live page (engine process): sent {sent}, received {int(s['samples'])}, dropped {sent - int(s['samples'])}, "
+        f"tracked {s['tracked']}; latency median {s['latency_p50_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms, "
+        f"max {s['latency_max_ms']:.1f} ms; filter step median {s['step_median_us']:.0f} us; "
+        f"redraws {redraws / elapsed:.1f} per s overall, slowest 1-s window {min(body):.1f}, median {np.median(body):.1f}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--headless", action="store_true", help="only the headless tracker")
+    args = ap.parse_args()
+    model = HandModel.load(ROOT / "sample_data/truth/model.json")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench480.c3d"
+        n = make_trial(model, args.seconds, path)
+        print(f"trial: {n} frames at {RATE_HZ:g} Hz ({n / RATE_HZ:.0f} s), streamed by a separate process over LSL")
+        run_headless(model, path)
+        if not args.headless:
+            run_gui(model, path, Path(tmp))
+
+
+if __name__ == "__main__":
+    main()
