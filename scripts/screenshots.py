@@ -2,7 +2,7 @@
 
 Run (needs a display; under CI-like machines use Xvfb):
     xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python scripts/screenshots.py [OUTDIR]
-Writes step1_session.png ... step5_tracking.png (default OUTDIR: resources/screenshots).
+Writes step1_session.png ... step5_live.png (default OUTDIR: resources/screenshots).
 The whole screen is grabbed, so the VTK (OpenGL) view is captured too.
 """
 
@@ -11,6 +11,7 @@ from __future__ import annotations
 import shutil
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,6 +21,8 @@ from PySide6.QtCore import QTimer  # noqa: E402
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
 from app.main_window import MainWindow  # noqa: E402
+from core.io import read_trial  # noqa: E402
+from core.streaming.replay import replay  # noqa: E402
 
 
 def main() -> None:
@@ -54,7 +57,25 @@ def main() -> None:
     later(300, lambda: window.tracking_page.run())
     later(12000, lambda: window.tracking_page.plots.set_cursor(12.0) or window.tracking_page._cursor(12.0))
     later(800, lambda: shoot("step4_tracking.png"))
-    later(100, lambda: app.quit())
+    # live: the sample pinch trial replayed as an LSL stream stands in for the capture system
+    stop = threading.Event()
+    pinch = read_trial(session / "pinch.c3d")
+    later(
+        100,
+        lambda: threading.Thread(
+            target=replay, args=(pinch, "Qualisys (replay)", 1.0, True, stop), daemon=True
+        ).start(),
+    )
+    later(1500, lambda: (window.go_to("live"), window.live_page.picker.refresh()))
+    later(2500, lambda: window.live_page.start())
+    later(9000, lambda: shoot("step5_live.png"))
+    later(100, lambda: window.live_page.stop())
+    later(1500, lambda: (window.go_to("calibration"), window.calibration_page.open_live_dialog()))
+    later(2500, lambda: window.calibration_page.live_dialog.connect_stream())
+    later(3000, lambda: window.calibration_page.live_dialog.start_recording())
+    later(5500, lambda: shoot("step3b_record_live.png"))
+    later(100, lambda: (window.calibration_page.live_dialog.close(), stop.set()))
+    later(500, lambda: app.quit())
 
     def run(k=0):
         if k < len(steps):

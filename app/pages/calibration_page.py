@@ -141,6 +141,13 @@ class CalibrationPage(QWidget):
             )
             return False
         self.trial = trial
+        if self.result is not None:  # the previous fit belongs to another trial: review it no longer
+            self.result = None
+            self.verdict_label.setText("New trial loaded: calibrate again")
+            self.verdict_label.setStyleSheet("font-size: 14pt; font-weight: 600;")
+            self.accept_button.setEnabled(False)
+            self.report_button.setEnabled(False)
+            self.table.setRowCount(0)
         self.trial_label.setText(
             f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz"
         )

@@ -117,6 +117,7 @@ class LivePage(QWidget):
         self.view = HandViewWidget()
         right.addWidget(self.view)
         self.raster = DropoutRasterWidget()
+        self.raster.setXRange(-WINDOW_S, 0, padding=0)
         right.addWidget(self.raster)
         right.setSizes([500, 180])
         split.addWidget(right)
@@ -134,6 +135,8 @@ class LivePage(QWidget):
     def set_model(self, model) -> None:
         self.model = model
         self.kin = HandKinematics(model)
+        if self.state == "idle":
+            self.status.setText(f"Model ready ({model.hand} hand): pick the stream and press Start live tracking.")
 
     def set_folder(self, folder: str | Path) -> None:
         self.folder = Path(folder)
@@ -299,7 +302,7 @@ class LivePage(QWidget):
         rate = self.stream.rate_hz if self.stream.rate_hz > 0 else 100.0
         pts = self._marker_rows(int(WINDOW_S * rate))
         if pts is not None:
-            self.raster.set_visibility(np.isfinite(pts).all(axis=2), rate)
+            self.raster.set_visibility(np.isfinite(pts).all(axis=2), rate, ending_now=True)
 
     def _draw_hand(self, row: np.ndarray) -> None:
         pts = self._marker_rows(1)

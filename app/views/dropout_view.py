@@ -25,8 +25,11 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.setMinimumHeight(140)
         self.setMouseEnabled(x=True, y=False)
 
-    def set_visibility(self, visible: np.ndarray, rate_hz: float) -> None:
-        """``visible``: (frames, 24) bool. Long trials are reduced to at most 4000 columns (any dropout kept)."""
+    def set_visibility(self, visible: np.ndarray, rate_hz: float, ending_now: bool = False) -> None:
+        """``visible``: (frames, 24) bool. Long trials are reduced to at most 4000 columns (any dropout kept).
+
+        ``ending_now``: the time axis is seconds before now (live), not seconds from the start.
+        """
         n = visible.shape[0]
         step = max(1, int(np.ceil(n / 4000)))
         cols = -(-n // step)
@@ -35,5 +38,7 @@ class DropoutRasterWidget(pg.PlotWidget):
         reduced = padded.reshape(cols, step, -1).all(axis=1)  # a column is dark if any frame in it is missing
         img = np.where(reduced.T, 235, 40).astype(np.uint8)
         self.image.setImage(img, levels=(0, 255))
-        self.image.setRect(0, 0, n / rate_hz, visible.shape[1])
+        self.image.setRect(-n / rate_hz if ending_now else 0, 0, n / rate_hz, visible.shape[1])
+        if ending_now:
+            self.getPlotItem().setLabel("bottom", "seconds before now", "s")
         self.getPlotItem().setYRange(0, visible.shape[1], padding=0)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 
-from core.model.layout import MARKER_LABELS, N_STATES, STATE_INDEX
+from core.model.layout import DIGIT_NAMES, MARKER_LABELS, N_STATES, STATE_INDEX
 
 ROLLING_GROUPS: dict[str, list[str]] = {
     "MCP flexion": ["I_MCP_flex", "M_MCP_flex", "R_MCP_flex", "L_MCP_flex"],
@@ -22,6 +22,16 @@ ROLLING_GROUPS: dict[str, list[str]] = {
 Y_RANGES = {"MCP flexion": (-30, 100), "PIP flexion": (-10, 120), "thumb": (-60, 90), "wrist": (-80, 80)}
 PENS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a"]
 MAX_POINTS = 300  # per curve and redraw: a 10 s window is thinned to 30 points per second, ample for hand motion
+
+
+def _legend(state: str) -> str:
+    """'I_MCP_flex' -> 'index', 'T_TM_abd' -> 'TM abd', 'wrist_dev' -> 'deviation'."""
+    digit, _, rest = state.partition("_")
+    if digit in "IMRL" and len(digit) == 1:
+        return DIGIT_NAMES[digit]
+    if digit == "T":
+        return rest.replace("_", " ")
+    return {"flex": "flexion", "dev": "deviation"}.get(rest, rest)
 
 
 class RollingAnglesWidget(pg.GraphicsLayoutWidget):
@@ -46,10 +56,10 @@ class RollingAnglesWidget(pg.GraphicsLayoutWidget):
             else:
                 plot.setXLink(first)
             for k, name in enumerate(names):
-                curve = pg.PlotCurveItem(pen=pg.mkPen(PENS[k % len(PENS)], width=1), name=name.split("_", 1)[1])
+                curve = pg.PlotCurveItem(pen=pg.mkPen(PENS[k % len(PENS)], width=1), name=_legend(name))
                 plot.addItem(curve)
                 self.curves.append((STATE_INDEX[name], curve))
-        first.setLabel("bottom", "seconds before now", "s")
+        plot.setLabel("bottom", "seconds before now", "s")
 
     def update_rows(self, rows: np.ndarray) -> None:
         """``rows``: (n, 1 + 29 + ...) time_s then states (deg) as the live tracker keeps them."""

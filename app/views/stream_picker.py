@@ -44,6 +44,7 @@ class StreamPickerWidget(QWidget):
         self.streams = list(streams)
         self.combo.clear()
         self.combo.addItems([s.text() for s in self.streams])
+        self.combo.setCurrentIndex(0 if self.streams else -1)  # with a placeholder, Qt would select none
         if current is not None:
             for i, s in enumerate(self.streams):
                 if s.name == current.name:

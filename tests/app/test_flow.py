@@ -79,6 +79,10 @@ def test_whole_flow_matches_the_command_line(qtbot, session, tmp_path, no_dialog
     assert gui.shape == cli.shape
     np.testing.assert_allclose(gui, cli, atol=2e-4)  # both printed to 4 decimals
     assert (out / "pinch_positions.csv").exists()
+    # a new trial (e.g. one just recorded live) drops the old review instead of showing it on the wrong frames
+    assert cal.load_trial(session / "pinch.c3d")
+    assert cal.result is None and not cal.accept_button.isEnabled() and cal.table.rowCount() == 0
+    cal.scrubber.setValue(cal.scrubber.maximum())
     assert not no_dialogs
 
 
