@@ -304,3 +304,21 @@ def test_cli_live_without_a_stream_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and err[-1].startswith("handtrack: error: no LSL marker stream named")
     assert not list(tmp_path.iterdir())
+
+
+def test_discovery_takes_mocap_first_then_other_xyz_streams_but_not_our_angles():
+    tag = _name("disc")
+    outlets = []
+    for suffix, kind, n in (
+        ("-other", "Position", 72),
+        ("-mocap", "Mocap", 72),
+        ("-angles", "JointAngles", 30),
+        ("-eeg", "EEG", 8),
+    ):
+        outlets.append(
+            pylsl.StreamOutlet(pylsl.StreamInfo(tag + suffix, kind, n, 100.0, pylsl.cf_float32, tag + suffix))
+        )
+    time.sleep(0.5)
+    found = [s.name for s in find_marker_streams(2.0) if s.name.startswith(tag)]
+    assert found == [tag + "-mocap", tag + "-other"]
+    del outlets
