@@ -30,7 +30,7 @@ from core.model.kinematics import HandKinematics
 from core.model.layout import N_MARKERS
 from core.tracking.tracker import root_from_bracelet
 
-TRIAL_FILTER = "Marker trials (*.c3d *.csv *.trc);;All files (*)"
+TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
 
 
 class CalibrationPage(QWidget):

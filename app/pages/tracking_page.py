@@ -35,7 +35,7 @@ from core.io.results import write_angles_csv, write_positions_csv
 from core.tracking.api import TrackingResult, track
 from core.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
 
-TRIAL_FILTER = "Marker trials (*.c3d *.csv *.trc);;All files (*)"
+TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
 
 
 class SettingsPanel(QGroupBox):

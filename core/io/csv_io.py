@@ -1,4 +1,5 @@
-"""The interfaces.md marker CSV: ``frame, time_s`` (optional), then ``<label>_x,_y,_z`` in mm."""
+"""Marker tables: interfaces.md's CSV (``frame, time_s``, ``<label>_x,_y,_z`` in mm) and the single-header
+exports of capture systems; also the shared numeric-table writer."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from core.io.atomic import atomic_path
+from core.io.columns import FRAME_NAMES, TIME_NAMES, split_axis
 from core.io.markerdata import MarkerData, TrialFormatError, check_units_mm
 
 _AXES = ("x", "y", "z")
@@ -47,38 +49,86 @@ def rate_from_times(times: np.ndarray, source: str) -> float:
     return float(round((len(times) - 1) / float(times[-1] - times[0]), 3))
 
 
+def sniff_delimiter(header_line: str) -> str:
+    """Tab, comma or semicolon: whichever splits the header line into the most fields."""
+    return max(("\t", ",", ";"), key=lambda d: header_line.count(d))
+
+
+def _header_layout(header: list[str], source: str) -> tuple[int | None, int | None, list[str], list[int]]:
+    """(frame column, time column, marker labels, first column of each marker's x,y,z)."""
+    frame_col = time_col = None
+    labels: list[str] = []
+    starts: list[int] = []
+    i = 0
+    while i < len(header):
+        name = header[i].strip()
+        low = name.lower()
+        if frame_col is None and low in FRAME_NAMES and not labels:
+            frame_col = i
+            i += 1
+            continue
+        if time_col is None and low in TIME_NAMES and not labels:
+            time_col = i
+            i += 1
+            continue
+        trip = [split_axis(h) for h in header[i : i + 3]]
+        if (
+            len(trip) < 3
+            or any(t is None for t in trip)
+            or len({t[0] for t in trip}) != 1
+            or [t[1] for t in trip] != [0, 1, 2]
+        ):
+            raise TrialFormatError(
+                f"{source}: columns {header[i : i + 3]} are not a <label>_x,_y,_z triplet "
+                "(X/Y/Z suffixes, with or without a separator)"
+            )
+        labels.append(trip[0][0])
+        starts.append(i)
+        i += 3
+    if not labels:
+        raise TrialFormatError(f"{source}: expected <label>_x,<label>_y,<label>_z column triplets after frame/time")
+    return frame_col, time_col, labels, starts
+
+
 def read_csv(path: str | Path, rate_hz: float | None = None) -> MarkerData:
+    """A single-header table of marker coordinates (mm): interfaces.md's CSV and the exports of
+    Qualisys, OptiTrack Motive, Vicon Nexus and PhaseSpace that have one header row.
+
+    The delimiter (tab, comma, semicolon) is sniffed; coordinate columns are ``<label>`` plus an X/Y/Z
+    suffix with or without a separator; a frame and a time column are optional (without time,
+    ``rate_hz`` is needed). Empty and NaN cells are missing samples.
+    """
     path = Path(path)
-    text = path.read_text()
+    text = path.read_text(errors="replace")
     if not text.strip():
         raise TrialFormatError(f"{path}: empty file")
-    rows = list(csv.reader(text.splitlines()))
+    lines = text.splitlines()
+    delim = sniff_delimiter(lines[0])
+    rows = list(csv.reader(lines, delimiter=delim))
     header = [h.strip() for h in rows[0]]
-    body = [r for r in rows[1:] if any(c.strip() for c in r)]
+    while header and not header[-1]:  # a trailing delimiter on the header line
+        header.pop()
+    body = [
+        r[: len(header)] if len(r) > len(header) and not any(c.strip() for c in r[len(header) :]) else r
+        for r in rows[1:]
+    ]
+    body = [r for r in body if any(c.strip() for c in r)]
     if not body:
         raise TrialFormatError(f"{path}: header but no frames")
-    lead = [h for h in header[:2] if h in ("frame", "time_s")]
-    coords = header[len(lead) :]
-    if len(coords) == 0 or len(coords) % 3:
-        raise TrialFormatError(f"{path}: expected <label>_x,<label>_y,<label>_z column triplets after {lead}")
-    labels = []
-    for i in range(0, len(coords), 3):
-        trip = coords[i : i + 3]
-        stems = {h[:-2] for h in trip}
-        if len(stems) != 1 or [h[-2:].lower() for h in trip] != ["_x", "_y", "_z"]:
-            raise TrialFormatError(f"{path}: columns {trip} are not a <label>_x,_y,_z triplet")
-        labels.append(stems.pop())
+    frame_col, time_col, labels, starts = _header_layout(header, str(path))
     values = parse_number_rows(body, 2, str(path), header)
-    if "time_s" in lead:
-        rate = rate_from_times(values[:, lead.index("time_s")], str(path))
+    if time_col is not None:
+        rate = rate_from_times(values[:, time_col], str(path))
     elif rate_hz:
         rate = float(rate_hz)
     else:
-        raise TrialFormatError(f"{path}: no time_s column; give the sampling rate (--rate)")
-    pts = values[:, len(lead) :].reshape(len(body), len(labels), 3)
+        raise TrialFormatError(f"{path}: no time column; give the sampling rate (--rate)")
+    idx = np.array([[s, s + 1, s + 2] for s in starts])
+    pts = values[:, idx]
     check_units_mm(pts, str(path))
-    first = int(values[0, 0]) if "frame" in lead and np.isfinite(values[0, 0]) else 0
-    return MarkerData(tuple(labels), rate, pts, str(path), first, {"format": "csv"})
+    first = int(values[0, frame_col]) if frame_col is not None and np.isfinite(values[0, frame_col]) else 0
+    kind = {"\t": "tab", ",": "comma", ";": "semicolon"}[delim]
+    return MarkerData(tuple(labels), rate, pts, str(path), first, {"format": f"table ({kind}-separated)"})
 
 
 def write_csv(data: MarkerData, path: str | Path, precision: int = 6) -> None:

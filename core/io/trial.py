@@ -7,24 +7,55 @@ from pathlib import Path
 from core.io.c3d import read_c3d, write_c3d
 from core.io.csv_io import read_csv, write_csv
 from core.io.markerdata import MarkerData, TrialFormatError
+from core.io.qtm_tsv import MAGIC as QTM_MAGIC
+from core.io.qtm_tsv import read_qtm_tsv
 from core.io.trc import read_trc, write_trc
+
+TABLE_SUFFIXES = ("", ".csv", ".tsv", ".txt", ".tab")
+
+
+def detect_format(path: Path) -> str:
+    """'c3d', 'trc', 'qtm-tsv' or 'table', from the file's first bytes (not its ending)."""
+    with path.open("rb") as fh:
+        head = fh.read(512)
+    if len(head) >= 2 and head[1] == 0x50:  # C3D: byte 2 of the header block is the parameter-block key 0x50
+        return "c3d"
+    text = head.decode("latin-1").lstrip("\ufeff")
+    if text.startswith("PathFileType"):
+        return "trc"
+    if text.startswith(QTM_MAGIC):
+        return "qtm-tsv"
+    return "table"
 
 
 def read_trial(path: str | Path, rate_hz: float | None = None) -> MarkerData:
-    """Read a C3D, CSV or TRC trial (by ending). ``rate_hz`` is used only where the file has none."""
+    """Read a trial whatever its ending says: C3D, TRC, QTM TSV, or a delimited single-header table.
+
+    ``rate_hz`` is used only where the file has none.
+    """
     path = Path(path)
     if not path.exists():
         raise TrialFormatError(f"{path}: file not found")
     if path.is_dir():
         raise TrialFormatError(f"{path}: is a folder, not a trial file")
+    if path.stat().st_size == 0:
+        raise TrialFormatError(f"{path}: empty file")
+    kind = detect_format(path)
     suffix = path.suffix.lower()
-    if suffix == ".c3d":
+    if kind == "c3d" or suffix == ".c3d":  # a .c3d that is not one gets the C3D reader's own message
         return read_c3d(path)
-    if suffix == ".trc":
+    if kind == "trc":
         return read_trc(path)
-    if suffix in (".csv", ".txt"):
+    if kind == "qtm-tsv":
+        return read_qtm_tsv(path)
+    if suffix in TABLE_SUFFIXES:
         return read_csv(path, rate_hz)
-    raise TrialFormatError(f"{path}: unknown trial type {suffix!r} (expected .c3d, .csv or .trc)")
+    try:
+        return read_csv(path, rate_hz)
+    except TrialFormatError as exc:
+        raise TrialFormatError(
+            f"{path}: unknown trial type {suffix!r}: not C3D, TRC, QTM TSV or a table of <label> X/Y/Z columns ({exc})"
+        ) from None
 
 
 _WRITERS = {".c3d": write_c3d, ".csv": write_csv, ".trc": write_trc}

@@ -8,15 +8,14 @@ as ``R_TIP_X``, ``R_TIP.x``, ``R_TIP X``, ``R_TIP:X`` or ``R_TIPx``. Labels may 
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
+from core.io.columns import split_axis
 from core.io.markerdata import TrialFormatError
 
 _AXIS_TYPES = {"positionx": 0, "positiony": 1, "positionz": 2}
-_LABEL = re.compile(r"^(?P<marker>.+?)[ _.:\-]?(?P<axis>[XYZxyz])$")
 _UNITS = {
     "mm": 1.0,
     "millimeter": 1.0,
@@ -62,10 +61,7 @@ def _axis_of(ch: ChannelDesc) -> tuple[str, int] | None:
     t = ch.type.strip().lower()
     if ch.marker.strip() and t in _AXIS_TYPES:
         return ch.marker.strip(), _AXIS_TYPES[t]
-    m = _LABEL.match(ch.label.strip())
-    if m and m.group("marker").strip():
-        return m.group("marker").strip(), "xyz".index(m.group("axis").lower())
-    return None
+    return split_axis(ch.label)
 
 
 def parse_layout(channels: list[ChannelDesc], n_channels: int, source: str) -> MarkerLayout:
