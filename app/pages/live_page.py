@@ -184,12 +184,16 @@ class LivePage(QWidget):
                 if line:
                     self.say(line)
                 continue
-            msg = json.loads(line)
-            if msg["event"] == "ready":
+            try:
+                msg = json.loads(line)
+            except json.JSONDecodeError:
+                self.say(line)
+                continue
+            if msg.get("event") == "ready":
                 self._engine_ready()
-            elif msg["event"] == "status":
+            elif msg.get("event") == "status":
                 self.last_status = msg
-            elif msg["event"] == "summary":
+            elif msg.get("event") == "summary":
                 self.summary = msg
 
     def _engine_stderr(self) -> None:

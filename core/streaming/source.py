@@ -237,6 +237,10 @@ class MarkerSource:
                 inlet.close()
                 continue
             inlet.open()
+            try:
+                self._inlet.close()  # the old connection (stalled or broken) is not read again
+            except Exception:  # noqa: BLE001 (a dead inlet may fail to close; nothing to save)
+                pass
             self._inlet = inlet
             self.summary = s
             self.state = "running"
