@@ -14,6 +14,7 @@ Figures depend on the machine; this is a script that prints them, not a test.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -91,12 +92,14 @@ def run_headless(model: HandModel, path: Path) -> None:
 
 
 def run_gui(model: HandModel, path: Path, folder: Path) -> None:
+    from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
 
     from app.pages.live_page import LivePage
     from core.streaming.headless import choose_stream
 
     app = QApplication.instance() or QApplication([])
+    print(f"  LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')} (Mesa software GL threads)")
     page = LivePage()
     page.resize(1400, 850)
     page.show()
@@ -107,26 +110,31 @@ def run_gui(model: HandModel, path: Path, folder: Path) -> None:
     proc = spawn(path, name)
     summary = choose_stream(name, 20)
     page.start(summary)
-    while page.state != "running":
-        app.processEvents()
-        time.sleep(0.005)
-    per_second = []
-    t_last, r_last = time.monotonic(), page.redraws
-    t_start, r_start = t_last, r_last
-    while proc.poll() is None:  # the app's own event loop does the work; this only samples its counters
-        app.processEvents()
-        time.sleep(0.002)
+    counters = {"per_second": [], "t": None, "r": 0, "t0": None, "r0": 0, "end": None}
+
+    def sample() -> None:  # once a second, like a person glancing at the counters; the app's loop does the work
         now = time.monotonic()
-        if now - t_last >= 1.0:
-            per_second.append((page.redraws - r_last) / (now - t_last))
-            t_last, r_last = now, page.redraws
-    elapsed = time.monotonic() - t_start
-    redraws = page.redraws - r_start
+        if page.state == "running":
+            if counters["t"] is None:
+                counters.update(t=now, r=page.redraws, t0=now, r0=page.redraws)
+            else:
+                counters["per_second"].append((page.redraws - counters["r"]) / (now - counters["t"]))
+                counters.update(t=now, r=page.redraws)
+        if proc.poll() is not None and counters["end"] is None and counters["t0"] is not None:
+            counters["end"] = (now, page.redraws)
+            page.stop()
+        if counters["end"] is not None and page.state != "stopping":
+            app.quit()
+
+    timer = QTimer()
+    timer.timeout.connect(sample)
+    timer.start(1000)
+    app.exec()
+    timer.stop()
+    per_second = counters["per_second"]
+    elapsed = counters["end"][0] - counters["t0"]
+    redraws = counters["end"][1] - counters["r0"]
     sent = sent_count(proc)
-    page.stop()
-    while page.state == "stopping":
-        app.processEvents()
-        time.sleep(0.01)
     s = page.summary
     body = per_second[1:-1] or per_second
     print(
@@ -141,13 +149,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--headless", action="store_true", help="only the headless tracker")
+    ap.add_argument("--gui-only", action="store_true", help="only the GUI live page")
     args = ap.parse_args()
     model = HandModel.load(ROOT / "sample_data/truth/model.json")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench480.c3d"
         n = make_trial(model, args.seconds, path)
         print(f"trial: {n} frames at {RATE_HZ:g} Hz ({n / RATE_HZ:.0f} s), streamed by a separate process over LSL")
-        run_headless(model, path)
+        if not args.gui_only:
+            run_headless(model, path)
         if not args.headless:
             run_gui(model, path, Path(tmp))
 

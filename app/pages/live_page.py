@@ -44,8 +44,11 @@ from core.streaming.lsl import ANGLES_TYPE
 from core.streaming.source import MarkerSource
 from core.tracking.options import TrackerOptions
 
-REDRAW_MS = 33  # ~30 redraws of the plots per second
-SLOW_EVERY = 3  # the dropout raster and the 3-D hand at a third of that (software OpenGL costs ~11 ms)
+REDRAW_MS = 30  # ~33 redraws of the plots per second (>= 30 with a margin for a slow tick)
+POLL_S = 0.03  # the page's own stream readers fetch in batches: the display needs no per-sample wake-ups
+RASTER_EVERY = 3  # the dropout raster at ~11 Hz
+HAND_EVERY = 6  # the 3-D hand at ~5.5 Hz: without a GPU one render costs ~20 ms of CPU (measured: at 11 Hz
+# it took a quarter of a core, and the tracker's p99 latency rose by about 1.5 ms on 2 cores)
 WINDOW_S = 10.0
 
 
@@ -204,11 +207,11 @@ class LivePage(QWidget):
 
     def _engine_ready(self) -> None:
         try:
-            self.markers = MarkerSource(self.stream)
+            self.markers = MarkerSource(self.stream, poll_s=POLL_S)
             layout = self.markers.open()
             self.marker_index = protocol_index(layout.labels, MARKER_LABELS, self.label_map, self.stream.name)
             self.markers.start()
-            self.angles = StreamListener(self.publish, ANGLES_TYPE, WINDOW_S * 1.5)
+            self.angles = StreamListener(self.publish, ANGLES_TYPE, WINDOW_S * 1.5, poll_s=POLL_S)
         except TrialFormatError as exc:
             self.say(f"display only: {exc}")
         self.state = "running"
@@ -265,9 +268,9 @@ class LivePage(QWidget):
         if len(rows):
             self.plots.update_rows(rows)
             self._ticks += 1
-            if self._ticks % SLOW_EVERY == 0:
+            if self._ticks % RASTER_EVERY == 0:
                 self._draw_raster()
-            elif self._ticks % SLOW_EVERY == 1:
+            elif self._ticks % HAND_EVERY == 1:
                 self._draw_hand(rows[-1])
         self.redraws += 1
         self._fps_count += 1

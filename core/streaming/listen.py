@@ -13,7 +13,10 @@ from core.streaming.ring import RingBuffer
 class StreamListener:
     """Rows ``[timestamp, values...]`` of the stream called ``name`` (of ``stream_type``), newest last."""
 
-    def __init__(self, name: str, stream_type: str, seconds: float = 20.0, wait_s: float = 5.0) -> None:
+    def __init__(
+        self, name: str, stream_type: str, seconds: float = 20.0, wait_s: float = 5.0, poll_s: float = 0.03
+    ) -> None:
+        self.poll_s = poll_s  # read in batches: a display needs no per-sample wake-ups
         self._inlet, self.channels, rate = open_values_inlet(name, stream_type, wait_s)
         self.ring = RingBuffer(max(64, int(seconds * (rate if rate > 0 else 100.0))), 1 + self.channels)
         self.lost = False
@@ -23,8 +26,10 @@ class StreamListener:
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            if self._stop.wait(self.poll_s):
+                return
             try:
-                samples, ts = self._inlet.pull_chunk(timeout=0.1, max_samples=4096, min_samples=1, as_numpy=True)
+                samples, ts = self._inlet.pull_chunk(timeout=0.0, max_samples=8192, min_samples=1, as_numpy=True)
             except LostError:
                 self.lost = True
                 return

@@ -52,6 +52,7 @@ class RowWriter:
         self._fmt = "%d,%.6f" + ",%.4f" * n_values + tail + "\n"
         self._empty = "%d,%.6f" + "," * n_values + tail + "\n"  # before initialisation: empty fields
         self.rows = 0
+        self._flushed = 0.0
 
     def write(self, frame: int, time_s: float, values, tail: tuple = ()) -> None:
         if values is None:
@@ -60,8 +61,12 @@ class RowWriter:
             self._fh.write(self._fmt % (frame, time_s, *values, *tail))
         self.rows += 1
 
-    def flush(self) -> None:
-        self._fh.flush()
+    def flush(self, every_s: float = 0.1) -> None:
+        """Hand buffered rows to the OS, at most every ``every_s`` (one write call per sample is wasted CPU)."""
+        now = time.monotonic()
+        if now - self._flushed >= every_s:
+            self._fh.flush()
+            self._flushed = now
 
     def close(self, complete: bool = True) -> None:
         if self._fh.closed:
@@ -113,6 +118,7 @@ class LiveTracker:
         cap = 1 << 20
         self.latency_ms = RingBuffer(cap, 1)
         self.step_us = RingBuffer(cap, 1)
+        self._nan_frame = np.full((N_MARKERS, 3), np.nan)
         self.t0: float | None = None
         self._last_frame = -1
         self.samples = 0
@@ -125,7 +131,7 @@ class LiveTracker:
         lat = np.empty(k)
         us = np.empty(k)
         disp = np.full((k, 1 + N_STATES + N_MARKERS), np.nan)
-        nan_frame = np.full((N_MARKERS, 3), np.nan)
+        nan_frame = self._nan_frame
         for i in range(k):
             ts = float(timestamps[i])
             if self.t0 is None:

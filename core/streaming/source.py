@@ -46,6 +46,8 @@ class MarkerSource:
         survives (a closed connection counts at once).
     give_up_s : with no sample for this long the reader stops (state ``ended``); None waits forever.
     ring_s : seconds of samples kept for display.
+    poll_s : 0 (default) wakes up for every sample, for the lowest latency; a display that only
+        redraws every 30 ms reads in batches every ``poll_s`` instead, and costs far less CPU.
     """
 
     def __init__(
@@ -55,11 +57,13 @@ class MarkerSource:
         ended_after_s: float = 2.0,
         give_up_s: float | None = None,
         ring_s: float = 30.0,
+        poll_s: float = 0.0,
     ) -> None:
         self.summary = summary
         self.consumers = list(consumers or [])
         self.ended_after_s = ended_after_s
         self.give_up_s = give_up_s
+        self.poll_s = poll_s
         self.events: queue.Queue[StreamEvent] = queue.Queue()
         self.state = "idle"
         self.received = 0
@@ -158,7 +162,11 @@ class MarkerSource:
                         last_data = time.monotonic()
                     continue
                 try:
-                    ts, pts = self._inlet.pull(timeout_s=0.05)
+                    if self.poll_s > 0:
+                        self._stop.wait(self.poll_s)
+                        ts, pts = self._inlet.pull(timeout_s=0.0)
+                    else:
+                        ts, pts = self._inlet.pull(timeout_s=0.05)
                 except LostError:
                     ts = None
                 if ts is None or (len(ts) == 0 and time.monotonic() - last_data > self.ended_after_s):
