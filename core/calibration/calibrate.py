@@ -188,6 +188,39 @@ def _rom_checks(angles_deg: np.ndarray) -> list[Check]:
     return checks
 
 
+COVERAGE_MIN_DEG = 10.0  # a joint "covered" by a trial moved at least this much in it (2nd-98th percentile)
+
+
+def _coverage_notes(trials: list[MarkerData], used: np.ndarray, angles_deg: np.ndarray) -> list[str]:
+    """One line per trial: the joints whose widest range of motion came from that trial."""
+    starts = np.cumsum([0] + [tr.n_frames for tr in trials])
+    trial_of = np.searchsorted(starts, used, side="right") - 1
+    ranges = np.full((len(trials), angles_deg.shape[1]), np.nan)
+    for t in range(len(trials)):
+        sel = angles_deg[trial_of == t]
+        if len(sel) >= 5:
+            lo, hi = np.percentile(sel, [2, 98], axis=0)
+            ranges[t] = hi - lo
+    lines = []
+    for t, tr in enumerate(trials):
+        n = int((trial_of == t).sum())
+        if np.isnan(ranges[t]).all():
+            lines.append(f"coverage: {tr.source}: {n} frames used, too few to say which joints it covered")
+            continue
+        best = [
+            f"{_joint_label(STATE_NAMES[6 + k])} {ranges[t, k]:.0f} deg"
+            for k in range(angles_deg.shape[1])
+            if np.nanargmax(np.nan_to_num(ranges[:, k], nan=-1.0)) == t and ranges[t, k] >= COVERAGE_MIN_DEG
+        ]
+        lines.append(f"coverage: {tr.source} ({n} frames used): " + (", ".join(best) or "no joint's widest motion"))
+    return lines
+
+
+def _joint_label(state: str) -> str:
+    digit = DIGIT_NAMES.get(state[0], "") if state[1] == "_" else ""
+    return (f"{digit} {state[2:]}" if digit else state).replace("_", " ")
+
+
 def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240) -> CalibrationResult:
     """Fit the subject's hand model from one or more calibration trials (already label-mapped)."""
     if not trials:
@@ -344,6 +377,10 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         meta={"quality": report.to_dict(), "frames_used": int(len(ba.angles)), "trials": [tr.source for tr in trials]},
     )
     used = frames[keep]
+    if len(trials) > 1:
+        notes += _coverage_notes(trials, used, np.degrees(ba.angles))
+        report = QualityReport(tuple(checks), tuple(notes))
+        model = replace(model, meta=model.meta | {"quality": report.to_dict()})
     return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles)
 
 

@@ -221,3 +221,23 @@ def test_trial_without_root_frame_is_an_error():
     pts[:, 1:3] = np.nan  # two bracelet markers lost throughout
     with pytest.raises(CalibrationError, match="fewer than 3 bracelet markers"):
         calibrate(subject, [MarkerData(trial.labels, trial.rate_hz, pts, "nobracelet")])
+
+
+def test_several_trials_report_which_trial_covered_which_joint():
+    from core.io.markerdata import MarkerData
+    from core.model.layout import finger_state_slice
+
+    index = range(finger_state_slice("I").start, finger_state_slice("I").stop)
+    others = [i for d in "MRLT" for i in range(finger_state_slice(d).start, finger_state_slice(d).stop)]
+    subject, a, truth, _ = calibration_case(31, freeze=tuple(others), duration_s=15)  # only the index moves
+    _, b, _, _ = calibration_case(31, freeze=tuple(index), duration_s=15)  # everything but the index
+    a = MarkerData(a.labels, a.rate_hz, a.points, "index_only")
+    b = MarkerData(b.labels, b.rate_hz, b.points, "other_digits")
+    result = calibrate(subject, [a, b])
+    notes = {n.split(":")[1].split("(")[0].strip(): n for n in result.report.notes if n.startswith("coverage:")}
+    assert set(notes) == {"index_only", "other_digits"}
+    assert "index PIP flex" in notes["index_only"] and "index PIP flex" not in notes["other_digits"]
+    assert "middle PIP flex" in notes["other_digits"] and "middle" not in notes["index_only"]
+    # and the two trials together calibrate every digit: joint centres as good as from one full trial
+    kin_err = np.abs(np.array(result.model.digits["I"].lengths_mm) - np.array(truth.digits["I"].lengths_mm))
+    assert kin_err.max() < 1.0
