@@ -15,6 +15,7 @@ from app.pages.session_page import SessionPage
 from app.pages.thickness_page import ThicknessPage
 from app.pages.tracking_page import TrackingPage
 from core import __version__
+from core.io.labels import load_label_map
 from core.model.params import HandModel
 from core.session import SessionFolder, SessionState
 from core.streaming.recorder import recover_unfinished
@@ -61,6 +62,7 @@ class MainWindow(QMainWindow):
         self.steps.currentRowChanged.connect(self._go)
         self.session_page.sessionChosen.connect(self.open_session)
         self.session_page.detailsEdited.connect(self._details_edited)
+        self.session_page.labelMapChosen.connect(self.set_label_map)
         self.subject_page.subjectSaved.connect(self._subject_saved)
         self.calibration_page.modelAccepted.connect(self._model_accepted)
         self.tracking_page.exported.connect(lambda folder: self.statusBar().showMessage(f"Exported to {folder}"))
@@ -93,6 +95,7 @@ class MainWindow(QMainWindow):
             session = SessionFolder.open(path)
         self.session = session
         self.state = SessionState.load(session.path)
+        self.set_label_map(self.state.label_map or "", save=False)
         self.calibration_page.set_folder(session.path)
         self.live_page.set_folder(session.path)
         self.session_page.folder_label.setText(str(session.path))
@@ -135,6 +138,26 @@ class MainWindow(QMainWindow):
             self.state.operator = self.session_page.operator.text()
             self.state.notes = self.session_page.notes.toPlainText()
             self.state.save(self.session.path)
+
+    def set_label_map(self, path: str, save: bool = True) -> bool:
+        """Use the label map at ``path`` ("" = none) for every trial and stream read from now on."""
+        try:
+            mapping = load_label_map(path or None)
+        except ValueError as exc:
+            QMessageBox.warning(self, "Label map not used", f"{exc}\n\nThe previous marker set stays in use.")
+            self.session_page.show_label_map(self.state.label_map)
+            return False
+        for page in (self.calibration_page, self.tracking_page, self.live_page):
+            page.label_map = mapping
+        self.live_page.label_map_path = path or None
+        if self.calibration_page.live_dialog is not None:
+            self.calibration_page.live_dialog.label_map = mapping
+        self.session_page.show_label_map(path)
+        self.state.label_map = path or None
+        if save:
+            self._autosave()
+            self.statusBar().showMessage(f"Marker set: {Path(path).stem if path else 'protocol labels'}")
+        return True
 
     def _details_edited(self) -> None:
         self._autosave()

@@ -51,6 +51,7 @@ class SessionState:
     step: str = "subject"
     calibration_trials: list[str] | None = None
     tracked: list[str] | None = None
+    label_map: str | None = None  # path of the label map JSON for this session's marker set
 
     @classmethod
     def load(cls, folder: str | Path) -> SessionState:
@@ -63,7 +64,8 @@ class SessionState:
             d = json.loads(path.read_text())
         except json.JSONDecodeError:
             return cls(notes=f"(session.json was unreadable and has been reset: {path})")
-        known = {k: d[k] for k in ("operator", "notes", "step", "calibration_trials", "tracked") if k in d}
+        keys = ("operator", "notes", "step", "calibration_trials", "tracked", "label_map")
+        known = {k: d[k] for k in keys if k in d}
         return cls(**known)
 
     def save(self, folder: str | Path) -> None:

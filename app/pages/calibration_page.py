@@ -55,6 +55,7 @@ class CalibrationPage(QWidget):
         self.live_button.clicked.connect(self.open_live_dialog)
         self.folder: Path | None = None
         self.live_dialog = None
+        self.label_map: dict[str, str] = {}
         self.trial_label = QLabel("No trial loaded")
         self.run_button = QPushButton("Calibrate")
         self.run_button.setEnabled(False)
@@ -119,7 +120,7 @@ class CalibrationPage(QWidget):
         if self.folder is None:
             return
         if self.live_dialog is None:
-            self.live_dialog = LiveRecordDialog(self.folder, parent=self)
+            self.live_dialog = LiveRecordDialog(self.folder, self.label_map, parent=self)
             self.live_dialog.recordingSaved.connect(self.load_trial)
         self.live_dialog.show()
 
@@ -134,7 +135,7 @@ class CalibrationPage(QWidget):
 
     def load_trial(self, path: str | Path) -> bool:
         try:
-            trial = read_trial(path).select()
+            trial = read_trial(path).select(label_map=self.label_map)
         except ValueError as exc:
             QMessageBox.warning(
                 self, "Cannot use this trial", f"{exc}\n\nChoose another file, or check its marker labels."

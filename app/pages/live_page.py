@@ -78,6 +78,7 @@ class LivePage(QWidget):
         self.folder: Path | None = None
         self.options = TrackerOptions()
         self.label_map: dict[str, str] = {}
+        self.label_map_path: str | None = None
         self.engine: QProcess | None = None
         self.markers: MarkerSource | None = None
         self.angles: StreamListener | None = None
@@ -174,6 +175,8 @@ class LivePage(QWidget):
         self.engine.readyReadStandardError.connect(self._engine_stderr)
         self.engine.finished.connect(self._engine_finished)
         cmd = engine_command(model_path, self.angles_path, summary.name, self.publish, self.record_path, self.options)
+        if self.label_map_path:
+            cmd += ["--labels", self.label_map_path]
         self.state = "starting"
         self.start_button.setEnabled(False)
         self.stop_button.setEnabled(True)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import (
+    QComboBox,
     QFileDialog,
     QFormLayout,
     QHBoxLayout,
@@ -18,12 +21,17 @@ from PySide6.QtWidgets import (
 
 from app import settings as app_settings
 
+LABEL_MAP_DIR = Path(__file__).resolve().parents[2] / "resources" / "label_maps"
+NO_MAP = "HandTrack protocol labels (no map)"
+
 
 class SessionPage(QWidget):
-    """Emits ``sessionChosen(folder)``; operator and notes edits emit ``detailsEdited()``."""
+    """Emits ``sessionChosen(folder)``; operator and notes edits emit ``detailsEdited()``;
+    ``labelMapChosen(path)`` when the marker set changes ("" = the protocol's own labels)."""
 
     sessionChosen = Signal(str)
     detailsEdited = Signal()
+    labelMapChosen = Signal(str)
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -50,13 +58,41 @@ class SessionPage(QWidget):
         self.operator = QLineEdit()
         self.notes = QPlainTextEdit()
         self.notes.setMaximumHeight(90)
+        self.marker_set = QComboBox()
+        self.marker_set.setToolTip(
+            "How this lab's marker labels map onto HandTrack's (label maps in resources/label_maps)"
+        )
+        self.marker_set.addItem(NO_MAP, "")
+        for path in sorted(LABEL_MAP_DIR.glob("*.json")):
+            self.marker_set.addItem(path.stem, str(path))
+        self.marker_set.addItem("Other label map file…", "?")
+        self.marker_set.activated.connect(self._marker_set_chosen)
         form.addRow("Session folder", self.folder_label)
+        form.addRow("Marker set", self.marker_set)
         form.addRow("Operator", self.operator)
         form.addRow("Notes", self.notes)
         layout.addLayout(form)
         self.operator.editingFinished.connect(self.detailsEdited)
         self.notes.textChanged.connect(self.detailsEdited)
         self.refresh_recent()
+
+    def _marker_set_chosen(self, index: int) -> None:
+        path = self.marker_set.itemData(index)
+        if path == "?":
+            path, _ = QFileDialog.getOpenFileName(self, "Label map", str(LABEL_MAP_DIR), "Label maps (*.json)")
+            if not path:
+                return
+            self.show_label_map(path)
+        self.labelMapChosen.emit(path)
+
+    def show_label_map(self, path: str | None) -> None:
+        """Select ``path`` in the marker-set list (added to it if it is not a bundled map)."""
+        path = path or ""
+        i = self.marker_set.findData(path)
+        if i < 0:
+            self.marker_set.insertItem(self.marker_set.count() - 1, Path(path).stem, path)
+            i = self.marker_set.findData(path)
+        self.marker_set.setCurrentIndex(i)
 
     def refresh_recent(self) -> None:
         self.recent.clear()

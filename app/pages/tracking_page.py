@@ -96,6 +96,7 @@ class TrackingPage(QWidget):
         super().__init__(parent)
         self.model = None
         self.results: dict[str, TrackingResult] = {}
+        self.label_map: dict[str, str] = {}
         self.trials: dict[str, object] = {}
         self.positions: dict[str, np.ndarray] = {}  # per trial, computed once for playback
         self.job: Job | None = None
@@ -164,14 +165,14 @@ class TrackingPage(QWidget):
         paths = [self.files.item(i).text() for i in range(self.files.count())]
         if not paths:
             return
-        model, options = self.model, self.settings.options()
+        model, options, label_map = self.model, self.settings.options(), dict(self.label_map)
 
         def work(progress, should_stop):
             done = {}
             trials = {}
             positions = {}
             for k, path in enumerate(paths):
-                data = read_trial(path).select()
+                data = read_trial(path).select(label_map=label_map)
                 base = k * 1000
 
                 def tick(t, _x, n=data.n_frames, base=base):

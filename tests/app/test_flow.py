@@ -205,3 +205,35 @@ def test_calibration_report_export(qtbot, session, tmp_path, no_dialogs):
     start = window.calibration_page.scrubber.value()
     qtbot.waitUntil(lambda: window.calibration_page.scrubber.value() > start + 8, timeout=3000)
     window.calibration_page.play_button.setChecked(False)
+
+
+def test_marker_set_label_map_is_used_and_remembered(qtbot, tmp_path, no_dialogs):
+    import json
+
+    from core.io import read_trial, write_trial
+    from core.io.markerdata import MarkerData
+    from core.session import SessionState
+
+    folder = tmp_path / "S02"
+    folder.mkdir()
+    cal = read_trial(SAMPLE / "calibration.c3d")
+    theirs = tuple(f"lab_{lab}" for lab in cal.labels)  # another lab's names for the same markers
+    write_trial(MarkerData(theirs, cal.rate_hz, cal.points, "x"), folder / "calibration.c3d")
+    mapping = tmp_path / "our_lab.json"
+    mapping.write_text(json.dumps({"labels": {t: o for t, o in zip(theirs, cal.labels)}}))
+    window = MainWindow(folder)
+    qtbot.addWidget(window)
+    assert window.calibration_page.trial is None and "missing required marker label" in no_dialogs[-1]
+    assert window.set_label_map(str(mapping))
+    assert window.calibration_page.load_trial(folder / "calibration.c3d")
+    assert window.calibration_page.trial.labels == cal.labels
+    assert window.session_page.marker_set.currentData() == str(mapping)
+    assert SessionState.load(folder).label_map == str(mapping)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"x": "NOT_A_MARKER"}))
+    assert not window.set_label_map(str(bad))  # refused with a message; the previous map stays
+    assert "unknown protocol label" in no_dialogs[-1] and window.state.label_map == str(mapping)
+    window.close()
+    again = MainWindow(folder)  # reopening uses the session's marker set again
+    qtbot.addWidget(again)
+    assert again.calibration_page.trial is not None and again.calibration_page.trial.labels == cal.labels
