@@ -55,9 +55,20 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from core.io import read_trial
     from core.io.labels import load_label_map
 
-    subject = Subject.load(args.subject)
     mapping = load_label_map(args.labels)
     trials = [read_trial(p, rate_hz=args.rate).select(label_map=mapping) for p in args.trials]
+    if args.estimate_thickness:
+        from core.calibration.subject import SubjectError
+        from core.calibration.thickness import with_estimated_thicknesses
+        from core.io.jsonfile import read_json
+
+        try:
+            subject = with_estimated_thicknesses(read_json(Path(args.subject), "subject file", SubjectError), trials)
+        except SubjectError as exc:
+            raise SubjectError(f"{args.subject}: {exc}") from None
+        print(f"thicknesses estimated, not measured: {', '.join(subject.extra['thickness_estimated']['labels'])}")
+    else:
+        subject = Subject.load(args.subject)
     result = calibrate(subject, trials)
     print(result.report.text())
     print(f"{result.frames_used} of {result.frames_total} frames used for the model fit")
@@ -77,6 +88,11 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--labels", metavar="MAP.json", help="label map {their label: our label}")
     p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")
     p.add_argument("--force", action="store_true", help="write the model even when the quality verdict is fail")
+    p.add_argument(
+        "--estimate-thickness",
+        action="store_true",
+        help="thicknesses missing from the subject file are estimated from hand size (flagged as estimates)",
+    )
     p.set_defaults(func=_cmd_calibrate)
 
 

@@ -9,6 +9,7 @@ from core.calibration.quality import QualityReport
 
 COLOURS = {"pass": QColor("#c8e6c9"), "warn": QColor("#fff3c4"), "fail": QColor("#ffcdd2")}
 SECTIONS = {
+    "subject": "Subject",
     "labels": "Labels",
     "visibility": "Visibility",
     "digits": "Plane fit",

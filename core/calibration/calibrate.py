@@ -21,6 +21,7 @@ from core.calibration import fit
 from core.calibration.geometry import bracelet_frames, digit_geometry
 from core.calibration.quality import Check, QualityReport, grade
 from core.calibration.subject import Subject
+from core.calibration.thickness import ESTIMATED_KEY, estimated_labels
 from core.calibration.wrist import fit_wrist_centre
 from core.io.markerdata import MarkerData
 from core.model.layout import (
@@ -248,6 +249,20 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     can[~root_ok] = np.nan
     _check_handedness(can, subject.hand)
     checks = _label_checks(can)
+    estimated = estimated_labels(subject)
+    if estimated:
+        scale = subject.extra[ESTIMATED_KEY].get("hand_scale", float("nan"))
+        checks.append(
+            Check(
+                "subject",
+                f"{len(estimated)} thicknesses estimated, not measured",
+                float(scale),
+                "x nominal",
+                "warn",
+                "estimated from finger length (a nominal hand scaled); measure them with calipers for joint "
+                "centres that follow this subject's own proportions",
+            )
+        )
     vis = np.isfinite(can).all(axis=2)
     for k, lab in enumerate(MARKER_LABELS):
         pct = 100.0 * float(vis[:, k].mean())
@@ -374,7 +389,12 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     report = QualityReport(tuple(checks), tuple(notes))
     model = replace(
         model,
-        meta={"quality": report.to_dict(), "frames_used": int(len(ba.angles)), "trials": [tr.source for tr in trials]},
+        meta={
+            "quality": report.to_dict(),
+            "frames_used": int(len(ba.angles)),
+            "trials": [tr.source for tr in trials],
+        }
+        | ({"thickness_estimated": subject.extra[ESTIMATED_KEY]} if estimated else {}),
     )
     used = frames[keep]
     if len(trials) > 1:

@@ -72,7 +72,7 @@ class QualityReport:
 
     def text(self) -> str:
         titles = {
-            "labels": "Marker labels", "visibility": "Marker visibility", "digits": "Digit plane fit",
+            "subject": "Subject entries", "labels": "Marker labels", "visibility": "Marker visibility", "digits": "Digit plane fit",
             "links": "Link lengths (per-frame SD; model length)", "wrist": "Wrist centre", "motion": "Range of motion covered",
             "model": "Model fit",
         }  # fmt: skip

@@ -6,26 +6,18 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.model.layout import THICKNESS_LABELS
+from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
 from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
-
-# Nominal adult values (mm) used by the simulator; from the example in interfaces.md.
-NOMINAL_THICKNESS_MM: dict[str, float] = {
-    "T_TM": 22.0, "T_MCP": 19.0, "T_IP": 16.0, "T_TIP": 14.0,
-    "I_MCP": 21.0, "I_PIP": 17.5, "I_DIP": 14.5, "I_TIP": 12.5,
-    "M_MCP": 22.0, "M_PIP": 18.0, "M_DIP": 15.0, "M_TIP": 13.0,
-    "R_MCP": 20.0, "R_PIP": 16.5, "R_DIP": 14.0, "R_TIP": 12.0,
-    "L_MCP": 17.0, "L_PIP": 14.5, "L_DIP": 12.5, "L_TIP": 11.0,
-}  # fmt: skip
 
 # Palm-frame geometry of a right hand (x ulnar, y distal, z dorsal), mm and degrees.
 _NOMINAL_DIGITS = {
     #      base (mm)              rest rotation: (z, x, y) Euler deg     lengths (mm)
     # fingers: the Euler angles tilt the abduction axis; the rest of the frame follows the convention
     "T": ((-24.0, 28.0, -12.0), (45.0, -12.0, -65.0), (44.0, 32.0, 26.0)),
-    "I": ((-22.0, 78.0, -3.0), (0.0, 4.0, -4.0), (45.0, 26.0, 19.0)),
-    "M": ((0.0, 82.0, 0.0), (0.0, 2.0, 0.0), (50.0, 30.0, 21.0)),
-    "R": ((18.0, 78.0, -2.0), (0.0, 0.0, 4.0), (47.0, 28.0, 20.0)),
-    "L": ((34.0, 70.0, -5.0), (0.0, -3.0, 8.0), (37.0, 21.0, 18.0)),
+    "I": ((-22.0, 78.0, -3.0), (0.0, 4.0, -4.0), NOMINAL_FINGER_LENGTHS_MM["I"]),
+    "M": ((0.0, 82.0, 0.0), (0.0, 2.0, 0.0), NOMINAL_FINGER_LENGTHS_MM["M"]),
+    "R": ((18.0, 78.0, -2.0), (0.0, 0.0, 4.0), NOMINAL_FINGER_LENGTHS_MM["R"]),
+    "L": ((34.0, 70.0, -5.0), (0.0, -3.0, 8.0), NOMINAL_FINGER_LENGTHS_MM["L"]),
 }
 
 

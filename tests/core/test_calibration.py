@@ -241,3 +241,37 @@ def test_several_trials_report_which_trial_covered_which_joint():
     # and the two trials together calibrate every digit: joint centres as good as from one full trial
     kin_err = np.abs(np.array(result.model.digits["I"].lengths_mm) - np.array(truth.digits["I"].lengths_mm))
     assert kin_err.max() < 1.0
+
+
+def test_unmeasured_thicknesses_are_estimated_from_hand_size_and_flagged(tmp_path, capsys):
+    import json
+
+    from core.calibration.thickness import hand_scale
+    from core.cli import main
+    from core.model.params import HandModel
+
+    subject, trial, truth, _ = calibration_case(35, duration_s=15)
+    # the simulated subject's true scale: its finger link sums over the nominal hand's
+    from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM
+
+    true_scale = np.median([sum(truth.digits[d].lengths_mm) / sum(NOMINAL_FINGER_LENGTHS_MM[d]) for d in "IMRL"])
+    scale = hand_scale([trial])
+    # MCP-to-TIP marker distance of a straight finger ~ the link sum; markers sit on the skin: within 5 %
+    assert abs(scale / true_scale - 1) < 0.05
+    d = subject.to_dict()
+    del d["thickness_mm"]
+    (tmp_path / "subject.json").write_text(json.dumps(d))
+    write_trial(trial, tmp_path / "cal.c3d")
+    args = ["calibrate", str(tmp_path / "subject.json"), str(tmp_path / "cal.c3d"), "-o", str(tmp_path / "m.json")]
+    assert main(args) == 2  # without the option, a missing thickness stays an error
+    assert "thickness_mm: missing" in capsys.readouterr().err
+    assert main(args + ["--estimate-thickness"]) == 0
+    out = capsys.readouterr().out
+    assert "thicknesses estimated, not measured: T_TM" in out and "20 thicknesses estimated" in out
+    model = HandModel.load(tmp_path / "m.json")
+    assert model.meta["thickness_estimated"]["labels"] == list(subject.thickness_mm)
+    est = np.array([model.thickness_mm[k] for k in subject.thickness_mm])
+    true = np.array(list(subject.thickness_mm.values()))
+    assert np.abs(est / true - 1).max() < 0.12  # nominal proportions x scale vs this subject's own (3 % SD each)
+    warn = [c for c in model.meta["quality"]["checks"] if c["section"] == "subject"]
+    assert warn and warn[0]["verdict"] == "warn"
