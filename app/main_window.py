@@ -15,6 +15,7 @@ from app.pages.session_page import SessionPage
 from app.pages.thickness_page import ThicknessPage
 from app.pages.tracking_page import TrackingPage
 from core import __version__
+from core.calibration.thickness import estimated_labels
 from core.io.labels import load_label_map
 from core.model.params import HandModel
 from core.session import SessionFolder, SessionState
@@ -175,6 +176,11 @@ class MainWindow(QMainWindow):
         if self.session is None:
             return
         model.save(self.session.path / "MODEL.json")
+        result = self.calibration_page.result
+        if result is not None and result.subject is not None and estimated_labels(result.subject):
+            result.subject.save(
+                self.session.path / "subject.json"
+            )  # the estimates, flagged, replace the nominal values
         self.model = model
         self.tracking_page.set_model(model)
         self.live_page.set_model(model)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from PySide6.QtCore import Signal
 from PySide6.QtGui import QDoubleValidator
 from PySide6.QtWidgets import (
+    QCheckBox,
     QComboBox,
     QFormLayout,
     QGridLayout,
@@ -18,7 +19,8 @@ from PySide6.QtWidgets import (
 )
 
 from core.calibration.subject import Subject, SubjectError
-from core.model.layout import DIGIT_NAMES, DIGITS, digit_marker_labels
+from core.calibration.thickness import estimated_labels, pending_estimate
+from core.model.layout import DIGIT_NAMES, DIGITS, THICKNESS_LABELS, digit_marker_labels
 
 JOINT_NAMES = {"TM": "TM (base)", "MCP": "MCP", "PIP": "PIP", "DIP": "DIP", "IP": "IP", "TIP": "fingertip"}
 _INVALID = "QLineEdit { border: 2px solid #c62828; background: #ffebee; }"
@@ -53,6 +55,12 @@ class ThicknessPage(QWidget):
         ):
             top.addRow(label, self._field(key))
         outer.addLayout(top)
+        self.estimate_box = QCheckBox(
+            "Thicknesses not measured: estimate them from the calibration trial (a nominal hand scaled to this "
+            "one; flagged as estimates in the model and the report)"
+        )
+        self.estimate_box.toggled.connect(self._estimate_toggled)
+        outer.addWidget(self.estimate_box)
         grid = QGridLayout()
         for col, d in enumerate(DIGITS):
             box = QGroupBox(DIGIT_NAMES[d].capitalize())
@@ -84,7 +92,14 @@ class ThicknessPage(QWidget):
         self.fields[key] = edit
         return edit
 
+    def _estimate_toggled(self, on: bool) -> None:
+        for key, edit in self.fields.items():
+            if key in THICKNESS_LABELS:
+                edit.setEnabled(not on)
+        self.validate()
+
     def set_subject(self, subject: Subject) -> None:
+        self.estimate_box.setChecked(bool(estimated_labels(subject)))
         self.subject_edit.setText(subject.subject)
         self.hand_combo.setCurrentText(subject.hand)
         self.fields["bracelet_length"].setText(f"{subject.bracelet_length_mm:g}")
@@ -116,7 +131,11 @@ class ThicknessPage(QWidget):
         d = self._as_dict()
         d["thickness_mm"] = {k: v for k, v in d["thickness_mm"].items() if v is not None}
         try:
-            subject = Subject.from_dict(d)
+            if self.estimate_box.isChecked():
+                d.pop("thickness_mm")
+                subject = pending_estimate(d)
+            else:
+                subject = Subject.from_dict(d)
         except SubjectError as exc:
             text = str(exc)
             key = text.split(":")[0].replace("thickness_mm.", "").replace("bracelet_mm.", "bracelet_")

@@ -21,7 +21,7 @@ from core.calibration import fit
 from core.calibration.geometry import bracelet_frames, digit_geometry
 from core.calibration.quality import Check, QualityReport, grade
 from core.calibration.subject import Subject
-from core.calibration.thickness import ESTIMATED_KEY, estimated_labels
+from core.calibration.thickness import ESTIMATED_KEY, estimate_for, estimated_labels
 from core.calibration.wrist import fit_wrist_centre
 from core.io.markerdata import MarkerData
 from core.model.layout import (
@@ -51,6 +51,7 @@ class CalibrationResult:
     frames_total: int
     frame_index: np.ndarray  # frames of the (concatenated) trials used in the model fit
     angles_rad: np.ndarray  # (frames_used, 23) fitted wrist and digit angles at those frames
+    subject: Subject | None = None  # the subject as used (estimated thicknesses filled in)
 
 
 def _digit_idx(d: str) -> list[int]:
@@ -249,6 +250,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     can[~root_ok] = np.nan
     _check_handedness(can, subject.hand)
     checks = _label_checks(can)
+    subject = estimate_for(subject, trials)  # thicknesses flagged as not measured come from these trials
     estimated = estimated_labels(subject)
     if estimated:
         scale = subject.extra[ESTIMATED_KEY].get("hand_scale", float("nan"))
@@ -401,7 +403,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         notes += _coverage_notes(trials, used, np.degrees(ba.angles))
         report = QualityReport(tuple(checks), tuple(notes))
         model = replace(model, meta=model.meta | {"quality": report.to_dict()})
-    return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles)
+    return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles, subject)
 
 
 def _repack(packing: fit.Packing, ba: fit.BundleResult) -> fit.Packing:

@@ -52,26 +52,39 @@ def hand_scale(trials: list[MarkerData]) -> float:
     return float(np.median(ratios))
 
 
-def with_estimated_thicknesses(subject_dict: dict, trials: list[MarkerData]) -> Subject:
-    """A subject whose missing thickness entries are estimated from the trials (and flagged)."""
+def pending_estimate(subject_dict: dict) -> Subject:
+    """A subject whose missing thicknesses are marked for estimation (nominal values until calibration)."""
     d = dict(subject_dict)
     measured = dict(d.get("thickness_mm") or {})
     missing = [lab for lab in THICKNESS_LABELS if lab not in measured]
     if not missing:
         raise SubjectError("every thickness is measured; nothing to estimate (drop --estimate-thickness)")
+    for lab in missing:
+        measured[lab] = NOMINAL_THICKNESS_MM[lab]
+    d["thickness_mm"] = measured
+    d[ESTIMATED_KEY] = {"labels": missing, "hand_scale": None}
+    return Subject.from_dict(d)
+
+
+def estimate_for(subject: Subject, trials: list[MarkerData]) -> Subject:
+    """The subject with its flagged thicknesses (re)estimated from ``trials``; unflagged ones are kept."""
+    labels = estimated_labels(subject)
+    if not labels:
+        return subject
     scale = hand_scale(trials)
     lo, hi = THICKNESS_RANGE_MM
-    for lab in missing:
-        measured[lab] = round(float(np.clip(NOMINAL_THICKNESS_MM[lab] * scale, lo, hi)), 1)
-    d["thickness_mm"] = measured
-    d[ESTIMATED_KEY] = {"labels": missing, "hand_scale": round(scale, 3)}
-    return Subject.from_dict(d)
+    thickness = dict(subject.thickness_mm)
+    for lab in labels:
+        thickness[lab] = round(float(np.clip(NOMINAL_THICKNESS_MM[lab] * scale, lo, hi)), 1)
+    extra = dict(subject.extra) | {ESTIMATED_KEY: {"labels": labels, "hand_scale": round(scale, 3)}}
+    return replace(subject, thickness_mm=thickness, extra=extra)
+
+
+def with_estimated_thicknesses(subject_dict: dict, trials: list[MarkerData]) -> Subject:
+    """A subject whose missing thickness entries are estimated from the trials (and flagged)."""
+    return estimate_for(pending_estimate(subject_dict), trials)
 
 
 def estimated_labels(subject: Subject) -> list[str]:
     info = subject.extra.get(ESTIMATED_KEY)
     return list(info.get("labels", [])) if isinstance(info, dict) else []
-
-
-def without_flag(subject: Subject) -> Subject:
-    return replace(subject, extra={k: v for k, v in subject.extra.items() if k != ESTIMATED_KEY})

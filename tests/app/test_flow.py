@@ -237,3 +237,32 @@ def test_marker_set_label_map_is_used_and_remembered(qtbot, tmp_path, no_dialogs
     again = MainWindow(folder)  # reopening uses the session's marker set again
     qtbot.addWidget(again)
     assert again.calibration_page.trial is not None and again.calibration_page.trial.labels == cal.labels
+
+
+def test_thicknesses_not_measured_are_estimated_and_flagged(qtbot, session, no_dialogs):
+    window = MainWindow(session)
+    qtbot.addWidget(window)
+    page = window.subject_page
+    qtbot.keyClicks(page.subject_edit, "S09")
+    for key, value in (("bracelet_length", 60), ("bracelet_width", 35), ("marker_height", 2)):
+        qtbot.keyClicks(page.fields[key], str(value))
+    assert not page.save_button.isEnabled()  # thicknesses are still required ...
+    page.estimate_box.setChecked(True)  # ... unless the operator says they were not measured
+    assert page.save_button.isEnabled() and not page.fields["I_PIP"].isEnabled()
+    qtbot.mouseClick(page.save_button, Qt.MouseButton.LeftButton)
+    saved = Subject.load(session / "subject.json")
+    assert saved.extra["thickness_estimated"]["hand_scale"] is None  # pending until calibration
+    cal = window.calibration_page
+    with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as sig:
+        qtbot.mouseClick(cal.run_button, Qt.MouseButton.LeftButton)
+    report = sig.args[0].report
+    assert any(c.section == "subject" and c.verdict == "warn" for c in report.checks)
+    assert "Subject" in [cal.table.item(r, 0).text() for r in range(cal.table.rowCount())]  # shown to the operator
+    qtbot.mouseClick(cal.accept_button, Qt.MouseButton.LeftButton)
+    final = Subject.load(session / "subject.json")
+    truth = Subject.load(SAMPLE / "subject.json")
+    scale = final.extra["thickness_estimated"]["hand_scale"]
+    assert 0.8 < scale < 1.2
+    err = [abs(final.thickness_mm[k] / truth.thickness_mm[k] - 1) for k in truth.thickness_mm]
+    assert max(err) < 0.15  # a nominal hand scaled, against this simulated subject's calipers
+    assert window.model.meta["thickness_estimated"]["labels"] == list(truth.thickness_mm)
