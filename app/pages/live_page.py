@@ -13,6 +13,7 @@ Run states: idle -> starting -> running -> stopping -> idle | failed.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -64,6 +65,21 @@ def engine_command(
     if record is not None:
         cmd += ["--record", str(record)]
     return cmd
+
+
+def _set_batch(on: bool) -> None:
+    """Linux: run the GUI thread (and the display readers it starts) as SCHED_BATCH while live.
+
+    A batch thread does not preempt others when it wakes, so the tracker process and the capture
+    stream get a core promptly even while the plots repaint. Allowed without root; the engine
+    resets itself to the normal policy if it inherited this one. Elsewhere it does nothing.
+    """
+    if not hasattr(os, "SCHED_BATCH"):
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH if on else os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        pass
 
 
 class LivePage(QWidget):
@@ -226,6 +242,7 @@ class LivePage(QWidget):
         self.redraws = 0
         self._fps_count = 0
         self._fps_clock.start()
+        _set_batch(True)  # while live, painting yields the CPU to the tracker and the stream
         self.timer.start()
 
     def stop(self) -> None:
@@ -238,6 +255,7 @@ class LivePage(QWidget):
             self.engine.kill()
 
     def _engine_finished(self, code: int, _status) -> None:
+        _set_batch(False)
         self._engine_stdout()
         self._engine_stderr()
         self.timer.stop()

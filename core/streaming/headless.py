@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -93,9 +94,14 @@ def run_live(
 ) -> LiveSummary:
     """Track a live stream until ``duration_s`` has passed or it has ended; Ctrl-C also stops cleanly.
 
+    The process runs under the normal scheduling policy even if it was started from a GUI thread
+    running as SCHED_BATCH (Linux; the threads it creates inherit the policy).
+
     ``status(dict)``, when given, is called once when tracking starts (``event: ready``) and then
     every ``status_every_s`` with counts and the latency over the last 5 s (``event: status``).
     """
+    if hasattr(os, "SCHED_BATCH") and os.sched_getscheduler(0) == os.SCHED_BATCH:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     if record is not None and partial_dir(record).exists():
         info = recover(partial_dir(record), record)
         say(f"recovered an unfinished recording: {info.samples} samples -> {info.c3d}")
