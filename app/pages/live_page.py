@@ -68,7 +68,7 @@ def engine_command(
 
 
 def _set_batch(on: bool) -> None:
-    """Linux: run the GUI thread (and the display readers it starts) as SCHED_BATCH while live.
+    """Linux: run the GUI thread (and threads it starts meanwhile, which inherit it) as SCHED_BATCH while live.
 
     A batch thread does not preempt others when it wakes, so the tracker process and the capture
     stream get a core promptly even while the plots repaint. Allowed without root; the engine
