@@ -20,7 +20,7 @@ import numpy as np
 
 from core.io.markerdata import TrialFormatError
 from core.streaming.channels import MarkerLayout
-from core.streaming.lsl import LostError, MarkerInlet, StreamSummary, find_marker_streams, local_clock
+from core.streaming.lsl import LostError, MarkerInlet, StreamSummary, find_marker_streams
 from core.streaming.ring import RingBuffer
 
 Consumer = Callable[[np.ndarray, np.ndarray], None]  # (timestamps (k,), points (k, markers, 3) mm)
@@ -76,7 +76,6 @@ class MarkerSource:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_ts: float | None = None
-        self.connected = threading.Event()
         self.nan_check_s = 2.0
         self._consumers_lock = threading.Lock()
 
@@ -105,7 +104,6 @@ class MarkerSource:
         self._inlet.open()
         self.state = "running"
         self._post("connected", f"connected to {self.summary.text()}")
-        self.connected.set()
         self._thread = threading.Thread(target=self._run, name=f"lsl-{self.summary.name}", daemon=True)
         self._thread.start()
 
@@ -255,8 +253,3 @@ class MarkerSource:
             self._post("back", f"stream {s.name!r} is back after {self.received} samples; recording resumes")
             return True
         return False
-
-
-def latency_s(timestamps: np.ndarray) -> np.ndarray:
-    """Seconds from each sample's (clock-corrected) timestamp to now."""
-    return local_clock() - np.asarray(timestamps)
