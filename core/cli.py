@@ -124,7 +124,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         summary = track_file(model, args.trial, args.output, args.positions, options, mapping, args.rate)
         print(summary.text())
         return 0
-    data = read_trial(args.trial, rate_hz=args.rate).select(label_map=mapping)
+    data = read_trial(args.trial, rate_hz=args.rate).select(model.marker_set.labels, label_map=mapping)
     result = track(model, data, options, smooth=True)
     write_angles_csv(args.output, result.states, result.rate_hz, result.n_missing, result.first_frame)
     if args.positions:

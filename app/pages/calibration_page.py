@@ -27,8 +27,7 @@ from core.calibration.calibrate import CalibrationResult, calibrate
 from core.io import read_trial
 from core.io.markerdata import MarkerData
 from core.model.kinematics import HandKinematics
-from core.model.layout import N_MARKERS
-from core.tracking.tracker import root_from_bracelet
+from core.tracking.tracker import root_from_markers
 
 TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
 
@@ -197,9 +196,9 @@ class CalibrationPage(QWidget):
             fi = self.result.frame_index
             k = int(np.argmin(np.abs(fi - frame)))  # the nearest frame the model was fitted on
             kin = HandKinematics(self.result.model)
-            q = root_from_bracelet(kin, np.nan_to_num(self.trial.points[fi[k]]), self.trial.visible()[fi[k]])
+            q = root_from_markers(kin, np.nan_to_num(self.trial.points[fi[k]]), self.trial.visible()[fi[k]])
             q[6:] = self.result.angles_rad[k]
-            joints = kin.points(q)[N_MARKERS:]
+            joints = kin.points(q)[kin.n_markers :]
             frame = int(fi[k])
         self.view.show_frame(self.trial.points[frame], joints)
 

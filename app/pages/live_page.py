@@ -38,7 +38,7 @@ from app.views.live_views import RollingAnglesWidget
 from app.views.stream_picker import StreamPickerWidget
 from core.io.markerdata import TrialFormatError
 from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS, N_MARKERS, N_STATES
+from core.model.layout import MARKER_LABELS, N_STATES
 from core.streaming.channels import protocol_index
 from core.streaming.listen import StreamListener
 from core.streaming.lsl import ANGLES_TYPE
@@ -340,7 +340,7 @@ class LivePage(QWidget):
         joints = None
         if np.isfinite(x).all():
             x[3:] = np.radians(x[3:])
-            joints = self.kin.points(x)[N_MARKERS:]
+            joints = self.kin.points(x)[self.kin.n_markers :]
         self.view.show_frame(pts[0], joints)
 
     def shutdown(self) -> None:

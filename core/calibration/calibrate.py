@@ -2,7 +2,8 @@
 
 Pipeline (Section II.C of Fu & Santello 2010, then a refinement):
 
-1. root frame per frame: rigid fit of the known bracelet rectangle (3 of 4 markers suffice);
+1. root frame per frame: rigid fit of the known bracelet rectangle (3 of 4 markers suffice), or
+   of other forearm markers whose geometry and axes are learned first (``rootframe``);
 2. digit geometry per frame by the geometric method (``geometry.digit_geometry``);
 3. wrist centre by a pivot fit over automatically found still-finger frames (``wrist``);
 4. an initial model from robust (median) averages of the per-frame geometry, then a bundle
@@ -18,19 +19,27 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.calibration import fit
-from core.calibration.geometry import bracelet_frames, digit_geometry
+from core.calibration.geometry import bracelet_template, digit_geometry
 from core.calibration.quality import Check, QualityReport, grade
+from core.calibration.rootframe import (
+    PLACEMENT_TOL_MM,
+    RootFrameError,
+    learn_root_template,
+    placement_groups,
+    root_frames,
+)
 from core.calibration.subject import Subject
 from core.calibration.thickness import ESTIMATED_KEY, estimate_for, estimated_labels
 from core.calibration.wrist import fit_wrist_centre
 from core.io.markerdata import MarkerData
+from core.model.kinematics import HandKinematics
 from core.model.layout import (
+    DIGIT_MARKER_LABELS,
     DIGIT_NAMES,
     DIGITS,
     FINGERS,
-    MARKER_INDEX,
-    MARKER_LABELS,
     STATE_NAMES,
+    MarkerSet,
     digit_marker_labels,
 )
 from core.model.params import DigitGeometry, HandModel
@@ -54,17 +63,23 @@ class CalibrationResult:
     subject: Subject | None = None  # the subject as used (estimated thicknesses filled in)
 
 
+_DIGIT_INDEX = {lab: i for i, lab in enumerate(DIGIT_MARKER_LABELS)}
+ROOT_RIGID_MM = (1.5, 3.0)  # forearm-marker rigid-fit residual (median per trial): pass / warn limits
+
+
 def _digit_idx(d: str) -> list[int]:
-    return [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]
+    """A digit's 4 markers in the block of 20 digit markers."""
+    return [_DIGIT_INDEX[lab] for lab in digit_marker_labels(d)]
 
 
 def _check_handedness(can: np.ndarray, hand: str) -> None:
     """Fingers flex palmar: in canonical coordinates their tips go to -z of their MCP markers.
 
-    The bracelet labels fix radial and ulnar for either hand, so a wrong ``hand`` shows up as
-    the dorsal and palmar sides swapped: flexed fingertips would appear on the dorsal side.
+    ``can`` holds the 20 digit markers (T, 20, 3). The bracelet labels (or, for other forearm
+    markers, the index and little-finger labels) fix radial and ulnar for either hand, so a wrong
+    ``hand`` shows up as the dorsal and palmar sides swapped: flexed fingertips on the dorsal side.
     """
-    rel = np.concatenate([can[:, MARKER_INDEX[f"{d}_TIP"], 2] - can[:, MARKER_INDEX[f"{d}_MCP"], 2] for d in FINGERS])
+    rel = np.concatenate([can[:, _DIGIT_INDEX[f"{d}_TIP"], 2] - can[:, _DIGIT_INDEX[f"{d}_MCP"], 2] for d in FINGERS])
     rel = rel[np.isfinite(rel)]
     if len(rel) == 0:
         raise CalibrationError("no frame shows a fingertip and its MCP marker together")
@@ -73,7 +88,7 @@ def _check_handedness(can: np.ndarray, hand: str) -> None:
         other = "left" if hand == "right" else "right"
         raise CalibrationError(
             f"the markers look like a {other} hand, but the subject file says {hand}: "
-            "correct 'hand' in the subject file, or check the bracelet labels WR1-WR4"
+            "correct 'hand' in the subject file, or check the bracelet labels WR1-WR4 (or the index/little labels)"
         )
 
 
@@ -103,7 +118,7 @@ def _dorsal_refs(can: np.ndarray) -> dict[str, np.ndarray]:
         idx = _digit_idx(d)
         refs[d] = np.cross(_X, can[:, idx[3]] - can[:, idx[0]])
     thumb = can[:, _digit_idx("T")].mean(axis=1)
-    palm = can[:, [MARKER_INDEX[f"{d}_MCP"] for d in FINGERS]].mean(axis=1)
+    palm = can[:, [_DIGIT_INDEX[f"{d}_MCP"] for d in FINGERS]].mean(axis=1)
     refs["T"] = thumb - palm  # the thumb's nail faces away from the palm
     return refs
 
@@ -118,7 +133,7 @@ def _palm_from_bases(bases: dict[str, np.ndarray], wrist: np.ndarray) -> np.ndar
 
 
 def _initial_model(
-    subject: Subject, geo: dict, can: np.ndarray, wrist_c: np.ndarray, ref: int
+    subject: Subject, geo: dict, wrist_c: np.ndarray, ref: int, root_markers: dict | None
 ) -> tuple[HandModel, fit.Packing]:
     """Model from median geometry: bases and frames at the reference frame, lengths over all frames."""
     base_ref = {d: geo[d].centres[ref, 0] for d in DIGITS}
@@ -144,13 +159,14 @@ def _initial_model(
         digits[d] = DigitGeometry(tuple(base), tuple(rotvec), tuple(lengths))
     model = HandModel(
         hand="right",
-        bracelet_length_mm=subject.bracelet_length_mm,
-        bracelet_width_mm=subject.bracelet_width_mm,
+        bracelet_length_mm=subject.bracelet_length_mm or 0.0,
+        bracelet_width_mm=subject.bracelet_width_mm or 0.0,
         bracelet_centre_mm=tuple(-wrist_c),
         digits=digits,
         thickness_mm=dict(subject.thickness_mm),
         marker_height_mm=subject.marker_height_mm,
         subject=subject.subject,
+        root_markers_mm=root_markers,
     )
     return model, fit.Packing(model, axes0, thumb_rot)
 
@@ -227,29 +243,86 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     """Fit the subject's hand model from one or more calibration trials (already label-mapped)."""
     if not trials:
         raise CalibrationError("no calibration trial given")
+    try:
+        ms = MarkerSet.from_labels(trials[0].labels)
+    except ValueError:
+        raise CalibrationError(
+            f"{trials[0].source}: trial must hold the protocol's digit markers in order (use MarkerData.select)"
+        ) from None
     for tr in trials:
-        if tr.labels != MARKER_LABELS:
+        if tr.labels != ms.labels:
             raise CalibrationError(
-                f"{tr.source}: trial must hold the 24 protocol markers in order (use MarkerData.select)"
+                f"{tr.source}: its markers differ from {trials[0].source}'s; calibrate trials of one marker set"
             )
         if tr.duration_s < MIN_DURATION_S:
             raise CalibrationError(
                 f"{tr.source}: trial is {tr.duration_s:.2f} s long; a calibration trial needs at least {MIN_DURATION_S:g} s"
             )
+    nroot = len(ms.root)
+    checks: list[Check] = []
+    root_markers = None
+    if ms.is_bracelet:
+        if subject.bracelet_length_mm is None or subject.bracelet_width_mm is None:
+            raise CalibrationError(
+                "the subject file has no bracelet_mm: the WR1-WR4 bracelet needs its length and width"
+            )
+        template = bracelet_template(subject.bracelet_length_mm, subject.bracelet_width_mm)
+        fallback_wrist = np.array([0.0, 30.0, -22.0])  # typical; the bundle adjustment refines it
+        root_name = "bracelet"
+    else:
+        try:
+            rt = learn_root_template(
+                ms.root,
+                np.concatenate([tr.points[:, :nroot] for tr in trials]),
+                np.concatenate([tr.points[:, ms.digit_slice] for tr in trials]),
+                subject.hand,
+            )
+        except RootFrameError as exc:
+            raise CalibrationError(str(exc)) from None
+        template, fallback_wrist = rt.canonical_mm, rt.fallback_wrist_mm
+        groups = placement_groups([tr.points[:, :nroot] for tr in trials])
+        if len(groups) > 1:
+            names = "; ".join(" + ".join(trials[i].source for i in g) for g in groups)
+            checks.append(
+                Check(
+                    "root",
+                    "one marker placement",
+                    float(len(groups)),
+                    "placements",
+                    "fail",
+                    f"the forearm markers' spacing differs by more than {PLACEMENT_TOL_MM:g} mm between trials, "
+                    f"so the markers were placed anew: calibrate each placement on its own ({names})",
+                )
+            )
+        root_markers = {lab: tuple(map(float, p)) for lab, p in zip(ms.root, template)}
+        root_name = "forearm"
     can_parts, valid_parts = [], []
     for tr in trials:
-        bf = bracelet_frames(tr.points[:, :4], subject.bracelet_length_mm, subject.bracelet_width_mm, subject.hand)
+        bf = root_frames(tr.points[:, :nroot], template, subject.hand)
         can_parts.append(bf.to_canonical(tr.points))
         valid_parts.append(bf.valid)
         if not bf.valid.any():
             raise CalibrationError(
-                f"{tr.source}: fewer than 3 bracelet markers in every frame; the root frame cannot be found"
+                f"{tr.source}: fewer than 3 {root_name} markers in every frame; the root frame cannot be found"
             )
+        if not ms.is_bracelet:
+            rms = float(np.nanmedian(bf.rms_mm))
+            v = grade(rms, *ROOT_RIGID_MM, False)
+            hint = (
+                ""
+                if v == "pass"
+                else f"the forearm markers {', '.join(ms.root)} do not keep one shape in this trial "
+                "(skin over a turning forearm, or markers moved between trials): calibrate each marker "
+                "placement on its own, or use markers rigid on the forearm"
+            )
+            checks.append(Check("root", f"forearm markers rigid: {tr.source}", rms, "mm", v, hint))
     can = np.concatenate(can_parts)
     root_ok = np.concatenate(valid_parts)
     can[~root_ok] = np.nan
-    _check_handedness(can, subject.hand)
-    checks = _label_checks(can)
+    dig = can[:, ms.digit_slice]  # the 20 digit markers, canonical root coordinates
+    palm_obs = can[:, list(ms.palm_rows)]
+    _check_handedness(dig, subject.hand)
+    checks += _label_checks(dig)
     subject = estimate_for(subject, trials)  # thicknesses flagged as not measured come from these trials
     estimated = estimated_labels(subject)
     if estimated:
@@ -266,7 +339,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
             )
         )
     vis = np.isfinite(can).all(axis=2)
-    for k, lab in enumerate(MARKER_LABELS):
+    for k, lab in enumerate(ms.labels):
         pct = 100.0 * float(vis[:, k].mean())
         v = grade(pct, 90, 70, True)
         checks.append(
@@ -281,12 +354,12 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         )
 
     # 2. per-frame geometry
-    refs = _dorsal_refs(can)
+    refs = _dorsal_refs(dig)
     geo = {}
     for d in DIGITS:
         labels = digit_marker_labels(d)
         radii = np.array([subject.thickness_mm[lab] / 2 + subject.marker_height_mm for lab in labels])
-        geo[d] = digit_geometry(can[:, _digit_idx(d)], radii, refs[d])
+        geo[d] = digit_geometry(dig[:, _digit_idx(d)], radii, refs[d])
         rms = float(np.nanmedian(geo[d].plane_rms_mm)) if geo[d].valid.any() else float("nan")
         v = grade(rms, 1.5, 3.0, False)
         hint = (
@@ -296,11 +369,10 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         )
         checks.append(Check("digits", DIGIT_NAMES[d], rms, "mm", v, hint))
     # 3. wrist centre
-    digit_cols = [i for d in DIGITS for i in _digit_idx(d)]
-    wf = fit_wrist_centre(can[:, digit_cols])
+    wf = fit_wrist_centre(dig)
     notes = []
     if wf is None:
-        wrist_c = np.array([0.0, 30.0, -22.0])  # typical; the bundle adjustment refines it
+        wrist_c = fallback_wrist
         checks.append(
             Check(
                 "wrist",
@@ -311,7 +383,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
                 "no part of the trial turns the wrist with the fingers still: start the trial with wrist movements only",
             )
         )
-        full = np.flatnonzero(np.isfinite(can[:, digit_cols]).all(axis=(1, 2)))
+        full = np.flatnonzero(np.isfinite(dig).all(axis=(1, 2)))
         if len(full) == 0:
             raise CalibrationError("no frame has all 20 digit markers; cannot calibrate")
         ref = int(full[len(full) // 2])
@@ -343,23 +415,37 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         notes.append(f"wrist centre from {len(wf.frames)} still-finger frames")
 
     # 4. initial model, frame-wise angles, bundle adjustment
-    model0, packing = _initial_model(subject, geo, can, wrist_c, ref)
-    usable = np.isfinite(can[:, digit_cols]).all(axis=(1, 2)) & root_ok
+    model0, packing = _initial_model(subject, geo, wrist_c, ref, root_markers)
+    usable = np.isfinite(dig).all(axis=(1, 2)) & root_ok
     frames = _pick_frames(usable, max_frames)
     if len(frames) < 20:
         raise CalibrationError(
             f"only {len(frames)} frames have every digit marker; the trial needs more visible frames"
         )
-    obs = can[frames][:, 4:]
+    obs = dig[frames]
     angles0, _ = fit.solve_angles(model0, obs, np.zeros(fit.N_ANGLES))
+    if ms.palm:  # palm markers: first guess from the digit-only angles, then unknowns of the fit
+        palm_mm = _palm_positions(model0, angles0, palm_obs[frames], ms.palm)
+        missing = [lab for lab in ms.palm if lab not in palm_mm]
+        if missing:
+            raise CalibrationError(f"palm marker(s) {', '.join(missing)} never seen with the digit markers")
+        model0 = replace(model0, palm_markers_mm=palm_mm)
+        packing = fit.Packing(model0, packing.abd_axis0, packing.thumb_rot0)
+        obs = np.concatenate([obs, palm_obs[frames]], axis=1)
+        angles0, _ = fit.solve_angles(model0, obs, angles0[0])
     ba = fit.bundle_adjust(packing, obs, angles0)
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
     if not keep.all():
         notes.append(f"{int((~keep).sum())} outlying frames left out of the model fit")
         ba = fit.bundle_adjust(_repack(packing, ba), obs[keep], ba.angles[keep], iterations=8)
+    for lab, col in zip(ms.palm, range(20, 20 + len(ms.palm))):
+        rms = float(np.sqrt(np.nanmean(ba.residual_mm[:, col] ** 2)))
+        v = grade(rms, 2.0, 4.0, False)
+        hint = "" if v == "pass" else f"{lab} does not stay rigid on the palm: check its placement"
+        checks.append(Check("model", f"palm marker {lab} residual", rms, "mm", v, hint))
     for d in DIGITS:
-        cols = [i - 4 for i in _digit_idx(d)]
+        cols = _digit_idx(d)
         rms = float(np.sqrt(np.nanmean(ba.residual_mm[:, cols] ** 2)))
         v = grade(rms, 2.0, 4.0, False)
         checks.append(
@@ -404,6 +490,25 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         report = QualityReport(tuple(checks), tuple(notes))
         model = replace(model, meta=model.meta | {"quality": report.to_dict()})
     return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles, subject)
+
+
+def _palm_positions(
+    model: HandModel, angles: np.ndarray, palm_obs: np.ndarray, labels: tuple[str, ...]
+) -> dict[str, tuple]:
+    """Median palm-frame position of each palm marker ``labels`` (canonical root coordinates in, (T, P, 3))."""
+    probe = replace(model, palm_markers_mm={"_o": (0, 0, 0), "_x": (1, 0, 0), "_y": (0, 1, 0), "_z": (0, 0, 1)})
+    q = np.zeros((len(angles), 29))
+    q[:, 6:] = angles
+    pts = HandKinematics(probe).points_many(q)[:, list(probe.marker_set.palm_rows)] - np.asarray(
+        model.bracelet_centre_mm
+    )
+    origin, axes = pts[:, 0], pts[:, 1:] - pts[:, :1]  # axes (T, 3 axes, 3 coordinates)
+    local = np.einsum("tai,tki->tka", axes, palm_obs - origin[:, None])
+    out = {}
+    for k, lab in enumerate(labels):
+        if np.isfinite(local[:, k]).all(axis=1).any():
+            out[lab] = tuple(map(float, np.nanmedian(local[:, k], axis=0)))
+    return out
 
 
 def _repack(packing: fit.Packing, ba: fit.BundleResult) -> fit.Packing:

@@ -2,8 +2,8 @@
 
 Unknowns: the shared model parameters (wrist centre relative to the bracelet, digit bases,
 finger abduction axes, the thumb's rest frame, 15 link lengths) and, for each frame used,
-the 23 wrist and digit angles. Residuals: the 20 digit markers in canonical bracelet
-coordinates. Solved with Levenberg-Marquardt on the normal equations, eliminating the
+the 23 wrist and digit angles. Residuals: the 20 digit markers (and any palm markers, whose
+palm-frame positions are then unknowns too) in canonical root coordinates. Solved with Levenberg-Marquardt on the normal equations, eliminating the
 per-frame angles with the Schur complement (per-frame Jacobians are the model's analytic
 ones; the shared-parameter Jacobian is by central differences). Markers with large residuals
 are down-weighted (Huber), so a few glitches cannot drag the model.
@@ -23,7 +23,12 @@ from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
 
 N_ANGLES = 23  # states 6..28
 _LO, _HI = (b[6:] for b in state_bounds())
-DIGIT_ROWS = slice(4, 24)  # the 20 digit markers
+
+
+def observed_rows(model: HandModel) -> np.ndarray:
+    """Rows of the model's markers the fit uses: the 20 digit markers, then any palm markers."""
+    ms = model.marker_set
+    return np.r_[np.arange(ms.digit_slice.start, ms.digit_slice.stop), np.array(ms.palm_rows, dtype=int)]
 
 
 @dataclass(frozen=True)
@@ -35,7 +40,7 @@ class Packing:
     thumb_rot0: np.ndarray
 
     def size(self) -> int:
-        return 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15
+        return 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15 + 3 * len(self.template.palm_markers_mm)
 
     def initial(self) -> np.ndarray:
         m = self.template
@@ -43,6 +48,7 @@ class Packing:
         x += [np.asarray(m.digits[d].base_mm) for d in ("T", "I", "R", "L")]
         x += [np.zeros(2)] * 4 + [np.zeros(3)]
         x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
+        x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
         return np.concatenate(x)
 
     def model(self, x: np.ndarray) -> HandModel:
@@ -63,20 +69,22 @@ class Packing:
         thumb_dr = x[i : i + 3]
         i += 3
         lengths = {d: x[i + 3 * k : i + 3 * k + 3] for k, d in enumerate(DIGITS)}
+        i += 15
+        palm = {lab: tuple(x[i + 3 * k : i + 3 * k + 3]) for k, lab in enumerate(m.palm_markers_mm)}
         for d in FINGERS:
             axis = rotvec_matrix([tilts[d][0], tilts[d][1], 0.0]) @ self.abd_axis0[d]
             rot = finger_rest_rotation(bases[d], axis)
             digits[d] = DigitGeometry(tuple(bases[d]), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(lengths[d]))
         thumb = Rotation.from_rotvec(thumb_dr) * Rotation.from_matrix(self.thumb_rot0)
         digits["T"] = DigitGeometry(tuple(bases["T"]), tuple(thumb.as_rotvec()), tuple(lengths["T"]))
-        return replace(m, hand="right", bracelet_centre_mm=tuple(centre), digits=digits)
+        return replace(m, hand="right", bracelet_centre_mm=tuple(centre), digits=digits, palm_markers_mm=palm)
 
 
 def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
-    """Digit markers (T, 20, 3) in canonical bracelet coordinates for per-frame angles (T, 23)."""
+    """Digit (and palm) markers (T, 20 + P, 3) in canonical root coordinates for per-frame angles (T, 23)."""
     q = np.zeros((len(angles), 29))
     q[:, 6:] = angles
-    pts = HandKinematics(model).points_many(q)[:, DIGIT_ROWS]
+    pts = HandKinematics(model).points_many(q)[:, observed_rows(model)]
     return pts - np.asarray(model.bracelet_centre_mm)
 
 
@@ -85,10 +93,11 @@ def solve_angles(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Frame-wise least-squares inverse kinematics (LM), warm-started frame to frame.
 
-    ``observed`` (T, 20, 3) canonical bracelet coordinates, NaN where missing. Returns the angles
+    ``observed`` (T, 20 + P, 3) canonical root coordinates, NaN where missing. Returns the angles
     (T, 23) and the RMS marker residual per frame (T,).
     """
     kin = HandKinematics(model)
+    rows = observed_rows(model)
     centre = np.asarray(model.bracelet_centre_mm)
     q = np.zeros(29)
     q[6:] = start
@@ -98,16 +107,16 @@ def solve_angles(
         ok = np.isfinite(obs).all(axis=1)
         lam = 1e-3
         pts, jac = kin.markers_and_jacobian(q)
-        r = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
+        r = (pts[rows] - centre - obs)[ok].reshape(-1)
         cost = float(r @ r)
         for _ in range(iterations):
-            a = jac[DIGIT_ROWS][ok][:, :, 6:].reshape(-1, N_ANGLES)
+            a = jac[rows][ok][:, :, 6:].reshape(-1, N_ANGLES)
             h = a.T @ a
             step = np.linalg.solve(h + lam * np.diag(np.diag(h) + 1e-9), -(a.T @ r))
             trial = q.copy()
             trial[6:] = np.clip(q[6:] + step, _LO, _HI)
             pts, jac_t = kin.markers_and_jacobian(trial)
-            r_t = (pts[DIGIT_ROWS] - centre - obs)[ok].reshape(-1)
+            r_t = (pts[rows] - centre - obs)[ok].reshape(-1)
             cost_t = float(r_t @ r_t)
             if cost_t < cost:  # accept: less damping
                 q, r, cost, lam = trial, r_t, cost_t, max(lam / 3, 1e-6)
@@ -129,7 +138,7 @@ class BundleResult:
     params: np.ndarray
     model: HandModel  # right-hand (canonical) model
     angles: np.ndarray  # (T, 23) per frame used
-    residual_mm: np.ndarray  # (T, 20) marker residual norms (NaN missing)
+    residual_mm: np.ndarray  # (T, 20 + P) marker residual norms (NaN missing)
     iterations: int
 
 
@@ -144,9 +153,11 @@ def bundle_adjust(
     """Levenberg-Marquardt over (shared parameters, per-frame angles) with a Schur complement."""
     x = packing.initial()
     ang = angles0.copy()
-    vis = np.isfinite(observed).all(axis=2)  # (T, 20)
+    vis = np.isfinite(observed).all(axis=2)  # (T, 20 + P)
     obs = np.where(vis[..., None], observed, 0.0)
     n_t, n_p = len(obs), len(x)
+    rows = observed_rows(packing.template)
+    n_r = 3 * len(rows)
     lam = 1e-2
     steps = np.full(n_p, 1e-4)
 
@@ -160,22 +171,22 @@ def bundle_adjust(
         model = packing.model(x)
         kin = HandKinematics(model)
         norms = np.linalg.norm(res, axis=2)
-        w = np.where(norms > huber_mm, huber_mm / np.maximum(norms, 1e-12), 1.0) * vis  # (T, 20)
+        w = np.where(norms > huber_mm, huber_mm / np.maximum(norms, 1e-12), 1.0) * vis  # (T, 20 + P)
         sw = np.sqrt(w)[..., None]
-        # per-frame analytic Jacobians (T, 60, 23)
-        a = np.empty((n_t, 60, N_ANGLES))
+        # per-frame analytic Jacobians (T, 3 rows, 23)
+        a = np.empty((n_t, n_r, N_ANGLES))
         q = np.zeros(29)
         for t in range(n_t):
             q[6:] = ang[t]
             _, jac = kin.markers_and_jacobian(q)
-            a[t] = (jac[DIGIT_ROWS, :, 6:] * sw[t][:, :, None]).reshape(60, N_ANGLES)
-        # shared-parameter Jacobian by forward differences (T, 60, P); steps ~1e-4 mm or rad
-        b = np.empty((n_t, 60, n_p))
+            a[t] = (jac[rows, :, 6:] * sw[t][:, :, None]).reshape(n_r, N_ANGLES)
+        # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad
+        b = np.empty((n_t, n_r, n_p))
         for i in range(n_p):
             dx = np.zeros(n_p)
             dx[i] = steps[i]
-            b[:, :, i] = ((residuals(x + dx, ang) - res) / steps[i] * sw).reshape(n_t, 60)
-        r = (res * sw).reshape(n_t, 60)
+            b[:, :, i] = ((residuals(x + dx, ang) - res) / steps[i] * sw).reshape(n_t, n_r)
+        r = (res * sw).reshape(n_t, n_r)
         v = np.einsum("tki,tkj->tij", a, a)
         wm = np.einsum("tki,tkj->tij", b, a)  # (T, P, 23)
         u = np.einsum("tki,tkj->ij", b, b)

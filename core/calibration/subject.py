@@ -38,8 +38,8 @@ class Subject:
 
     subject: str
     hand: str
-    bracelet_length_mm: float
-    bracelet_width_mm: float
+    bracelet_length_mm: float | None  # None: no bracelet (the root frame comes from other forearm markers)
+    bracelet_width_mm: float | None
     thickness_mm: dict[str, float]
     marker_height_mm: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
@@ -56,10 +56,13 @@ class Subject:
         if hand not in ("right", "left"):
             raise SubjectError(f"hand: {hand!r} must be 'right' or 'left'")
         br = d.get("bracelet_mm")
-        if not isinstance(br, dict):
-            raise SubjectError("bracelet_mm: missing (needs length and width)")
-        length = _number(br.get("length"), "bracelet_mm.length", *BRACELET_RANGE_MM)
-        width = _number(br.get("width"), "bracelet_mm.width", *BRACELET_RANGE_MM)
+        if br is None:  # allowed: a marker set with other forearm markers needs no bracelet
+            length = width = None
+        elif not isinstance(br, dict):
+            raise SubjectError("bracelet_mm: must hold length and width")
+        else:
+            length = _number(br.get("length"), "bracelet_mm.length", *BRACELET_RANGE_MM)
+            width = _number(br.get("width"), "bracelet_mm.width", *BRACELET_RANGE_MM)
         height = _number(d.get("marker_height_mm", 0.0), "marker_height_mm", *MARKER_HEIGHT_RANGE_MM, allow_zero=True)
         th = d.get("thickness_mm")
         if not isinstance(th, dict):
@@ -76,14 +79,10 @@ class Subject:
         return cls(sid.strip(), hand, length, width, thickness, height, {k: v for k, v in d.items() if k not in known})
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "subject": self.subject,
-            "hand": self.hand,
-            "bracelet_mm": {"length": self.bracelet_length_mm, "width": self.bracelet_width_mm},
-            "marker_height_mm": self.marker_height_mm,
-            "thickness_mm": dict(self.thickness_mm),
-            **self.extra,
-        }
+        out: dict[str, Any] = {"subject": self.subject, "hand": self.hand}
+        if self.bracelet_length_mm is not None:
+            out["bracelet_mm"] = {"length": self.bracelet_length_mm, "width": self.bracelet_width_mm}
+        return out | {"marker_height_mm": self.marker_height_mm, "thickness_mm": dict(self.thickness_mm), **self.extra}
 
     @classmethod
     def load(cls, path: str | Path) -> Subject:

@@ -15,7 +15,7 @@ import numpy as np
 
 from core.calibration.subject import THICKNESS_RANGE_MM, Subject, SubjectError
 from core.io.markerdata import MarkerData
-from core.model.layout import FINGERS, MARKER_INDEX, THICKNESS_LABELS
+from core.model.layout import FINGERS, THICKNESS_LABELS
 from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
 
 ESTIMATED_KEY = "thickness_estimated"
@@ -30,14 +30,13 @@ def hand_scale(trials: list[MarkerData]) -> float:
     """
     ratios = []
     for d in FINGERS:
+        cols = [{lab: i for i, lab in enumerate(tr.labels)} for tr in trials]
         total, ok = 0.0, True
         for a, b in zip(("MCP", "PIP", "DIP"), ("PIP", "DIP", "TIP")):
             dist = np.concatenate(
                 [
-                    np.linalg.norm(
-                        tr.points[:, MARKER_INDEX[f"{d}_{b}"]] - tr.points[:, MARKER_INDEX[f"{d}_{a}"]], axis=1
-                    )
-                    for tr in trials
+                    np.linalg.norm(tr.points[:, c[f"{d}_{b}"]] - tr.points[:, c[f"{d}_{a}"]], axis=1)
+                    for tr, c in zip(trials, cols)
                 ]
             )
             dist = dist[np.isfinite(dist)]

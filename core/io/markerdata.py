@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.model.layout import MARKER_LABELS
+from core.model.layout import ROLES, marker_set_from_map
 
 
 class TrialFormatError(ValueError):
@@ -60,13 +60,20 @@ class MarkerData:
         """(frames, markers) bool: True where the sample is present."""
         return np.isfinite(self.points).all(axis=2)
 
-    def select(self, labels: tuple[str, ...] = MARKER_LABELS, label_map: Mapping[str, str] | None = None) -> MarkerData:
+    def select(self, labels: tuple[str, ...] | None = None, label_map: Mapping[str, str] | None = None) -> MarkerData:
         """Map the source's labels onto ours and keep ``labels`` in that order.
 
+        ``labels`` defaults to the marker set the map describes (the 24 protocol markers for a
+        map without ``forearm``/``palm`` roles); markers with a role keep their own label.
         Unknown extra markers are dropped; a required label that is absent, or that two source
         labels map onto, or that is missing in every frame, raises :class:`TrialFormatError`.
         """
-        mapping = dict(label_map or {})
+        if labels is None:
+            try:
+                labels = marker_set_from_map(dict(label_map or {})).labels
+            except ValueError as exc:
+                raise TrialFormatError(f"{self.source}: label map: {exc}") from None
+        mapping = {k: (k if v in ROLES else v) for k, v in (label_map or {}).items()}
         ours: dict[str, int] = {}
         for i, lab in enumerate(self.labels):
             target = mapping.get(lab, lab)

@@ -135,7 +135,7 @@ def rotvec_matrix(rotvec) -> np.ndarray:
 
 
 def build_tree(model: HandModel) -> KinematicTree:
-    """Lay the model out as a frame tree; points come in the order of :data:`POINT_NAMES`."""
+    """Lay the model out as a frame tree; points: the model's markers, then :data:`POSITION_POINTS`."""
     b = _TreeBuilder()
     b.frame("root_t", None)  # origin = root translation state (handled in the kernel)
     b.frame("root_rx", "root_t", axis=_X, state="root_rx")
@@ -185,9 +185,12 @@ def build_tree(model: HandModel) -> KinematicTree:
             b.frame(f"mk_{lab}", parent, trans0=offset, axis=-_X, state=st, scale=0.5)
             marker_frames[lab] = (f"mk_{lab}", (0.0, 0.0, r))
         marker_frames[labels[3]] = (f"{d}_tip", (0.0, 0.0, rad_tip))
-    for lab, corner in zip(MARKER_LABELS[:4], model.bracelet_template_mm()):
+    ms = model.marker_set
+    for lab, corner in zip(ms.root, model.root_template_mm()):
         marker_frames[lab] = ("hand", tuple(corner))
-    for lab in MARKER_LABELS:
+    for lab in ms.palm:
+        marker_frames[lab] = ("palm", tuple(model.palm_markers_mm[lab]))
+    for lab in ms.labels:
         b.point(lab, *marker_frames[lab])
     b.point("wrist", "palm")
     for name in POSITION_POINTS[1:]:
@@ -307,8 +310,9 @@ def _fk_many(qs, parent, rot0, trans0, axis, state, scale, det0, point_frame, po
 class HandKinematics:
     """Forward kinematics and Jacobians of one :class:`HandModel`.
 
-    Points are indexed as :attr:`point_names`: the 24 markers (protocol order), then the
-    21 points of the positions CSV (wrist, joint centres, fingertip centres).
+    Points are indexed as :attr:`point_names`: the model's markers (:attr:`marker_labels`: the
+    24 of the protocol by default), then the 21 points of the positions CSV (wrist, joint
+    centres, fingertip centres); ``points(q)[kin.n_markers:]`` are the latter.
     """
 
     def __init__(self, model: HandModel) -> None:
@@ -328,8 +332,11 @@ class HandKinematics:
             t.ancestors,
         )
         self.point_names = t.point_names
+        self.marker_set = model.marker_set
+        self.marker_labels = self.marker_set.labels
+        self.n_markers = len(self.marker_labels)
         self._pts = np.empty((len(t.point_names), 3))
-        self._jac = np.empty((N_MARKERS, 3, N_STATES))
+        self._jac = np.empty((self.n_markers, 3, N_STATES))
 
     def points(self, q: np.ndarray) -> np.ndarray:
         """All points for one state ``q`` (29,), returned as a new (45, 3) array in mm."""
@@ -338,13 +345,13 @@ class HandKinematics:
         return out
 
     def markers_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Marker positions (24, 3) and their Jacobian (24, 3, 29) for one state.
+        """Marker positions (M, 3) and their Jacobian (M, 3, 29) for one state (M = n_markers).
 
         The returned arrays are views of internal buffers, overwritten by the next call;
         copy them to keep them.
         """
-        _fk_jac(np.ascontiguousarray(q, dtype=np.float64), *self._args, N_MARKERS, self._pts, self._jac)
-        return self._pts[:N_MARKERS], self._jac
+        _fk_jac(np.ascontiguousarray(q, dtype=np.float64), *self._args, self.n_markers, self._pts, self._jac)
+        return self._pts[: self.n_markers], self._jac
 
     def points_many(self, qs: np.ndarray) -> np.ndarray:
         """Points for a stack of states (T, 29) -> (T, 45, 3)."""

@@ -75,10 +75,98 @@ def _markers(*digits: str) -> tuple[int, ...]:
     return tuple(MARKER_INDEX[lab] for d in digits for lab in digit_marker_labels(d))
 
 
-SUBCHAINS: tuple[SubChain, ...] = (
-    SubChain("root", tuple(range(0, 6)), tuple(range(0, 4)), "lab"),
-    SubChain("index_middle_wrist", tuple(range(6, 16)), _markers("I", "M"), "root"),
-    SubChain("thumb", tuple(range(24, 29)), _markers("T"), "palm"),
-    SubChain("ring_little", tuple(range(16, 24)), _markers("R", "L"), "palm"),
-)
+# Label-map targets that are roles rather than protocol labels: a marker mapped to ``forearm``
+# is one of the markers rigid on the forearm that carry the root frame instead of the bracelet;
+# one mapped to ``palm`` is rigid on the palm (e.g. the bases of the 2nd and 5th metacarpals).
+# Such markers keep their own label.
+ROLE_FOREARM = "forearm"
+ROLE_PALM = "palm"
+ROLES: tuple[str, ...] = (ROLE_FOREARM, ROLE_PALM)
+DIGIT_MARKER_LABELS: tuple[str, ...] = MARKER_LABELS[4:]
+MIN_ROOT_MARKERS = 3
+
+
+@dataclass(frozen=True)
+class MarkerSet:
+    """Which markers a model observes, in the order of every internal marker array.
+
+    ``root``: 3 or more markers rigid on the forearm (the bracelet WR1-WR4 by default);
+    then the 20 digit markers of the protocol; then ``palm``: optional markers rigid on the palm.
+    """
+
+    root: tuple[str, ...] = BRACELET_LABELS
+    palm: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.root) < MIN_ROOT_MARKERS:
+            raise ValueError(f"the root frame needs {MIN_ROOT_MARKERS} or more forearm markers, got {len(self.root)}")
+        clash = sorted((set(self.root) | set(self.palm)) & set(DIGIT_MARKER_LABELS))
+        if clash or len(set(self.root) | set(self.palm)) != len(self.root) + len(self.palm):
+            raise ValueError(f"forearm and palm markers must be distinct and not digit labels: {clash}")
+
+    @classmethod
+    def from_labels(cls, labels: tuple[str, ...]) -> MarkerSet:
+        """The marker set whose :attr:`labels` are ``labels`` (root, the 20 digit markers, palm)."""
+        n = len(DIGIT_MARKER_LABELS)
+        for start in range(len(labels) - n + 1):
+            if tuple(labels[start : start + n]) == DIGIT_MARKER_LABELS:
+                return cls(tuple(labels[:start]), tuple(labels[start + n :]))
+        raise ValueError("the labels do not hold the 20 digit markers in protocol order")
+
+    @property
+    def is_bracelet(self) -> bool:
+        return self.root == BRACELET_LABELS
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self.root + DIGIT_MARKER_LABELS + self.palm
+
+    @property
+    def n(self) -> int:
+        return len(self.root) + len(DIGIT_MARKER_LABELS) + len(self.palm)
+
+    @property
+    def index(self) -> dict[str, int]:
+        return {lab: i for i, lab in enumerate(self.labels)}
+
+    @property
+    def root_rows(self) -> tuple[int, ...]:
+        return tuple(range(len(self.root)))
+
+    @property
+    def palm_rows(self) -> tuple[int, ...]:
+        start = len(self.root) + len(DIGIT_MARKER_LABELS)
+        return tuple(range(start, start + len(self.palm)))
+
+    @property
+    def digit_slice(self) -> slice:
+        return slice(len(self.root), len(self.root) + len(DIGIT_MARKER_LABELS))
+
+    def digit_rows(self, *digits: str) -> tuple[int, ...]:
+        idx = self.index
+        return tuple(idx[lab] for d in digits for lab in digit_marker_labels(d))
+
+    def subchains(self) -> tuple[SubChain, ...]:
+        """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist)."""
+        return (
+            SubChain("root", tuple(range(0, 6)), self.root_rows, "lab"),
+            SubChain("index_middle_wrist", tuple(range(6, 16)), self.digit_rows("I", "M") + self.palm_rows, "root"),
+            SubChain("thumb", tuple(range(24, 29)), self.digit_rows("T"), "palm"),
+            SubChain("ring_little", tuple(range(16, 24)), self.digit_rows("R", "L"), "palm"),
+        )
+
+
+PROTOCOL_MARKER_SET = MarkerSet()
+
+
+def marker_set_from_map(label_map: dict[str, str] | None) -> MarkerSet:
+    """The marker set a label map describes: its ``forearm`` markers (if any) replace the bracelet,
+    its ``palm`` markers are added; both in the map's order. Raises ValueError for 1-2 forearm markers."""
+    label_map = label_map or {}
+    root = tuple(k for k, v in label_map.items() if v == ROLE_FOREARM)
+    palm = tuple(k for k, v in label_map.items() if v == ROLE_PALM)
+    return MarkerSet(root or BRACELET_LABELS, palm)
+
+
+SUBCHAINS: tuple[SubChain, ...] = PROTOCOL_MARKER_SET.subchains()
 SUBCHAIN_BY_NAME: dict[str, SubChain] = {c.name: c for c in SUBCHAINS}

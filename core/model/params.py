@@ -2,8 +2,10 @@
 
 Frames (right hand; a left hand is the mirror image, see ``kinematics``):
 
-* **root** — rigid on the bracelet, origin at the wrist centre of rotation; ``x`` along the
-  bracelet's long side (WR4->WR1 ... pointing ulnar), ``y`` distal, ``z`` dorsal.
+* **root** — rigid on the bracelet (or on the model's forearm markers), origin at the wrist
+  centre of rotation; ``x`` along the bracelet's long side (pointing ulnar), ``y`` distal,
+  ``z`` dorsal. For forearm markers other than the bracelet the same axes come from the hand
+  (``core.calibration.rootframe``).
 * **palm** — the root frame turned by wrist flexion (about root ``-x``) then radial
   deviation (about the flexed ``+z``). At zero wrist angles it equals the root frame.
 * **digit rest frame** — for each digit, a rotation of the palm frame placed at the MCP
@@ -22,7 +24,7 @@ import numpy as np
 
 from core.io.atomic import atomic_path
 from core.io.jsonfile import read_json
-from core.model.layout import DIGITS
+from core.model.layout import BRACELET_LABELS, DIGITS, MarkerSet
 
 MODEL_SCHEMA = "handtrack.model/1"
 PROTOCOL = "fu-santello-24"  # the 24-marker protocol of interfaces.md
@@ -57,6 +59,11 @@ class HandModel:
     marker_height_mm: float = 0.0
     subject: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    # Forearm markers other than the bracelet: label -> position in canonical coordinates
+    # relative to ``bracelet_centre_mm`` (which is then the origin of the learned template).
+    root_markers_mm: dict[str, tuple[float, float, float]] | None = None
+    # Markers rigid on the palm: label -> position in the (canonical) palm frame.
+    palm_markers_mm: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
@@ -73,13 +80,21 @@ class HandModel:
         """Radius of the fingertip sphere (half the tip thickness)."""
         return 0.5 * float(self.thickness_mm[f"{digit}_TIP"])
 
-    def bracelet_template_mm(self) -> np.ndarray:
-        """Bracelet marker positions WR1..WR4 in the (right-hand canonical) root frame, (4, 3)."""
-        half_l, half_w = 0.5 * self.bracelet_length_mm, 0.5 * self.bracelet_width_mm
-        corners = np.array(
-            [[-half_l, half_w, 0.0], [half_l, half_w, 0.0], [half_l, -half_w, 0.0], [-half_l, -half_w, 0.0]]
-        )
-        return corners + np.asarray(self.bracelet_centre_mm)
+    @property
+    def marker_set(self) -> MarkerSet:
+        root = tuple(self.root_markers_mm) if self.root_markers_mm else BRACELET_LABELS
+        return MarkerSet(root, tuple(self.palm_markers_mm))
+
+    def root_template_mm(self) -> np.ndarray:
+        """Root marker positions (K, 3) in the (right-hand canonical) root frame, in marker-set order."""
+        if self.root_markers_mm:
+            local = np.array([self.root_markers_mm[lab] for lab in self.marker_set.root], float)
+        else:
+            half_l, half_w = 0.5 * self.bracelet_length_mm, 0.5 * self.bracelet_width_mm
+            local = np.array(
+                [[-half_l, half_w, 0.0], [half_l, half_w, 0.0], [half_l, -half_w, 0.0], [-half_l, -half_w, 0.0]]
+            )
+        return local + np.asarray(self.bracelet_centre_mm)
 
     # -- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -103,16 +118,19 @@ class HandModel:
                 )
                 for k, v in d["digits"].items()
             }
+            root = d.get("root_markers_mm")
             return cls(
                 hand=d["hand"],
-                bracelet_length_mm=float(d["bracelet_length_mm"]),
-                bracelet_width_mm=float(d["bracelet_width_mm"]),
+                bracelet_length_mm=float(d["bracelet_length_mm"] if root is None else d.get("bracelet_length_mm", 0)),
+                bracelet_width_mm=float(d["bracelet_width_mm"] if root is None else d.get("bracelet_width_mm", 0)),
                 bracelet_centre_mm=tuple(map(float, d["bracelet_centre_mm"])),
                 digits=digits,
                 thickness_mm={k: float(v) for k, v in d["thickness_mm"].items()},
                 marker_height_mm=float(d.get("marker_height_mm", 0.0)),
                 subject=str(d.get("subject", "")),
                 meta=dict(d.get("meta", {})),
+                root_markers_mm=None if root is None else {k: tuple(map(float, v)) for k, v in root.items()},
+                palm_markers_mm={k: tuple(map(float, v)) for k, v in d.get("palm_markers_mm", {}).items()},
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: malformed model file ({exc})") from exc

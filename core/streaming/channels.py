@@ -14,6 +14,7 @@ import numpy as np
 
 from core.io.columns import split_axis
 from core.io.markerdata import TrialFormatError
+from core.model.layout import ROLES
 
 _AXIS_TYPES = {"positionx": 0, "positiony": 1, "positionz": 2}
 _UNITS = {
@@ -111,6 +112,7 @@ def protocol_index(
     labels: tuple[str, ...], wanted: tuple[str, ...], label_map: dict[str, str], source: str
 ) -> np.ndarray:
     """Index into ``labels`` of each of ``wanted`` after the label map (and a ``Subject:`` prefix strip)."""
+    label_map = {k: (k if v in ROLES else v) for k, v in label_map.items()}  # role markers keep their label
     ours: dict[str, int] = {}
     for i, lab in enumerate(labels):
         target = label_map.get(lab, lab)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from core.model.kinematics import HandKinematics
-from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS, N_MARKERS, N_STATES, POSITION_COLUMNS
+from core.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
 from core.model.params import HandModel
 from core.streaming.channels import protocol_index
 from core.streaming.lsl import angles_outlet, local_clock
@@ -29,7 +29,7 @@ _N_LINEAR = 3  # root_tx..tz stay mm; the other states go out in degrees
 def warm_up(model: HandModel, rate_hz: float, options: TrackerOptions | None = None) -> None:
     """Run a throw-away tracker on synthetic frames so that compiled kernels are loaded before data comes."""
     kin = HandKinematics(model)
-    z = kin.points(np.zeros(N_STATES))[:N_MARKERS]
+    z = kin.points(np.zeros(N_STATES))[: kin.n_markers]
     tracker = Tracker(model, rate_hz, options)
     gap = z.copy()
     gap[-1] = np.nan
@@ -106,19 +106,21 @@ class LiveTracker:
     ) -> None:
         if rate_hz <= 0:
             raise ValueError(f"{source}: the stream has no nominal rate; the filter needs one")
-        self.index = protocol_index(tuple(stream_labels), MARKER_LABELS, label_map or {}, source)
+        self.labels = model.marker_set.labels
+        n_markers = self.n_markers = len(self.labels)
+        self.index = protocol_index(tuple(stream_labels), self.labels, label_map or {}, source)
         self.rate_hz = float(rate_hz)
         self.tracker = Tracker(model, rate_hz, options)
         self.kin = HandKinematics(model) if positions_csv else None
         self.angles = RowWriter(angles_csv, ANGLE_COLUMNS, N_STATES, 1) if angles_csv else None
         self.positions = RowWriter(positions_csv, POSITION_COLUMNS, 63) if positions_csv else None
         self.outlet = angles_outlet(publish, ANGLE_COLUMNS[2:], rate_hz) if publish else None
-        # display rows: time_s, 29 states (deg/mm), then 24 visibility flags
-        self.display = RingBuffer(max(64, int(display_s * rate_hz)), 1 + N_STATES + N_MARKERS)
+        # display rows: time_s, 29 states (deg/mm), then one visibility flag per marker (24 for the protocol)
+        self.display = RingBuffer(max(64, int(display_s * rate_hz)), 1 + N_STATES + n_markers)
         cap = 1 << 20
         self.latency_ms = RingBuffer(cap, 1)
         self.step_us = RingBuffer(cap, 1)
-        self._nan_frame = np.full((N_MARKERS, 3), np.nan)
+        self._nan_frame = np.full((n_markers, 3), np.nan)
         self.t0: float | None = None
         self._last_frame = -1
         self.samples = 0
@@ -130,7 +132,7 @@ class LiveTracker:
         k = len(timestamps)
         lat = np.empty(k)
         us = np.empty(k)
-        disp = np.full((k, 1 + N_STATES + N_MARKERS), np.nan)
+        disp = np.full((k, 1 + N_STATES + self.n_markers), np.nan)
         nan_frame = self._nan_frame
         for i in range(k):
             ts = float(timestamps[i])
@@ -148,7 +150,7 @@ class LiveTracker:
             x = self.tracker.step(z)
             us[i] = (time.perf_counter() - c0) * 1e6
             visible = np.isfinite(z).all(axis=1)
-            n_missing = int(N_MARKERS - visible.sum())
+            n_missing = int(self.n_markers - visible.sum())
             time_s = frame / self.rate_hz
             out = None
             if x is not None:
@@ -161,7 +163,9 @@ class LiveTracker:
             if self.angles is not None:
                 self.angles.write(frame, time_s, out, (n_missing,))
             if self.positions is not None:
-                self.positions.write(frame, time_s, None if x is None else self.kin.points(x)[N_MARKERS:].reshape(-1))
+                self.positions.write(
+                    frame, time_s, None if x is None else self.kin.points(x)[self.kin.n_markers :].reshape(-1)
+                )
             disp[i, 0] = time_s
             if out is not None:
                 disp[i, 1 : 1 + N_STATES] = out

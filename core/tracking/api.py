@@ -9,10 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.calibration.calibrate import CalibrationError, _check_handedness
-from core.calibration.geometry import bracelet_frames
+from core.calibration.rootframe import root_frames
 from core.io.markerdata import MarkerData, TrialFormatError
 from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS, N_MARKERS, N_STATES
+from core.model.layout import N_STATES, PROTOCOL_MARKER_SET
 from core.model.params import HandModel
 from core.tracking.options import TrackerOptions
 from core.tracking.smoother import smooth_trial
@@ -43,7 +43,8 @@ class TrackingResult:
         ok = np.isfinite(self.states).all(axis=1)
         out = np.full((len(self.states), 21, 3), np.nan)
         if ok.any():
-            out[ok] = HandKinematics(model).points_many(self.states[ok])[:, N_MARKERS:]
+            kin = HandKinematics(model)
+            out[ok] = kin.points_many(self.states[ok])[:, kin.n_markers :]
         return out
 
     def summary(self) -> str:
@@ -85,15 +86,21 @@ def summary_line(
 
 
 def check_model_fits_trial(model: HandModel, data: MarkerData) -> None:
-    """The model's hand must match the trial's (flexion goes palmar in the model's frame)."""
-    if data.labels != MARKER_LABELS:
-        raise TrialFormatError(f"{data.source}: trial must hold the 24 protocol markers (map its labels first)")
-    bf = bracelet_frames(data.points[:, :4], model.bracelet_length_mm, model.bracelet_width_mm, model.hand)
+    """The trial must hold the model's markers, and its hand match the model's (flexion goes palmar)."""
+    ms = model.marker_set
+    if data.labels != ms.labels:
+        what = "the 24 protocol markers" if ms == PROTOCOL_MARKER_SET else "the markers the model was calibrated on"
+        raise TrialFormatError(
+            f"{data.source}: trial must hold {what} ({', '.join(ms.root + ms.palm)} besides the digit markers); "
+            "map its labels with the label map used in calibration"
+        )
+    centre = np.asarray(model.bracelet_centre_mm)
+    bf = root_frames(data.points[:, : len(ms.root)], model.root_template_mm() - centre, model.hand)
     if not bf.valid.any():
         return  # no root frame anywhere: the tracker reports that the trial cannot start
     can = bf.to_canonical(data.points)
     try:
-        _check_handedness(can, model.hand)
+        _check_handedness(can[:, ms.digit_slice], model.hand)
     except CalibrationError as exc:
         raise CalibrationError(f"{data.source}: {exc} (is this model for another hand?)") from None
 
@@ -132,7 +139,7 @@ def track(
     if tracker.init_frame < 0:
         raise TrialFormatError(
             f"{data.source}: no frame has the markers needed to start tracking "
-            "(3 bracelet markers and 3 of every digit's 4)"
+            "(3 root markers and 3 of every digit's 4)"
         )
     if smooth:
         states, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options, keep_history=True), pts)

@@ -11,7 +11,7 @@ import numba
 import numpy as np
 
 from core.model.kinematics import HandKinematics, _fk_jac
-from core.model.layout import N_MARKERS, N_STATES
+from core.model.layout import N_STATES
 
 
 @numba.njit(cache=True, nogil=True)
@@ -42,7 +42,10 @@ def lsq_frame(
     """
     n = states.shape[0]
     pts = np.empty((point_frame.shape[0], 3))
-    jac = np.empty((N_MARKERS, 3, N_STATES))
+    n_jac = 0  # Jacobian rows up to the last marker used (the markers come first among the points)
+    for k in range(rows.shape[0]):
+        n_jac = max(n_jac, rows[k] + 1)
+    jac = np.empty((n_jac, 3, N_STATES))
     q = q0.copy()
     trial = q0.copy()
     lam = 1e-3
@@ -120,7 +123,9 @@ def lsq_frame(
 def _cost(
     q, z, valid, rows, pts, jac, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors
 ):
-    _fk_jac(q, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors, N_MARKERS, pts, jac)
+    _fk_jac(
+        q, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors, jac.shape[0], pts, jac
+    )
     c = 0.0
     for k in range(rows.shape[0]):
         r = rows[k]
@@ -141,7 +146,7 @@ class FramewiseSolver:
         self.lo, self.hi = lo, hi
         self.iterations, self.tol = iterations, tol
         self.all_states = np.arange(N_STATES, dtype=np.int64)
-        self.all_rows = np.arange(N_MARKERS, dtype=np.int64)
+        self.all_rows = np.arange(kin.n_markers, dtype=np.int64)
 
     def solve(
         self,

@@ -19,7 +19,7 @@ from core.io.atomic import atomic_path
 from core.io.c3d_stream import iter_chunks, layout
 from core.io.markerdata import MarkerData, TrialFormatError
 from core.model.kinematics import HandKinematics
-from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS, N_MARKERS, POSITION_COLUMNS
+from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
 from core.model.params import HandModel
 from core.tracking.api import check_model_fits_trial, summary_line
 from core.tracking.options import TrackerOptions
@@ -43,11 +43,11 @@ class StreamSummary:
         )
 
 
-def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk: int):
-    """(rate, first_frame, n_frames, chunk iterator factory of protocol-ordered (k, 24, 3) arrays)."""
+def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk: int, labels: tuple[str, ...]):
+    """(rate, first_frame, n_frames, chunk iterator factory of (k, M, 3) arrays in the order of ``labels``)."""
     lay = layout(path) if path.suffix.lower() == ".c3d" else None
     if lay is None:
-        data = read_trial(path, rate_hz=rate_hz).select(label_map=label_map)
+        data = read_trial(path, rate_hz=rate_hz).select(labels, label_map=label_map)
         return (
             data.rate_hz,
             data.first_frame,
@@ -56,23 +56,23 @@ def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk:
         )
     # map labels once on an empty trial, then check every required marker appears somewhere
     probe = MarkerData(lay.labels, lay.rate_hz, np.full((1, len(lay.labels), 3), np.nan), str(path))
-    mapping = dict(label_map)
+    mapping = {k: (k if v in ROLES else v) for k, v in label_map.items()}
     ours = {mapping.get(lab, lab): i for i, lab in enumerate(lay.labels)}
     try:
-        probe.select(label_map=label_map)
+        probe.select(labels, label_map=label_map)
     except TrialFormatError as exc:
         if "missing in every frame" not in str(exc):  # the probe has no samples: only label errors count
             raise
-    idx = np.array([ours[lab] for lab in MARKER_LABELS])
+    idx = np.array([ours[lab] for lab in labels])
 
     def chunks() -> Iterator[np.ndarray]:
         for block in iter_chunks(path, lay, chunk):
             yield block[:, idx]
 
-    seen = np.zeros(N_MARKERS, dtype=bool)
+    seen = np.zeros(len(labels), dtype=bool)
     for block in chunks():
         seen |= np.isfinite(block).all(axis=2).any(axis=0)
-    dead = [lab for lab, s in zip(MARKER_LABELS, seen) if not s]
+    dead = [lab for lab, s in zip(labels, seen) if not s]
     if dead:
         raise TrialFormatError(f"{path}: marker(s) missing in every frame: {', '.join(dead)}")
     return lay.rate_hz, lay.first_frame, lay.n_frames, chunks
@@ -90,9 +90,10 @@ def track_file(
 ) -> StreamSummary:
     """Track ``path`` frame by frame and write the CSVs of interfaces.md as rows arrive (atomically)."""
     path = Path(path)
-    rate, first, n_frames, chunks = _source(path, rate_hz, label_map or {}, chunk)
+    labels = model.marker_set.labels
+    rate, first, n_frames, chunks = _source(path, rate_hz, label_map or {}, chunk, labels)
     head = next(iter(chunks()))[: int(20 * rate)]
-    check_model_fits_trial(model, MarkerData(MARKER_LABELS, rate, head, str(path)))
+    check_model_fits_trial(model, MarkerData(labels, rate, head, str(path)))
     tracker = Tracker(model, rate, options)
     kin = HandKinematics(model) if positions_csv else None
     step_us = np.empty(n_frames, dtype=np.float32)
@@ -128,12 +129,12 @@ def track_file(
                         vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
                         fa.write(angle_fmt % (frame, time_s, *vals, missing[k]))
                         if fp:
-                            fp.write(pos_fmt % (frame, time_s, *kin.points(x)[N_MARKERS:].reshape(-1)))
+                            fp.write(pos_fmt % (frame, time_s, *kin.points(x)[kin.n_markers :].reshape(-1)))
                     t += 1
             if tracker.init_frame < 0:
                 raise TrialFormatError(
                     f"{path}: no frame has the markers needed to start tracking "
-                    "(3 bracelet markers and 3 of every digit's 4)"
+                    "(3 root markers and 3 of every digit's 4)"
                 )
         except BaseException as exc:
             if fp:

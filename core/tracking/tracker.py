@@ -21,11 +21,11 @@ from core.calibration.geometry import rigid_fit
 from core.model.kinematics import HandKinematics, _fk_jac
 from core.model.layout import (
     DIGITS,
-    MARKER_INDEX,
-    N_MARKERS,
+    MIN_ROOT_MARKERS,
     N_STATES,
+    PROTOCOL_MARKER_SET,
     STATE_INDEX,
-    SUBCHAINS,
+    MarkerSet,
     digit_marker_labels,
     finger_state_slice,
 )
@@ -36,7 +36,6 @@ from core.tracking.baseline import FramewiseSolver
 from core.tracking.options import TrackerOptions
 
 _DEG = np.pi / 180.0
-MIN_BRACELET = 3
 _STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
 
 
@@ -64,9 +63,10 @@ def _sd_per_state(opts: TrackerOptions, accel: bool) -> np.ndarray:
     return sd
 
 
-def skin_slide_states() -> np.ndarray:
-    """(24,) for each marker the flexion state whose half-angle slides it along its joint (-1: none)."""
-    out = -np.ones(N_MARKERS, dtype=np.int64)
+def skin_slide_states(ms: MarkerSet = PROTOCOL_MARKER_SET) -> np.ndarray:
+    """(M,) for each marker the flexion state whose half-angle slides it along its joint (-1: none)."""
+    out = -np.ones(ms.n, dtype=np.int64)
+    index = ms.index
     for d in DIGITS:
         labels = digit_marker_labels(d)
         flex = (
@@ -75,7 +75,7 @@ def skin_slide_states() -> np.ndarray:
             else [f"{d}_MCP_flex", f"{d}_PIP_flex", f"{d}_DIP_flex"]
         )
         for lab, st in zip(labels[:3], flex):
-            out[MARKER_INDEX[lab]] = STATE_INDEX[st]
+            out[index[lab]] = STATE_INDEX[st]
     return out
 
 
@@ -92,27 +92,30 @@ def _coupling_prior(
     return n0 * np.array([1.0, mx, my, vx + mx**2, slope * vx + mx * my, slope**2 * vx + res + my**2])
 
 
-def root_from_bracelet(kin: HandKinematics, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """A state (29,) with the root pose from a rigid fit of the bracelet, every angle zero."""
+def root_from_markers(kin: HandKinematics, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """A state (29,) with the root pose from a rigid fit of the root (bracelet or forearm) markers, angles zero."""
     q = np.zeros(N_STATES)
-    local = kin.points(q)[:4]  # bracelet markers in the root frame (mirrored for a left hand)
-    rot, trans, _, _ = rigid_fit(local, np.where(valid[:4, None], z[:4], np.nan)[None])
+    k = len(kin.marker_set.root)
+    local = kin.points(q)[:k]  # root markers in the root frame (mirrored for a left hand)
+    rot, trans, _, _ = rigid_fit(local, np.where(valid[:k, None], z[:k], np.nan)[None])
     q[:3] = trans[0]
     q[3:6] = Rotation.from_matrix(rot[0]).as_euler("XYZ")
     return q
 
 
-def usable_for_init(valid: np.ndarray) -> bool:
-    """A frame can start the tracker: 3+ bracelet markers and 3+ of every digit's 4 markers."""
-    if valid[:4].sum() < MIN_BRACELET:
+def usable_for_init(valid: np.ndarray, ms: MarkerSet = PROTOCOL_MARKER_SET) -> bool:
+    """A frame can start the tracker: 3+ root (bracelet) markers and 3+ of every digit's 4 markers."""
+    k = len(ms.root)
+    if valid[:k].sum() < MIN_ROOT_MARKERS:
         return False
-    return all(valid[4 + 4 * k : 8 + 4 * k].sum() >= 3 for k in range(5))
+    return all(valid[k + 4 * i : k + 4 + 4 * i].sum() >= 3 for i in range(5))
 
 
 class Tracker:
     """Steps an EKF over marker frames of one subject's model.
 
-    Use :meth:`step` for live data (one (24, 3) frame at a time, lab mm, NaN for missing) or
+    Use :meth:`step` for live data (one (M, 3) frame at a time in the order of the model's
+    ``marker_set.labels``, M = 24 for the protocol; lab mm, NaN for missing) or
     ``core.tracking.api.track`` for a whole trial. Until a frame usable for initialisation
     arrives, ``step`` returns None.
     """
@@ -125,6 +128,8 @@ class Tracker:
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         self.kin = HandKinematics(model)
+        self.marker_set = self.kin.marker_set
+        self.n_markers = self.kin.n_markers
         self.cv = opts.process == "constant_velocity"
         bounds = state_bounds()
         self.lo, self.hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
@@ -147,9 +152,9 @@ class Tracker:
 
     def _build_filters(self) -> None:
         if self.options.scheme == "cascade":
-            specs = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in SUBCHAINS]
+            specs = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in self.marker_set.subchains()]
         else:
-            specs = [("full", tuple(range(N_STATES)), tuple(range(N_MARKERS)), 0)]
+            specs = [("full", tuple(range(N_STATES)), tuple(range(self.n_markers)), 0)]
         sd = _sd_per_state(self.options, accel=self.cv)
         init_sd = np.where(np.arange(N_STATES) < 3, 5.0, 5.0 * _DEG)
         self.filters: list[_Filter] = []
@@ -181,17 +186,16 @@ class Tracker:
         self._missing_run = np.zeros(nf, dtype=np.int64)  # frames since the filter last had a marker
         self._coasting = np.zeros(nf, dtype=np.bool_)  # not updated last frame
         # a digit whose 4 markers were all gone for reinit_after_s is re-solved when it returns
-        self._digit_rows = np.array(
-            [[MARKER_INDEX[lab] for lab in digit_marker_labels(d)] for d in DIGITS], dtype=np.int64
-        )
+        self._digit_rows = np.array([self.marker_set.digit_rows(d) for d in DIGITS], dtype=np.int64)
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
         self._digit_missing = np.zeros(len(DIGITS), dtype=np.int64)
         self._pts = np.empty((len(self.kin.point_names), 3))
-        self._jac = np.empty((N_MARKERS, 3, N_STATES))
-        self._accepted = np.zeros(N_MARKERS, dtype=np.bool_)
-        self._zc = np.zeros((N_MARKERS, 3))
-        self._valid = np.zeros(N_MARKERS, dtype=np.bool_)
-        self._slide_state = skin_slide_states()
+        n = self.n_markers
+        self._jac = np.empty((n, 3, N_STATES))
+        self._accepted = np.zeros(n, dtype=np.bool_)
+        self._zc = np.zeros((n, 3))
+        self._valid = np.zeros(n, dtype=np.bool_)
+        self._slide_state = skin_slide_states(self.marker_set)
         self._slide_var = self.options.skin_slide_sd_mm**2
         self._setup_coupling()
 
@@ -207,9 +211,9 @@ class Tracker:
             cf.append(k)
             ci.append(int(np.flatnonzero(self.filters[k].idx == si)[0]))
             cj.append(int(np.flatnonzero(self.filters[k].idx == sj)[0]))
-            labels = digit_marker_labels(d)
-            tip.append(MARKER_INDEX[labels[3]])
-            rows.append([MARKER_INDEX[lab] for lab in labels])
+            digit_rows = self.marker_set.digit_rows(d)
+            tip.append(digit_rows[3])
+            rows.append(list(digit_rows))
         self._cp_filter = np.array(cf, dtype=np.int64)
         self._cp_i = np.array(ci, dtype=np.int64)
         self._cp_j = np.array(cj, dtype=np.int64)
@@ -244,12 +248,9 @@ class Tracker:
             )
 
     # -- initialisation ---------------------------------------------------------------
-    def _root_from_bracelet(self, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        return root_from_bracelet(self.kin, z, valid)
-
     def initialise(self, z: np.ndarray, valid: np.ndarray) -> None:
-        """Root from the bracelet (the geometric rigid fit), then every angle by frame-wise least squares."""
-        q, _ = self.solver.solve(self._root_from_bracelet(z, valid), z, valid, iterations=60)
+        """Root from its markers (the geometric rigid fit), then every angle by frame-wise least squares."""
+        q, _ = self.solver.solve(root_from_markers(self.kin, z, valid), z, valid, iterations=60)
         self.x = q
         self.v[:] = 0.0
         for f in self.filters:
@@ -315,7 +316,7 @@ class Tracker:
                 self._slide_state,
                 self._slide_var,
                 *self.kin._args,
-                N_MARKERS,
+                self.n_markers,
             )
             if rejected >= 0:
                 self._finish(rejected)
@@ -323,7 +324,7 @@ class Tracker:
         valid = np.isfinite(z).all(axis=1)
         zc = np.where(valid[:, None], z, 0.0)
         if not self.initialised:
-            if not usable_for_init(valid):
+            if not usable_for_init(valid, self.marker_set):
                 self._record(None)
                 return None
             self.initialise(zc, valid)
@@ -372,7 +373,7 @@ class Tracker:
                 dirty = True
                 continue
             if dirty and f.stage != evaluated_stage:
-                _fk_jac(self.x, *self.kin._args, N_MARKERS, self._pts, self._jac)
+                _fk_jac(self.x, *self.kin._args, self.n_markers, self._pts, self._jac)
                 evaluated_stage, dirty = f.stage, False
             gate = 0.0 if self._coasting[k] else self.gate  # first update after coasting: not gated
             rejected += kernels.update(

@@ -1,0 +1,151 @@
+"""Calibrate and track the real Qualisys recordings of ``tests/data/realdata`` and print the figures.
+
+    .venv/bin/python benchmarks/eval_realdata.py [--together]
+
+The six single-digit trials carry our 20 digit markers, an anatomical forearm (RS, US, EM, EL:
+the root frame, geometry learned) and two palm markers (CMC2, CMC5); the label map is
+``resources/label_maps/qualisys-ganguly-2021.json``; no thicknesses were published, so they are
+estimated from hand size. Trials are calibrated per marker placement (``placement_groups``: the
+forearm markers' spacing tells placements apart); ``--together`` calibrates all six as one, to
+show why that fails. Each trial is then tracked with its placement's model (default options).
+
+Per trial it prints: frames tracked; per digit the RMS distance of the model's predicted markers
+from the measured ones; the share of frames inside the physiological ranges of
+``core.model.limits`` when tracked *without* the joint-limit constraint (with it, every frame is
+inside by construction); the flexion range of the moving digit's joints; the angle SD of the
+resting digits; and the correlation of the tracked PIP/DIP (thumb MCP/IP) flexion with the plain
+geometric angle between the marker-to-marker lines around the joint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from core.calibration.calibrate import calibrate  # noqa: E402
+from core.calibration.rootframe import placement_groups  # noqa: E402
+from core.calibration.thickness import with_estimated_thicknesses  # noqa: E402
+from core.io.labels import load_label_map  # noqa: E402
+from core.io.trial import read_trial  # noqa: E402
+from core.model.kinematics import HandKinematics  # noqa: E402
+from core.model.layout import DIGITS, STATE_INDEX, STATE_NAMES, digit_marker_labels  # noqa: E402
+from core.model.limits import LIMITS_DEG  # noqa: E402
+from core.tracking.api import track  # noqa: E402
+from core.tracking.options import TrackerOptions  # noqa: E402
+
+DATA = ROOT / "tests/data/realdata/qualisys-hand-flexion"
+LABEL_MAP = ROOT / "resources/label_maps/qualisys-ganguly-2021.json"
+MOVING = {"Index_flexion": "I", "Middle_flexion": "M", "Ring_flexion": "R", "Pinky_flexion": "L", "Thumb_abduction": "T", "Thumb_flexion": "T"}
+CORR_MIN_RANGE_DEG = 15.0  # correlation is only meaningful for a joint that moved
+
+
+def digit_states(d: str) -> list[str]:
+    if d == "T":
+        return ["T_TM_flex", "T_TM_abd", "T_TM_rot", "T_MCP_flex", "T_IP_flex"]
+    return [f"{d}_MCP_flex", f"{d}_MCP_abd", f"{d}_PIP_flex", f"{d}_DIP_flex"]
+
+
+def geometric_flexion(points: np.ndarray, labels: tuple[str, ...], d: str) -> dict[str, np.ndarray]:
+    """Angle (deg) between the marker lines before and after each middle joint of digit ``d``."""
+    idx = {lab: i for i, lab in enumerate(labels)}
+    m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]
+    names = ["T_MCP_flex", "T_IP_flex"] if d == "T" else [f"{d}_PIP_flex", f"{d}_DIP_flex"]
+    out = {}
+    for k, name in enumerate(names):
+        a, b = m[k + 1] - m[k], m[k + 2] - m[k + 1]
+        cos = np.einsum("ti,ti->t", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+        out[name] = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    return out
+
+
+def evaluate(model, data, task: str) -> dict:
+    res = track(model, data)
+    free = track(model, data, replace(TrackerOptions(), joint_limits=False))
+    kin = HandKinematics(model)
+    ok = np.isfinite(res.states).all(axis=1)
+    pred = kin.points_many(res.states[ok])[:, : kin.n_markers]
+    meas = data.points[ok]
+    err = np.linalg.norm(pred - meas, axis=2)
+    ms = model.marker_set
+    rms = {d: float(np.sqrt(np.nanmean(err[:, list(ms.digit_rows(d))] ** 2))) for d in DIGITS}
+    deg = np.degrees(res.states[ok])
+    free_deg = np.degrees(free.states[np.isfinite(free.states).all(axis=1)])
+    inside = np.ones(len(free_deg), dtype=bool)
+    outside = {}
+    for name, (lo, hi) in LIMITS_DEG.items():
+        col = free_deg[:, STATE_INDEX[name]]
+        bad = (col < lo) | (col > hi)
+        inside &= ~bad
+        if bad.any():
+            outside[name] = int(bad.sum())
+    moving = MOVING[task]
+    ranges = {}
+    for s in digit_states(moving):
+        lo, hi = np.percentile(deg[:, STATE_INDEX[s]], [1, 99])
+        ranges[s] = (float(lo), float(hi))
+    rest_sd = {
+        d: max(float(np.std(deg[:, STATE_INDEX[s]])) for s in digit_states(d)) for d in DIGITS if d != moving
+    }
+    geo = geometric_flexion(data.points[ok], data.labels, moving)
+    corr = {}
+    for s, g in geo.items():
+        t = deg[:, STATE_INDEX[s]]
+        fin = np.isfinite(g)
+        if np.ptp(np.percentile(t, [2, 98])) >= CORR_MIN_RANGE_DEG:
+            corr[s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
+    return {
+        "frames": data.n_frames,
+        "tracked": int(ok.sum()),
+        "rms": rms,
+        "inside": float(inside.mean()),
+        "outside": outside,
+        "ranges": ranges,
+        "rest_sd": rest_sd,
+        "corr": corr,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--together", action="store_true", help="one model from all six trials")
+    ap.add_argument("--hand", default="right")
+    args = ap.parse_args()
+    mapping = load_label_map(LABEL_MAP)
+    files = sorted(DATA.glob("*_trial0.csv"))
+    trials = [read_trial(f).select(label_map=mapping) for f in files]
+    nroot = len(trials[0].labels) - 20 - 2
+    groups = [list(range(len(trials)))] if args.together else placement_groups([t.points[:, :nroot] for t in trials])
+    print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))
+    for g in groups:
+        cal_trials = [trials[i] for i in g]
+        subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": args.hand}, cal_trials)
+        cal = calibrate(subject, cal_trials)
+        fails = [c.item for c in cal.report.checks if c.verdict == "fail"]
+        print(f"\n== calibration on {' + '.join(files[i].stem for i in g)}: verdict {cal.report.verdict}")
+        model_rms = {c.item: round(c.value, 2) for c in cal.report.checks if c.section == "model"}
+        print(f"   model residuals (mm): {model_rms}")
+        print(f"   failed checks: {', '.join(fails) or 'none'}")
+        for i in g:
+            task = files[i].stem.removesuffix("_trial0")
+            r = evaluate(cal.model, trials[i], task)
+            print(f"-- {task}: tracked {r['tracked']}/{r['frames']} frames")
+            print("   marker RMS per digit (mm): " + ", ".join(f"{d} {v:.2f}" for d, v in r["rms"].items()))
+            print(f"   inside physiological ranges without limits: {100 * r['inside']:.1f} % of frames {r['outside']}")
+            print(
+                "   moving digit range (1-99th pct, deg): "
+                + ", ".join(f"{s} {lo:.0f}..{hi:.0f}" for s, (lo, hi) in r["ranges"].items())
+            )
+            print("   resting digits, largest angle SD (deg): " + ", ".join(f"{d} {v:.1f}" for d, v in r["rest_sd"].items()))
+            print("   correlation with geometric angle: " + (", ".join(f"{s} {v:.3f}" for s, v in r["corr"].items()) or "-"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
