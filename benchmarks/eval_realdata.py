@@ -35,14 +35,21 @@ from core.calibration.thickness import with_estimated_thicknesses  # noqa: E402
 from core.io.labels import load_label_map  # noqa: E402
 from core.io.trial import read_trial  # noqa: E402
 from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.layout import DIGITS, STATE_INDEX, STATE_NAMES, digit_marker_labels  # noqa: E402
+from core.model.layout import DIGITS, STATE_INDEX, digit_marker_labels  # noqa: E402
 from core.model.limits import LIMITS_DEG  # noqa: E402
 from core.tracking.api import track  # noqa: E402
 from core.tracking.options import TrackerOptions  # noqa: E402
 
 DATA = ROOT / "tests/data/realdata/qualisys-hand-flexion"
 LABEL_MAP = ROOT / "resources/label_maps/qualisys-ganguly-2021.json"
-MOVING = {"Index_flexion": "I", "Middle_flexion": "M", "Ring_flexion": "R", "Pinky_flexion": "L", "Thumb_abduction": "T", "Thumb_flexion": "T"}
+MOVING = {
+    "Index_flexion": "I",
+    "Middle_flexion": "M",
+    "Ring_flexion": "R",
+    "Pinky_flexion": "L",
+    "Thumb_abduction": "T",
+    "Thumb_flexion": "T",
+}
 CORR_MIN_RANGE_DEG = 15.0  # correlation is only meaningful for a joint that moved
 
 
@@ -52,20 +59,35 @@ def digit_states(d: str) -> list[str]:
     return [f"{d}_MCP_flex", f"{d}_MCP_abd", f"{d}_PIP_flex", f"{d}_DIP_flex"]
 
 
-def geometric_flexion(points: np.ndarray, labels: tuple[str, ...], d: str) -> dict[str, np.ndarray]:
-    """Angle (deg) between the marker lines before and after each middle joint of digit ``d``."""
+def geometric_flexion(points: np.ndarray, labels: tuple[str, ...], d: str, hand: str) -> dict[str, np.ndarray]:
+    """Signed angle (deg) between the marker lines before and after each middle joint of digit ``d``.
+
+    Only markers, no model. Sign: a finger flexes palmar, so the turn from the proximal to the
+    distal line is about the radial direction (index MCP marker minus little MCP marker) for a
+    right hand and the ulnar one for a left; the thumb flexes towards the palm, so a positive
+    angle bends its distal line towards the middle of the middle and ring MCP markers.
+    """
     idx = {lab: i for i, lab in enumerate(labels)}
     m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]
     names = ["T_MCP_flex", "T_IP_flex"] if d == "T" else [f"{d}_PIP_flex", f"{d}_DIP_flex"]
+    radial = points[:, idx["I_MCP"]] - points[:, idx["L_MCP"]]
+    palm = 0.5 * (points[:, idx["M_MCP"]] + points[:, idx["R_MCP"]])
     out = {}
     for k, name in enumerate(names):
         a, b = m[k + 1] - m[k], m[k + 2] - m[k + 1]
         cos = np.einsum("ti,ti->t", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
-        out[name] = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        if d == "T":
+            ahat = a / np.linalg.norm(a, axis=1, keepdims=True)
+            bend = b - np.einsum("ti,ti->t", b, ahat)[:, None] * ahat
+            sign = np.sign(np.einsum("ti,ti->t", bend, palm - m[k + 1]))
+        else:
+            sign = np.sign(np.einsum("ti,ti->t", np.cross(a, b), radial)) * (1 if hand == "right" else -1)
+        out[name] = sign * angle
     return out
 
 
-def evaluate(model, data, task: str) -> dict:
+def evaluate(model, data, task: str, hand: str) -> dict:
     res = track(model, data)
     free = track(model, data, replace(TrackerOptions(), joint_limits=False))
     kin = HandKinematics(model)
@@ -90,10 +112,14 @@ def evaluate(model, data, task: str) -> dict:
     for s in digit_states(moving):
         lo, hi = np.percentile(deg[:, STATE_INDEX[s]], [1, 99])
         ranges[s] = (float(lo), float(hi))
-    rest_sd = {
-        d: max(float(np.std(deg[:, STATE_INDEX[s]])) for s in digit_states(d)) for d in DIGITS if d != moving
-    }
-    geo = geometric_flexion(data.points[ok], data.labels, moving)
+    rest_sd = {}
+    for d in DIGITS:
+        if d != moving:
+            sds = {s: float(np.std(deg[:, STATE_INDEX[s]])) for s in digit_states(d)}
+            worst = max(sds, key=sds.get)
+            geo_sd = max(float(np.nanstd(g)) for g in geometric_flexion(data.points[ok], data.labels, d, hand).values())
+            rest_sd[d] = (worst, sds[worst], geo_sd)
+    geo = geometric_flexion(data.points[ok], data.labels, moving, hand)
     corr = {}
     for s, g in geo.items():
         t = deg[:, STATE_INDEX[s]]
@@ -134,7 +160,7 @@ def main() -> int:
         print(f"   failed checks: {', '.join(fails) or 'none'}")
         for i in g:
             task = files[i].stem.removesuffix("_trial0")
-            r = evaluate(cal.model, trials[i], task)
+            r = evaluate(cal.model, trials[i], task, args.hand)
             print(f"-- {task}: tracked {r['tracked']}/{r['frames']} frames")
             print("   marker RMS per digit (mm): " + ", ".join(f"{d} {v:.2f}" for d, v in r["rms"].items()))
             print(f"   inside physiological ranges without limits: {100 * r['inside']:.1f} % of frames {r['outside']}")
@@ -142,8 +168,14 @@ def main() -> int:
                 "   moving digit range (1-99th pct, deg): "
                 + ", ".join(f"{s} {lo:.0f}..{hi:.0f}" for s, (lo, hi) in r["ranges"].items())
             )
-            print("   resting digits, largest angle SD (deg): " + ", ".join(f"{d} {v:.1f}" for d, v in r["rest_sd"].items()))
-            print("   correlation with geometric angle: " + (", ".join(f"{s} {v:.3f}" for s, v in r["corr"].items()) or "-"))
+            print(
+                "   resting digits, largest tracked angle SD (deg) [largest geometric SD]: "
+                + ", ".join(f"{d} {s} {v:.1f} [{g:.1f}]" for d, (s, v, g) in r["rest_sd"].items())
+            )
+            print(
+                "   correlation with geometric angle: "
+                + (", ".join(f"{s} {v:.3f}" for s, v in r["corr"].items()) or "-")
+            )
     return 0
 
 

@@ -147,9 +147,10 @@ def _initial_model(
         if d == "M":
             base = np.array([0.0, np.linalg.norm(base_ref["M"] - wrist_c), 0.0])
         if d == "T":
-            y = g.centres[ref, 1] - g.centres[ref, 0]
+            tr = _central_frame(g, ref)
+            y = g.centres[tr, 1] - g.centres[tr, 0]
             y /= np.linalg.norm(y)
-            x = g.plane_normal[ref] - np.dot(g.plane_normal[ref], y) * y
+            x = g.plane_normal[tr] - np.dot(g.plane_normal[tr], y) * y
             x /= np.linalg.norm(x)
             thumb_rot = palm.T @ np.column_stack([x, y, np.cross(x, y)])
             rotvec = Rotation.from_matrix(thumb_rot).as_rotvec()
@@ -169,6 +170,25 @@ def _initial_model(
         root_markers_mm=root_markers,
     )
     return model, fit.Packing(model, axes0, thumb_rot)
+
+
+def _central_frame(g, fallback: int) -> int:
+    """The frame whose thumb metacarpal pose (direction and plane) is closest to its median over the trials.
+
+    The spherical TM joint has no anatomical zero; its rest frame is the thumb's pose at one
+    frame. Taking the most central pose puts the TM angles in the middle of their range over
+    the calibration (a rest frame at one end of a wide abduction would push them to the limits).
+    """
+    y = g.centres[:, 1] - g.centres[:, 0]
+    with np.errstate(all="ignore"):
+        y = y / np.linalg.norm(y, axis=1, keepdims=True)
+    x = g.plane_normal
+    ok = g.valid & np.isfinite(y).all(axis=1) & np.isfinite(x).all(axis=1)
+    if not ok.any():
+        return fallback
+    ym, xm = np.median(y[ok], axis=0), np.median(x[ok], axis=0)
+    score = np.where(ok, np.nan_to_num(y @ ym) + np.nan_to_num(x @ xm), -np.inf)
+    return int(np.argmax(score))
 
 
 def _pick_frames(ok: np.ndarray, n: int) -> np.ndarray:

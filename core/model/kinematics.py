@@ -77,7 +77,8 @@ class _TreeBuilder:
 
     def build(self) -> KinematicTree:
         """Assemble the arrays; the topology (same for every model of one hand) is cached."""
-        key = tuple((f[0], f[1], f[5]) for f in self.frames)
+        # the key holds the points too: marker sets differ in their points, not their frames
+        key = (tuple((f[0], f[1], f[5]) for f in self.frames), tuple((q[0], q[1]) for q in self.points))
         topo = _TOPOLOGY.get(key)
         if topo is None:
             topo = _TOPOLOGY[key] = self._topology()

@@ -335,6 +335,8 @@ def frame_step(
     coasting,
     digit_rows,
     digit_missing,
+    digit_lost,
+    lost_frames,
     reinit_frames,
     extrapolate,
     gate,
@@ -387,8 +389,8 @@ def frame_step(
     Fills ``zc``/``valid`` from ``z`` (NaN = missing). Returns -1, having changed no state, when
     a filter or a digit needs the tracker's slower path this frame (re-initialisation after a
     long occlusion, or the paper's extrapolation of a partly missing chain); otherwise the
-    number of gated-out samples. ``missing_run``/``coasting`` (per filter) and ``digit_missing``
-    (per digit, rows ``digit_rows``) are bookkeeping, updated here.
+    number of gated-out samples. ``missing_run``/``coasting`` (per filter), ``digit_missing`` and
+    ``digit_lost`` (per digit, rows ``digit_rows``) are bookkeeping, updated here.
     """
     for r in range(z.shape[0]):
         ok = np.isfinite(z[r, 0]) and np.isfinite(z[r, 1]) and np.isfinite(z[r, 2])
@@ -486,7 +488,36 @@ def frame_step(
         cp_min_n,
         cp_min_sd,
     )
+    mark_lost_digits(valid, accepted, digit_rows, digit_lost, digit_missing, lost_frames, reinit_frames)
     return rejected
+
+
+@numba.njit(cache=True, nogil=True)
+def mark_lost_digits(valid, accepted, digit_rows, digit_lost, digit_missing, lost_frames, reinit_frames):
+    """A digit with half or more of its present markers (at least 2) gated out ``lost_frames`` frames
+    in a row is lost.
+
+    One ghost or mislabelled sample fails the gate alone; several of a digit's markers failing
+    together means the filter's prediction is wrong (a movement faster than the process model expects).
+    Such a digit is marked for re-initialisation by frame-wise least squares on its next frame,
+    the same path as a digit back from a long occlusion.
+    """
+    for d in range(digit_rows.shape[0]):
+        present = 0
+        gated = 0
+        for k in range(digit_rows.shape[1]):
+            r = digit_rows[d, k]
+            if valid[r]:
+                present += 1
+                if not accepted[r]:
+                    gated += 1
+        if gated >= 2 and 2 * gated >= present:
+            digit_lost[d] += 1
+        else:
+            digit_lost[d] = 0
+        if lost_frames > 0 and digit_lost[d] >= lost_frames:
+            digit_missing[d] = reinit_frames
+            digit_lost[d] = 0
 
 
 @numba.njit(cache=True, nogil=True)

@@ -29,6 +29,9 @@ class TrackerOptions:
         before it (PIP; thumb MCP) by a line learned online from this trial's fully visible frames
         (the interphalangeal coupling of real hands), starting from the anatomical prior
         DIP ~ 2/3 PIP worth half a second of frames; the line's scatter is its uncertainty.
+    lost_after_frames : a digit with half or more of its present markers (2 or more) failing the gate
+        this many frames in a row is re-initialised by frame-wise least squares (its prediction, not its markers, is wrong:
+        a ghost sample fails alone). 0 disables.
     joint_limits : keep angles within the physiological ranges of ``core.model.limits``.
     reinit_after_s : a sub-chain whose markers were all missing this long is re-initialised by
         frame-wise least squares when they return.
@@ -43,6 +46,7 @@ class TrackerOptions:
     coupling_memory_s: float = 20.0  # time constant of the online regression
     coupling_min_sd_deg: float = 2.0
     gate: float = 21.1
+    lost_after_frames: int = 3
     joint_limits: bool = True
     reinit_after_s: float = 0.25
     root_translation_velocity_sd: float = 150.0  # mm/s

@@ -189,6 +189,8 @@ class Tracker:
         self._digit_rows = np.array([self.marker_set.digit_rows(d) for d in DIGITS], dtype=np.int64)
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
         self._digit_missing = np.zeros(len(DIGITS), dtype=np.int64)
+        self._digit_lost = np.zeros(len(DIGITS), dtype=np.int64)  # frames with every present marker gated out
+        self._lost_frames = int(self.options.lost_after_frames) if self.gate > 0 else 0
         self._pts = np.empty((len(self.kin.point_names), 3))
         n = self.n_markers
         self._jac = np.empty((n, 3, N_STATES))
@@ -258,6 +260,7 @@ class Tracker:
         self._missing_run[:] = 0
         self._coasting[:] = False
         self._digit_missing[:] = 0
+        self._digit_lost[:] = 0
         self._prev = [q.copy(), q.copy()]
         self.initialised = True
         self.init_frame = self.frame
@@ -280,6 +283,8 @@ class Tracker:
                 self._coasting,
                 self._digit_rows,
                 self._digit_missing,
+                self._digit_lost,
+                self._lost_frames,
                 self.reinit_frames,
                 self.options.missing == "extrapolate",
                 self.gate,
@@ -401,6 +406,15 @@ class Tracker:
                 self.v[f.idx] = np.where(clipped != self.x[f.idx], 0.0, self.v[f.idx])
                 self.x[f.idx] = clipped
         self._couple(valid)
+        kernels.mark_lost_digits(
+            valid,
+            self._accepted,
+            self._digit_rows,
+            self._digit_lost,
+            self._digit_missing,
+            self._lost_frames,
+            self.reinit_frames,
+        )
         self._finish(rejected)
         self._record(priors)
 
