@@ -14,7 +14,6 @@ from core.model.kinematics import HandKinematics
 from core.model.layout import (
     FINGERS,
     MARKER_INDEX,
-    N_MARKERS,
     N_STATES,
     POSITION_POINTS,
     STATE_INDEX,
@@ -265,27 +264,28 @@ def observe(
 ) -> tuple[np.ndarray, np.ndarray]:
     """What a camera system records: markers + fixed placement offsets + noise, with occlusion bursts.
 
-    Returns (markers (T, 24, 3) with NaN for occluded samples, true points (T, 45, 3)).
-    Occlusions come in bursts of 6-48 frames on digit markers (``occlusion`` is the expected
-    fraction of missing digit samples) and rarely on one bracelet marker at a time; the first
-    ``clear_start`` frames are kept complete.
+    Returns (markers (T, M, 3) with NaN for occluded samples, true points (T, M + 21, 3)); M is
+    the model's marker count (24 for the protocol). Occlusions come in bursts of 6-48 frames on
+    digit (and palm) markers (``occlusion`` is the expected fraction of missing samples) and rarely
+    on one root (bracelet) marker at a time; the first ``clear_start`` frames are kept complete.
     """
     truth = kin.points_many(q)
     n = len(q)
-    obs = truth[:, :N_MARKERS].copy()
-    offsets = rng.normal(0.0, offset_mm, (N_MARKERS, 3))
-    offsets[:4] = 0.0  # the bracelet is a rigid, known rectangle
+    n_markers, k = kin.n_markers, len(kin.marker_set.root)
+    obs = truth[:, :n_markers].copy()
+    offsets = rng.normal(0.0, offset_mm, (n_markers, 3))
+    offsets[:k] = 0.0  # the bracelet is a rigid, known rectangle (other root markers: learned as placed)
     obs += offsets[None] + rng.normal(0.0, noise_mm, obs.shape)
     if occlusion > 0:
         mean_len = 27.0
-        for m in range(N_MARKERS):
-            frac = occlusion if m >= 4 else occlusion / 6
+        for m in range(n_markers):
+            frac = occlusion if m >= k else occlusion / 6
             for _ in range(rng.poisson(frac * (n - clear_start) / mean_len)):
                 length = int(rng.integers(6, 49))
                 start = int(rng.integers(clear_start, max(clear_start + 1, n - length)))
                 obs[start : start + length, m] = np.nan
         # never lose two bracelet markers at once: of any overlap, only the first stays lost
-        lost = np.isnan(obs[:, :4, 0])
+        lost = np.isnan(obs[:, :k, 0])
         for t in np.flatnonzero(lost.sum(axis=1) > 1):
             for m in np.flatnonzero(lost[t])[1:]:
                 obs[t, m] = truth[t, m] + rng.normal(0.0, noise_mm, 3)

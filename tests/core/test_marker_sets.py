@@ -1,0 +1,140 @@
+"""Marker sets beyond the bracelet: a root frame from other forearm markers, palm markers.
+
+Ground truth comes from the simulator: the true model carries anatomical-style forearm markers
+(styloid- and epicondyle-like positions, unknown to the calibration) and two palm markers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from core.calibration.calibrate import calibrate
+from core.calibration.subject import Subject
+from core.io.labels import load_label_map
+from core.io.markerdata import MarkerData, TrialFormatError
+from core.model import kinematics
+from core.model.kinematics import HandKinematics
+from core.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, MarkerSet, marker_set_from_map
+from core.simulate.session import subject_of
+from core.simulate.subject import make_subject
+from core.simulate.trials import RATE_HZ, calibration_trajectory, observe, pinch_trajectory
+from core.tracking.api import track
+
+FOREARM = {"RS": (-26.0, -12.0, 2.0), "US": (24.0, -18.0, -6.0), "EM": (-34.0, -255.0, -12.0), "EL": (36.0, -246.0, 6.0)}
+PALM = {"CMC2": (-14.0, 28.0, 13.0), "CMC5": (22.0, 24.0, 9.0)}
+ROLES = {lab: "forearm" for lab in FOREARM} | {lab: "palm" for lab in PALM}
+TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in DIGITS]
+FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
+
+
+@pytest.fixture(scope="module", params=["right", "left"])
+def forearm_case(request):
+    """(true model, calibrated model, pinch trial, true pinch states, true pinch points)."""
+    hand = request.param
+    base = make_subject(51, hand)
+    truth = replace(base, bracelet_centre_mm=(0.0, 0.0, 0.0), root_markers_mm=FOREARM, palm_markers_mm=PALM)
+    kin = HandKinematics(truth)
+    rng = np.random.default_rng(52)
+    q_cal = calibration_trajectory(rng, 30.0)
+    q_pinch, _ = pinch_trajectory(HandKinematics(base), rng, reps=2)
+    labels = kin.marker_labels
+    cal_obs, _ = observe(kin, q_cal, rng)
+    pinch_obs, pinch_truth = observe(kin, q_pinch, rng, offset_mm=0.0)
+    # the operator's subject file has no bracelet: the forearm markers carry the root frame
+    d = subject_of(base).to_dict()
+    d.pop("bracelet_mm")
+    subject = Subject.from_dict(d)
+    cal = calibrate(subject, [MarkerData(labels, RATE_HZ, cal_obs, "forearm-cal")])
+    pinch = MarkerData(labels, RATE_HZ, pinch_obs, "forearm-pinch")
+    return truth, cal, pinch, q_pinch, pinch_truth
+
+
+def test_learned_forearm_geometry_matches_truth(forearm_case):
+    truth, cal, *_ = forearm_case
+    model = cal.model
+    assert model.marker_set == MarkerSet(tuple(FOREARM), tuple(PALM))
+    learned, true = model.root_template_mm(), truth.root_template_mm()
+    dl = np.linalg.norm(learned[:, None] - learned[None], axis=2)
+    dt = np.linalg.norm(true[:, None] - true[None], axis=2)
+    assert np.abs(dl - dt).max() < 1.0  # marker-to-marker distances: the template's shape, to 1 mm
+    rigid = [c for c in cal.report.checks if c.section == "root"]
+    assert rigid and all(c.verdict == "pass" for c in rigid)
+    # the palm markers' fitted positions: distances to the MCP centres (free of the palm frame's gauge)
+    for lab in PALM:
+        for d in "IMRL":
+            got = np.linalg.norm(np.subtract(model.palm_markers_mm[lab], model.digits[d].base_mm))
+            want = np.linalg.norm(np.subtract(truth.palm_markers_mm[lab], truth.digits[d].base_mm))
+            assert abs(got - want) < 1.5, (lab, d, got, want)
+    assert [c.verdict for c in cal.report.checks if c.item.startswith("palm marker")] == ["pass", "pass"]
+
+
+def test_tracking_with_forearm_and_palm_markers_against_truth(forearm_case):
+    truth, cal, pinch, q_true, pts_true = forearm_case
+    result = track(cal.model, pinch)
+    assert np.isfinite(result.states).all()  # zero frames lost
+    pos = result.positions(cal.model)
+    n = HandKinematics(truth).n_markers
+    tips = np.sqrt(np.mean(np.sum((pos[:, TIPS] - pts_true[:, n:][:, TIPS]) ** 2, axis=2), axis=0))
+    assert tips.max() <= 2.0, tips  # the bracelet protocol's accuracy target, every digit
+    flex = [np.sqrt(np.mean((result.states[:, STATE_INDEX[s]] - q_true[:, STATE_INDEX[s]]) ** 2)) for s in FLEX]
+    assert np.degrees(max(flex)) <= 3.0, dict(zip(FLEX, np.degrees(flex).round(2)))
+    assert result.n_missing.max() <= n  # counted over the model's 26 markers
+
+
+def test_marker_set_errors(forearm_case, tmp_path):
+    truth, cal, pinch, *_ = forearm_case
+    with pytest.raises(ValueError, match="3 or more forearm markers"):
+        marker_set_from_map({"RS": "forearm", "US": "forearm"})
+    bad = tmp_path / "two.json"
+    bad.write_text('{"RS": "forearm", "US": "forearm"}')
+    with pytest.raises(TrialFormatError, match="3 or more forearm markers"):
+        load_label_map(bad)
+    # a trial recorded without one of the palm markers the map names: a clear error, not a guess
+    raw = MarkerData(pinch.labels[:-1], RATE_HZ, pinch.points[:, :-1], "no-cmc5")
+    with pytest.raises(TrialFormatError, match="missing required marker label.*CMC5"):
+        raw.select(label_map=ROLES)
+    # a bracelet (protocol) trial given to the forearm model
+    proto = MarkerData(
+        ("WR1", "WR2", "WR3", "WR4") + pinch.labels[4:24], RATE_HZ, pinch.points[:, :24], "bracelet-trial"
+    )
+    with pytest.raises(TrialFormatError, match="markers the model was calibrated on"):
+        track(cal.model, proto)
+    # the protocol's WR1-WR4 need the bracelet size: a subject without it is refused for them
+    d = subject_of(truth).to_dict()
+    subject = Subject.from_dict({k: v for k, v in d.items() if k != "bracelet_mm"})
+    from core.calibration.calibrate import CalibrationError
+
+    with pytest.raises(CalibrationError, match="no bracelet_mm"):
+        calibrate(subject, [proto])
+
+
+def test_moved_markers_between_trials_fail_the_placement_check(forearm_case):
+    truth, cal, pinch, *_ = forearm_case
+    kin = HandKinematics(truth)
+    rng = np.random.default_rng(9)
+    q = calibration_trajectory(rng, 12.0, wrist_s=6.0)
+    first, _ = observe(kin, q, rng)
+    moved = replace(truth, root_markers_mm=FOREARM | {"US": (36.0, -18.0, -6.0)})  # US stuck on 12 mm further
+    second, _ = observe(HandKinematics(moved), q, rng)
+    d = subject_of(truth).to_dict()
+    subject = Subject.from_dict({k: v for k, v in d.items() if k != "bracelet_mm"})
+    labels = kin.marker_labels
+    res = calibrate(subject, [MarkerData(labels, RATE_HZ, first, "a"), MarkerData(labels, RATE_HZ, second, "b")])
+    check = next(c for c in res.report.checks if c.item == "one marker placement")
+    assert check.verdict == "fail" and check.value == 2 and "calibrate each placement on its own (a; b)" in check.hint
+    assert res.report.verdict == "fail"
+
+
+def test_topology_cache_tells_marker_sets_apart():
+    """Models with the same frames but other marker points must not share cached point frames."""
+    base = make_subject(3)
+    palm = replace(base, palm_markers_mm=PALM)
+    kinematics._TOPOLOGY.clear()
+    fresh = HandKinematics(palm).points(np.zeros(29))
+    kinematics._TOPOLOGY.clear()
+    HandKinematics(base).points(np.zeros(29))  # the protocol model first fills the cache
+    after = HandKinematics(palm).points(np.zeros(29))
+    np.testing.assert_array_equal(fresh, after)
