@@ -17,6 +17,7 @@ from app.pages.tracking_page import TrackingPage
 from core import __version__
 from core.calibration.thickness import estimated_labels
 from core.io.labels import load_label_map
+from core.model.layout import marker_set_from_map
 from core.model.params import HandModel
 from core.session import SessionFolder, SessionState
 from core.streaming.recorder import recover_unfinished
@@ -150,6 +151,7 @@ class MainWindow(QMainWindow):
             return False
         for page in (self.calibration_page, self.tracking_page, self.live_page):
             page.label_map = mapping
+        self.subject_page.set_bracelet_needed(marker_set_from_map(mapping).is_bracelet)
         self.live_page.label_map_path = path or None
         if self.calibration_page.live_dialog is not None:
             self.calibration_page.live_dialog.label_map = mapping

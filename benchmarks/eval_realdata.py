@@ -106,7 +106,7 @@ def evaluate(model, data, task: str, hand: str) -> dict:
         bad = (col < lo) | (col > hi)
         inside &= ~bad
         if bad.any():
-            outside[name] = int(bad.sum())
+            outside[name] = f"{int(bad.sum())} frames, {col.min():.0f}..{col.max():.0f}"
     moving = MOVING[task]
     ranges = {}
     for s in digit_states(moving):

@@ -151,7 +151,7 @@ class CalibrationPage(QWidget):
         self.trial_label.setText(
             f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz"
         )
-        self.raster.set_visibility(trial.visible(), trial.rate_hz)
+        self.raster.set_visibility(trial.visible(), trial.rate_hz, labels=trial.labels)
         self.scrubber.setRange(0, trial.n_frames - 1)
         self.scrubber.setEnabled(True)
         self._show_frame(0)

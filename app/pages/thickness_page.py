@@ -34,6 +34,7 @@ class ThicknessPage(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.fields: dict[str, QLineEdit] = {}
+        self.bracelet_needed = True
         outer = QVBoxLayout(self)
         intro = QLabel(
             "Measure each joint's dorsal-palmar thickness with the caliper, thumb first, "
@@ -92,6 +93,15 @@ class ThicknessPage(QWidget):
         self.fields[key] = edit
         return edit
 
+    def set_bracelet_needed(self, needed: bool) -> None:
+        """The session's marker set uses the WR1-WR4 bracelet (its size is then required) or other
+        forearm markers (their geometry is learned in calibration: no bracelet fields)."""
+        self.bracelet_needed = needed
+        for key in ("bracelet_length", "bracelet_width"):
+            self.fields[key].setEnabled(needed)
+            self.fields[key].setPlaceholderText("" if needed else "no bracelet")
+        self.validate()
+
     def _estimate_toggled(self, on: bool) -> None:
         for key, edit in self.fields.items():
             if key in THICKNESS_LABELS:
@@ -102,8 +112,11 @@ class ThicknessPage(QWidget):
         self.estimate_box.setChecked(bool(estimated_labels(subject)))
         self.subject_edit.setText(subject.subject)
         self.hand_combo.setCurrentText(subject.hand)
-        self.fields["bracelet_length"].setText(f"{subject.bracelet_length_mm:g}")
-        self.fields["bracelet_width"].setText(f"{subject.bracelet_width_mm:g}")
+        for key, value in (
+            ("bracelet_length", subject.bracelet_length_mm),
+            ("bracelet_width", subject.bracelet_width_mm),
+        ):
+            self.fields[key].setText("" if value is None else f"{value:g}")
         self.fields["marker_height"].setText(f"{subject.marker_height_mm:g}")
         for lab, v in subject.thickness_mm.items():
             self.fields[lab].setText(f"{v:g}")
@@ -116,13 +129,16 @@ class ThicknessPage(QWidget):
             except ValueError:
                 return text or None
 
-        return {
+        d = {
             "subject": self.subject_edit.text().strip(),
             "hand": self.hand_combo.currentText(),
             "bracelet_mm": {"length": num("bracelet_length"), "width": num("bracelet_width")},
             "marker_height_mm": num("marker_height") if self.fields["marker_height"].text().strip() else 0.0,
             "thickness_mm": {lab: num(lab) for lab in self.fields if "_" in lab and lab[0] in DIGITS},
         }
+        if not self.bracelet_needed:
+            del d["bracelet_mm"]
+        return d
 
     def validate(self) -> Subject | None:
         """Check the form; mark the first bad field red with a sentence. Returns the Subject or None."""

@@ -172,7 +172,7 @@ class TrackingPage(QWidget):
             trials = {}
             positions = {}
             for k, path in enumerate(paths):
-                data = read_trial(path).select(label_map=label_map)
+                data = read_trial(path).select(model.marker_set.labels, label_map=label_map)
                 base = k * 1000
 
                 def tick(t, _x, n=data.n_frames, base=base):
@@ -228,7 +228,7 @@ class TrackingPage(QWidget):
         if result is None:
             return
         self.plots.set_states(result.states, result.rate_hz)
-        self.raster.set_visibility(self.trials[path].visible(), result.rate_hz)
+        self.raster.set_visibility(self.trials[path].visible(), result.rate_hz, labels=self.trials[path].labels)
         self._cursor(0.0)
 
     def _cursor(self, seconds: float) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 
-from core.model.layout import MARKER_LABELS
+from core.model.layout import MARKER_LABELS, MarkerSet
 
 
 class DropoutRasterWidget(pg.PlotWidget):
@@ -16,20 +16,38 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.addItem(self.image)
         self.getPlotItem().setLabel("bottom", "time", "s")
         self.getPlotItem().invertY(True)
-        ax = self.getPlotItem().getAxis("left")
-        # major ticks name each digit's first marker; every marker is a minor tick
-        major = [
-            (i + 0.5, lab.split("_")[0] if "_" in lab else "WR") for i, lab in enumerate(MARKER_LABELS) if i % 4 == 0
-        ]
-        ax.setTicks([major, [(i + 0.5, "") for i in range(len(MARKER_LABELS))]])
+        self.labels: tuple[str, ...] = ()
+        self.set_labels(MARKER_LABELS)
         self.setMinimumHeight(140)
         self.setMouseEnabled(x=True, y=False)
 
-    def set_visibility(self, visible: np.ndarray, rate_hz: float, ending_now: bool = False) -> None:
-        """``visible``: (frames, 24) bool. Long trials are reduced to at most 4000 columns (any dropout kept).
+    def set_labels(self, labels: tuple[str, ...]) -> None:
+        """Rows in marker-set order: root (bracelet "WR" or forearm markers), the digits, palm markers."""
+        if tuple(labels) == self.labels:
+            return
+        self.labels = tuple(labels)
+        try:
+            ms = MarkerSet.from_labels(self.labels)
+            groups = [(0, "WR" if ms.is_bracelet else "arm")]
+            groups += [(len(ms.root) + 4 * k, d) for k, d in enumerate("TIMRL")]
+            if ms.palm:
+                groups.append((ms.palm_rows[0], "palm"))
+        except ValueError:
+            groups = [(0, "")]
+        # major ticks name each group's first marker; every marker is a minor tick
+        major = [(i + 0.5, name) for i, name in groups]
+        self.getPlotItem().getAxis("left").setTicks([major, [(i + 0.5, "") for i in range(len(self.labels))]])
+
+    def set_visibility(
+        self, visible: np.ndarray, rate_hz: float, ending_now: bool = False, labels: tuple[str, ...] | None = None
+    ) -> None:
+        """``visible``: (frames, markers) bool. Long trials are reduced to at most 4000 columns (any dropout kept).
 
         ``ending_now``: the time axis is seconds before now (live), not seconds from the start.
+        ``labels``: the rows' markers (default: as before, first the 24 of the protocol).
         """
+        if labels is not None:
+            self.set_labels(labels)
         n = visible.shape[0]
         step = max(1, int(np.ceil(n / 4000)))
         cols = -(-n // step)

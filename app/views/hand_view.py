@@ -101,9 +101,14 @@ class HandViewWidget(QVTKRenderWindowInteractor):
             poly.SetLines(lines)
             self._links_poly.ShallowCopy(poly)
             self._planes_poly.ShallowCopy(self._digit_planes(joints))
-        if not self._framed and len(seen):
-            self.renderer.ResetCamera()
-            self._framed = True
+        have_joints = joints is not None and np.isfinite(joints).all()
+        if len(seen) and (not self._framed or (have_joints and self._framed != "joints")):
+            # frame the hand: its joint centres once known (once more when they first come), so
+            # markers far up the forearm (epicondyles, 25 cm away) do not shrink the hand to a speck
+            focus = joints if have_joints else seen
+            lo, hi = focus.min(axis=0) - 30.0, focus.max(axis=0) + 30.0
+            self.renderer.ResetCamera(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+            self._framed = "joints" if have_joints else "markers"
         self.GetRenderWindow().Render()
 
     @staticmethod

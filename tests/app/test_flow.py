@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -266,3 +267,36 @@ def test_thicknesses_not_measured_are_estimated_and_flagged(qtbot, session, no_d
     err = [abs(final.thickness_mm[k] / truth.thickness_mm[k] - 1) for k in truth.thickness_mm]
     assert max(err) < 0.15  # a nominal hand scaled, against this simulated subject's calipers
     assert window.model.meta["thickness_estimated"]["labels"] == list(truth.thickness_mm)
+
+
+REALDATA = Path(__file__).resolve().parents[1] / "data" / "realdata" / "qualisys-hand-flexion"
+QUALISYS_MAP = Path(__file__).resolve().parents[2] / "resources" / "label_maps" / "qualisys-ganguly-2021.json"
+
+
+def test_real_qualisys_trial_with_forearm_markers_through_the_app(qtbot, tmp_path, no_dialogs):
+    """A real recording without a bracelet: the marker set's forearm markers carry the root frame."""
+    folder = tmp_path / "G01"
+    folder.mkdir()
+    window = MainWindow(folder)
+    qtbot.addWidget(window)
+    assert window.set_label_map(str(QUALISYS_MAP))
+    page = window.subject_page
+    assert not page.fields["bracelet_length"].isEnabled()  # this marker set has no bracelet to measure
+    qtbot.keyClicks(page.subject_edit, "G01")
+    page.estimate_box.setChecked(True)  # no calipers were used for these recordings
+    assert page.save_button.isEnabled()
+    qtbot.mouseClick(page.save_button, Qt.MouseButton.LeftButton)
+    assert "bracelet_mm" not in Subject.load(folder / "subject.json").to_dict()
+    cal = window.calibration_page
+    assert cal.load_trial(REALDATA / "Middle_flexion_trial0.csv")
+    assert cal.trial.labels[:4] == ("RS", "US", "EM", "EL") and cal.trial.labels[-2:] == ("CMC2", "CMC5")
+    assert cal.raster.labels == cal.trial.labels  # the dropout raster shows all 26 markers
+    with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as sig:
+        qtbot.mouseClick(cal.run_button, Qt.MouseButton.LeftButton)
+    result = sig.args[0]
+    rows = {c.item: c for c in result.report.checks}
+    assert rows["forearm markers rigid: " + str(REALDATA / "Middle_flexion_trial0.csv")].verdict == "pass"
+    assert all(rows[f"{d} marker residual"].value < 2.5 for d in ("thumb", "index", "middle", "ring", "little"))
+    assert result.model.marker_set.palm == ("CMC2", "CMC5")
+    # one trial moving one finger does not cover the other joints: the report says so and blocks accept
+    assert result.report.verdict == "fail" and not cal.accept_button.isEnabled()

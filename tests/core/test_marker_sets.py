@@ -23,7 +23,12 @@ from core.simulate.subject import make_subject
 from core.simulate.trials import RATE_HZ, calibration_trajectory, observe, pinch_trajectory
 from core.tracking.api import track
 
-FOREARM = {"RS": (-26.0, -12.0, 2.0), "US": (24.0, -18.0, -6.0), "EM": (-34.0, -255.0, -12.0), "EL": (36.0, -246.0, 6.0)}
+FOREARM = {
+    "RS": (-26.0, -12.0, 2.0),
+    "US": (24.0, -18.0, -6.0),
+    "EM": (-34.0, -255.0, -12.0),
+    "EL": (36.0, -246.0, 6.0),
+}
 PALM = {"CMC2": (-14.0, 28.0, 13.0), "CMC5": (22.0, 24.0, 9.0)}
 ROLES = {lab: "forearm" for lab in FOREARM} | {lab: "palm" for lab in PALM}
 TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in DIGITS]
