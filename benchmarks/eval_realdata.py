@@ -30,12 +30,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core.calibration.calibrate import calibrate  # noqa: E402
+from core.calibration.geometry import marker_flexion_deg  # noqa: E402
 from core.calibration.rootframe import placement_groups  # noqa: E402
 from core.calibration.thickness import with_estimated_thicknesses  # noqa: E402
 from core.io.labels import load_label_map  # noqa: E402
 from core.io.trial import read_trial  # noqa: E402
 from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.layout import DIGITS, STATE_INDEX, digit_marker_labels  # noqa: E402
+from core.model.layout import DIGITS, STATE_INDEX  # noqa: E402
 from core.model.limits import LIMITS_DEG  # noqa: E402
 from core.tracking.api import track  # noqa: E402
 from core.tracking.options import TrackerOptions  # noqa: E402
@@ -57,34 +58,6 @@ def digit_states(d: str) -> list[str]:
     if d == "T":
         return ["T_TM_flex", "T_TM_abd", "T_TM_rot", "T_MCP_flex", "T_IP_flex"]
     return [f"{d}_MCP_flex", f"{d}_MCP_abd", f"{d}_PIP_flex", f"{d}_DIP_flex"]
-
-
-def geometric_flexion(points: np.ndarray, labels: tuple[str, ...], d: str, hand: str) -> dict[str, np.ndarray]:
-    """Signed angle (deg) between the marker lines before and after each middle joint of digit ``d``.
-
-    Only markers, no model. Sign: a finger flexes palmar, so the turn from the proximal to the
-    distal line is about the radial direction (index MCP marker minus little MCP marker) for a
-    right hand and the ulnar one for a left; the thumb flexes towards the palm, so a positive
-    angle bends its distal line towards the middle of the middle and ring MCP markers.
-    """
-    idx = {lab: i for i, lab in enumerate(labels)}
-    m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]
-    names = ["T_MCP_flex", "T_IP_flex"] if d == "T" else [f"{d}_PIP_flex", f"{d}_DIP_flex"]
-    radial = points[:, idx["I_MCP"]] - points[:, idx["L_MCP"]]
-    palm = 0.5 * (points[:, idx["M_MCP"]] + points[:, idx["R_MCP"]])
-    out = {}
-    for k, name in enumerate(names):
-        a, b = m[k + 1] - m[k], m[k + 2] - m[k + 1]
-        cos = np.einsum("ti,ti->t", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
-        angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-        if d == "T":
-            ahat = a / np.linalg.norm(a, axis=1, keepdims=True)
-            bend = b - np.einsum("ti,ti->t", b, ahat)[:, None] * ahat
-            sign = np.sign(np.einsum("ti,ti->t", bend, palm - m[k + 1]))
-        else:
-            sign = np.sign(np.einsum("ti,ti->t", np.cross(a, b), radial)) * (1 if hand == "right" else -1)
-        out[name] = sign * angle
-    return out
 
 
 def evaluate(model, data, task: str, hand: str) -> dict:
@@ -117,9 +90,11 @@ def evaluate(model, data, task: str, hand: str) -> dict:
         if d != moving:
             sds = {s: float(np.std(deg[:, STATE_INDEX[s]])) for s in digit_states(d)}
             worst = max(sds, key=sds.get)
-            geo_sd = max(float(np.nanstd(g)) for g in geometric_flexion(data.points[ok], data.labels, d, hand).values())
+            geo_sd = max(
+                float(np.nanstd(g)) for g in marker_flexion_deg(data.points[ok], data.labels, d, hand).values()
+            )
             rest_sd[d] = (worst, sds[worst], geo_sd)
-    geo = geometric_flexion(data.points[ok], data.labels, moving, hand)
+    geo = marker_flexion_deg(data.points[ok], data.labels, moving, hand)
     corr = {}
     for s, g in geo.items():
         t = deg[:, STATE_INDEX[s]]

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.model.kinematics import MIRROR
+from core.model.layout import digit_marker_labels
 
 
 def bracelet_template(length_mm: float, width_mm: float) -> np.ndarray:
@@ -135,3 +136,31 @@ def digit_geometry(
     lengths[~vis] = np.nan
     rms[~vis] = np.nan
     return DigitFrames(centres, normal, rms, lengths, vis)
+
+
+def marker_flexion_deg(points: np.ndarray, labels: tuple[str, ...], d: str, hand: str) -> dict[str, np.ndarray]:
+    """Signed angle (deg) between the marker lines before and after each middle joint of digit ``d``.
+
+    Only markers, no model. Sign: a finger flexes palmar, so the turn from the proximal to the
+    distal line is about the radial direction (index MCP marker minus little MCP marker) for a
+    right hand and the ulnar one for a left; the thumb flexes towards the palm, so a positive
+    angle bends its distal line towards the middle of the middle and ring MCP markers.
+    """
+    idx = {lab: i for i, lab in enumerate(labels)}
+    m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]
+    names = ["T_MCP_flex", "T_IP_flex"] if d == "T" else [f"{d}_PIP_flex", f"{d}_DIP_flex"]
+    radial = points[:, idx["I_MCP"]] - points[:, idx["L_MCP"]]
+    palm = 0.5 * (points[:, idx["M_MCP"]] + points[:, idx["R_MCP"]])
+    out = {}
+    for k, name in enumerate(names):
+        a, b = m[k + 1] - m[k], m[k + 2] - m[k + 1]
+        cos = np.einsum("ti,ti->t", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+        angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        if d == "T":
+            ahat = a / np.linalg.norm(a, axis=1, keepdims=True)
+            bend = b - np.einsum("ti,ti->t", b, ahat)[:, None] * ahat
+            sign = np.sign(np.einsum("ti,ti->t", bend, palm - m[k + 1]))
+        else:
+            sign = np.sign(np.einsum("ti,ti->t", np.cross(a, b), radial)) * (1 if hand == "right" else -1)
+        out[name] = sign * angle
+    return out

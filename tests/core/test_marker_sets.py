@@ -143,3 +143,21 @@ def test_topology_cache_tells_marker_sets_apart():
     HandKinematics(base).points(np.zeros(29))  # the protocol model first fills the cache
     after = HandKinematics(palm).points(np.zeros(29))
     np.testing.assert_array_equal(fresh, after)
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_marker_line_angles_follow_the_true_flexion(hand):
+    """The model-free check used on real data: signed marker-line angles track the simulator's joint angles."""
+    from core.calibration.geometry import marker_flexion_deg
+
+    model = make_subject(61, hand)
+    kin = HandKinematics(model)
+    rng = np.random.default_rng(62)
+    q = calibration_trajectory(rng, 20.0, wrist_s=4.0)
+    obs, _ = observe(kin, q, rng, occlusion=0.0)
+    for d in DIGITS:
+        for joint, angle in marker_flexion_deg(obs, kin.marker_labels, d, hand).items():
+            truth = np.degrees(q[:, STATE_INDEX[joint]])
+            assert np.corrcoef(angle, truth)[0, 1] > 0.97, joint
+            slope = np.polyfit(truth, angle, 1)[0]
+            assert 0.5 < slope < 1.5, (joint, slope)  # same sign, similar size (skin-stretch markers)

@@ -1,5 +1,9 @@
 """Real exports from other labs (tests/data/realdata, copied unchanged from ../shared/realdata with their
-attribution): each loads with the right labels, rate and units without the user naming the format."""
+attribution): each loads with the right labels, rate and units without the user naming the format; the
+Qualisys trials (anatomical forearm markers, palm markers, no thicknesses) calibrate and track.
+
+The figures for all six trials come from ``benchmarks/eval_realdata.py``; the tests here hold the
+ones that do hold, on the two fastest trials to calibrate (a finger's and the thumb's)."""
 
 from __future__ import annotations
 
@@ -9,9 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.calibration.calibrate import calibrate
+from core.calibration.geometry import marker_flexion_deg
+from core.calibration.rootframe import placement_groups
+from core.calibration.thickness import with_estimated_thicknesses
 from core.io import read_trial
 from core.io.labels import load_label_map
-from core.model.layout import MARKER_LABELS
+from core.model.kinematics import HandKinematics
+from core.model.layout import MARKER_LABELS, STATE_INDEX, MarkerSet
+from core.tracking.api import track
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "realdata"
 SHARED = Path(__file__).resolve().parents[3] / "shared" / "realdata"
@@ -73,3 +83,46 @@ def test_format_is_found_by_content_not_ending(tmp_path):
     assert read_trial(tmp_path / "export.dat").meta["format"] == "qtm-tsv"
     (tmp_path / "trial.txt").write_bytes(QUALISYS[0].read_bytes())
     assert read_trial(tmp_path / "trial.txt").labels == QUALISYS_LABELS
+
+
+QUALISYS_MAP = Path(__file__).resolve().parents[2] / "resources" / "label_maps" / "qualisys-ganguly-2021.json"
+
+
+def _mapped(name: str):
+    return read_trial(DATA / "qualisys-hand-flexion" / f"{name}_trial0.csv").select(
+        label_map=load_label_map(QUALISYS_MAP)
+    )
+
+
+def test_the_six_trials_are_four_marker_placements():
+    """The forearm markers' spacing changes between trials (EM-EL 66-78 mm, RS-US 39-53 mm): placed anew."""
+    names = [p.stem.removesuffix("_trial0") for p in QUALISYS]
+    trials = [_mapped(n) for n in names]
+    assert trials[0].labels == MarkerSet(("RS", "US", "EM", "EL"), ("CMC2", "CMC5")).labels
+    groups = [[names[i] for i in g] for g in placement_groups([t.points[:, :4] for t in trials])]
+    assert sorted(groups) == sorted(
+        [["Index_flexion", "Pinky_flexion", "Ring_flexion"], ["Middle_flexion"], ["Thumb_abduction"], ["Thumb_flexion"]]
+    )
+
+
+@pytest.mark.parametrize(
+    "name, moving, joint", [("Middle_flexion", "M", "M_PIP_flex"), ("Thumb_abduction", "T", "T_MCP_flex")]
+)
+def test_real_trial_calibrates_and_tracks(name, moving, joint):
+    data = _mapped(name)
+    subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data])
+    cal = calibrate(subject, [data])
+    rigid = next(c for c in cal.report.checks if c.item.startswith("forearm markers rigid"))
+    assert rigid.verdict == "pass"  # the styloid and epicondyle markers keep one shape within a trial
+    result = track(cal.model, data)
+    assert np.isfinite(result.states).all()  # zero frames lost
+    kin = HandKinematics(cal.model)
+    err = np.linalg.norm(kin.points_many(result.states)[:, : kin.n_markers] - data.points, axis=2)
+    for d in "TIMRL":
+        rms = float(np.sqrt(np.nanmean(err[:, list(cal.model.marker_set.digit_rows(d))] ** 2)))
+        assert rms < 3.0, (d, rms)  # the model's markers within 3 mm RMS of the measured ones
+    # the moving digit's tracked flexion follows the plain angle between its marker lines
+    geometric = marker_flexion_deg(data.points, data.labels, moving, "right")[joint]
+    tracked = np.degrees(result.states[:, STATE_INDEX[joint]])
+    assert np.ptp(np.percentile(tracked, [2, 98])) > 30.0  # it did move
+    assert np.corrcoef(tracked, geometric)[0, 1] > 0.95
