@@ -64,13 +64,14 @@ def main(seeds: list[int], offsets: bool) -> None:
                 for name in ("forward", "smoothed"):
                     tips, flex, _, _ = rows[name]
                     print(f"  {name:9s} tip RMSE mm {fmt(tips)} | flexion RMSE deg {fmt(flex)}")
-                err = rows["forward"][2]
                 vis = data.visible()
-                ratios = []
-                for k, d in enumerate("TIMRL"):
-                    miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
-                    ratios.append(np.sqrt(np.mean(err[miss, k] ** 2)) / np.sqrt(np.mean(err[~miss, k] ** 2)))
-                print(f"  tip error with some marker of the digit missing / all visible: {fmt(ratios)}")
+                for name in ("forward", "smoothed"):
+                    err = rows[name][2]
+                    ratios = []
+                    for k, d in enumerate("TIMRL"):
+                        miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
+                        ratios.append(np.sqrt(np.mean(err[miss, k] ** 2)) / np.sqrt(np.mean(err[~miss, k] ** 2)))
+                    print(f"  {name:9s} tip error with some marker of the digit missing / all visible: {fmt(ratios)}")
                 if trial == "pinch":
                     est = rows["forward"][3]
                     contact = []

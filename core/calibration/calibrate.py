@@ -316,11 +316,12 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
             )
         root_markers = {lab: tuple(map(float, p)) for lab, p in zip(ms.root, template)}
         root_name = "forearm"
-    can_parts, valid_parts = [], []
+    can_parts, valid_parts, rms_parts = [], [], []
     for tr in trials:
         bf = root_frames(tr.points[:, :nroot], template, subject.hand)
         can_parts.append(bf.to_canonical(tr.points))
         valid_parts.append(bf.valid)
+        rms_parts.append(bf.rms_mm)
         if not bf.valid.any():
             raise CalibrationError(
                 f"{tr.source}: fewer than 3 {root_name} markers in every frame; the root frame cannot be found"
@@ -338,6 +339,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
             checks.append(Check("root", f"forearm markers rigid: {tr.source}", rms, "mm", v, hint))
     can = np.concatenate(can_parts)
     root_ok = np.concatenate(valid_parts)
+    root_rms = np.concatenate(rms_parts)
     can[~root_ok] = np.nan
     dig = can[:, ms.digit_slice]  # the 20 digit markers, canonical root coordinates
     palm_obs = can[:, list(ms.palm_rows)]
@@ -504,6 +506,11 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
         }
         | ({"thickness_estimated": subject.extra[ESTIMATED_KEY]} if estimated else {}),
     )
+    # per-marker fit residual (RMS distance over the frames used), for the tracker's measurement noise
+    fit_labels = ms.labels[ms.digit_slice] + ms.palm
+    residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(fit_labels)}
+    residual |= {lab: float(np.nanmedian(root_rms)) for lab in ms.root}
+    model = replace(model, meta=model.meta | {"marker_residual_mm": residual})
     used = frames[keep]
     if len(trials) > 1:
         notes += _coverage_notes(trials, used, np.degrees(ba.angles))

@@ -229,7 +229,12 @@ def _frames(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, 
 
     ``det``, ``m`` and ``rot`` are scratch buffers ((F,), (3, 3), (3, 3)).
     """
-    nf = parent.shape[0]
+    _frames_upto(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, m, rot, parent.shape[0])
+
+
+@numba.njit(cache=True, nogil=True)
+def _frames_upto(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, m, rot, nf):
+    """:func:`_frames` for the first ``nf`` frames only (a frame's parents come before it)."""
     for k in range(nf):
         p = parent[k]
         if p < 0:  # the root: lab frame turned by nothing, origin at the translation states
@@ -294,6 +299,68 @@ def _fk_jac(q, parent, rot0, trans0, axis, state, scale, det0, point_frame, poin
             dy = pts[i, 1] - ow[k, 1]
             dz = pts[i, 2] - ow[k, 2]
             ax, ay, az = aw[k, 0], aw[k, 1], aw[k, 2]
+            jac[i, 0, s] += sc * (ay * dz - az * dy)
+            jac[i, 1, s] += sc * (az * dx - ax * dz)
+            jac[i, 2, s] += sc * (ax * dy - ay * dx)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fk_jac_rows(
+    q,
+    parent,
+    rot0,
+    trans0,
+    axis,
+    state,
+    scale,
+    det0,
+    point_frame,
+    point_local,
+    ancestors,
+    rows,
+    n_rows,
+    pts,
+    jac,
+    rw,
+    ow,
+    aw,
+    det,
+    m,
+    rot,
+):
+    """Like :func:`_fk_jac` but only for the points ``rows[:n_rows]``, with caller-owned scratch.
+
+    The cascade's filters each need a few markers' positions and Jacobians; evaluating every
+    point at every stage was most of a frame's work.
+    """
+    upto = 0  # frames are stored parents first: only those up to the last one these points hang on
+    for k in range(n_rows):
+        upto = max(upto, point_frame[rows[k]] + 1)
+    _frames_upto(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, m, rot, upto)
+    for k in range(n_rows):
+        i = rows[k]
+        f = point_frame[i]
+        for r in range(3):
+            pts[i, r] = (
+                ow[f, r]
+                + rw[f, r, 0] * point_local[i, 0]
+                + rw[f, r, 1] * point_local[i, 1]
+                + rw[f, r, 2] * point_local[i, 2]
+            )
+        for r in range(3):
+            for c in range(jac.shape[2]):
+                jac[i, r, c] = 0.0
+            jac[i, r, r] = 1.0
+        for a in range(ancestors.shape[1]):
+            j = ancestors[f, a]
+            if j < 0:
+                break
+            s = state[j]
+            sc = scale[j]
+            dx = pts[i, 0] - ow[j, 0]
+            dy = pts[i, 1] - ow[j, 1]
+            dz = pts[i, 2] - ow[j, 2]
+            ax, ay, az = aw[j, 0], aw[j, 1], aw[j, 2]
             jac[i, 0, s] += sc * (ay * dz - az * dy)
             jac[i, 1, s] += sc * (az * dx - ax * dz)
             jac[i, 2, s] += sc * (ax * dy - ay * dx)

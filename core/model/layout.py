@@ -147,10 +147,14 @@ class MarkerSet:
         return tuple(idx[lab] for d in digits for lab in digit_marker_labels(d))
 
     def subchains(self) -> tuple[SubChain, ...]:
-        """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist)."""
+        """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist).
+
+        Markers are listed in the order the filters take them in (see ``kernels.update``): palm
+        markers before the fingers, each digit proximal to distal.
+        """
         return (
             SubChain("root", tuple(range(0, 6)), self.root_rows, "lab"),
-            SubChain("index_middle_wrist", tuple(range(6, 16)), self.digit_rows("I", "M") + self.palm_rows, "root"),
+            SubChain("index_middle_wrist", tuple(range(6, 16)), self.palm_rows + self.digit_rows("I", "M"), "root"),
             SubChain("thumb", tuple(range(24, 29)), self.digit_rows("T"), "palm"),
             SubChain("ring_little", tuple(range(16, 24)), self.digit_rows("R", "L"), "palm"),
         )

@@ -19,60 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.model.kinematics import _fk_jac
-
-
-@numba.njit(cache=True, inline="always")
-def _mahalanobis3(s: np.ndarray, nu: np.ndarray) -> float:
-    """nu^T S^-1 nu for a symmetric positive definite 3 x 3 ``s`` (adjugate; no allocation)."""
-    c00 = s[1, 1] * s[2, 2] - s[1, 2] * s[2, 1]
-    c01 = s[1, 2] * s[2, 0] - s[1, 0] * s[2, 2]
-    c02 = s[1, 0] * s[2, 1] - s[1, 1] * s[2, 0]
-    det = s[0, 0] * c00 + s[0, 1] * c01 + s[0, 2] * c02
-    c11 = s[0, 0] * s[2, 2] - s[0, 2] * s[2, 0]
-    c12 = s[0, 1] * s[2, 0] - s[0, 0] * s[2, 1]
-    c22 = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
-    q = (
-        c00 * nu[0] * nu[0]
-        + c11 * nu[1] * nu[1]
-        + c22 * nu[2] * nu[2]
-        + 2.0 * (c01 * nu[0] * nu[1] + c02 * nu[0] * nu[2] + c12 * nu[1] * nu[2])
-    )
-    return q / det
-
-
-@numba.njit(cache=True, nogil=True)
-def _solve_inplace(a: np.ndarray, b: np.ndarray) -> None:
-    """Solve ``a X = b`` in place (``b`` <- X) by Gaussian elimination with partial pivoting."""
-    n = a.shape[0]
-    m = b.shape[1]
-    for col in range(n):
-        piv = col
-        best = abs(a[col, col])
-        for r in range(col + 1, n):
-            if abs(a[r, col]) > best:
-                best = abs(a[r, col])
-                piv = r
-        if piv != col:
-            for j in range(n):
-                a[col, j], a[piv, j] = a[piv, j], a[col, j]
-            for j in range(m):
-                b[col, j], b[piv, j] = b[piv, j], b[col, j]
-        d = a[col, col]
-        for r in range(col + 1, n):
-            f = a[r, col] / d
-            if f != 0.0:
-                for j in range(col, n):
-                    a[r, j] -= f * a[col, j]
-                for j in range(m):
-                    b[r, j] -= f * b[col, j]
-    for col in range(n - 1, -1, -1):
-        d = a[col, col]
-        for j in range(m):
-            acc = b[col, j]
-            for k in range(col + 1, n):
-                acc -= a[col, k] * b[k, j]
-            b[col, j] = acc / d
+from core.model.kinematics import _fk_jac_rows
 
 
 @numba.njit(cache=True, nogil=True)
@@ -111,7 +58,7 @@ def update(
     jac: np.ndarray,
     z: np.ndarray,
     valid: np.ndarray,
-    r_var: float,
+    r_var: np.ndarray,
     gate: float,
     accepted: np.ndarray,
     slide_state: np.ndarray,
@@ -121,35 +68,43 @@ def update(
 
     ``x``/``v`` are the 29-vectors of positions/velocities (updated in place at ``idx``),
     ``rows`` the marker indices observed by this filter, ``pts``/``jac`` the model's marker
-    positions (24, 3) and Jacobian (24, 3, 29) at the current state, ``z`` (24, 3) observed
-    markers, ``valid`` (24,) which are present. ``accepted`` (24,) is set per marker.
+    positions (M, 3) and Jacobian (M, 3, 29) at the current state, ``z`` (M, 3) observed
+    markers, ``valid`` (M,) which are present. ``accepted`` (M,) is set per marker.
 
-    Measurement noise per marker is ``r_var I + slide_var t t^T``: a skin-stretch joint marker
+    Measurement noise per marker is ``r_var[r] I + slide_var t t^T``: a skin-stretch joint marker
     (``slide_state[r]`` = the joint whose half-angle turns it) is less certain along its arc,
     ``t`` being the arc's tangent (that joint's Jacobian column); alpha = theta / 2 is only an
-    approximation of skin stretch. Its inverse is closed-form (Sherman-Morrison).
+    approximation of skin stretch.
+
+    The markers are taken one after another in ``rows`` order (proximal to distal within a
+    digit), each gated against the covariance already conditioned on the markers before it. A
+    fingertip's uncertainty then no longer carries the whole finger's prediction error (its
+    MCP/PIP markers of the same frame have pinned those), so a ghost or mislabelled tip sample is
+    told from a fast movement. With nothing gated out this equals the batch update (same
+    linearisation; innovations corrected linearly for the state change so far).
     """
     n = idx.shape[0]
     m = 2 * n if cv else n
-    a = np.zeros((n, n))
-    b = np.zeros(n)
+    dx = np.zeros(m)
     h = np.empty((3, n))
+    pht = np.empty((m, 3))
     s = np.empty((3, 3))
-    ph = np.empty((n, 3))
+    sinv = np.empty((3, 3))
+    k = np.empty((m, 3))
     nu = np.empty(3)
     tan = np.zeros(3)
-    rinv = np.empty((3, 3))
-    hr = np.empty((n, 3))
     rejected = 0
-    for k in range(rows.shape[0]):
-        r = rows[k]
+    for q in range(rows.shape[0]):
+        r = rows[q]
         accepted[r] = False
         if not valid[r]:
             continue
         for i in range(3):
-            nu[i] = z[r, i] - pts[r, i]
+            acc = z[r, i] - pts[r, i]
             for j in range(n):
                 h[i, j] = jac[r, i, idx[j]]
+                acc -= h[i, j] * dx[j]
+            nu[i] = acc
         slide = 0.0
         ss = slide_state[r]
         if ss >= 0 and slide_var > 0.0:
@@ -158,73 +113,64 @@ def update(
                 slide = slide_var
                 for i in range(3):
                     tan[i] = jac[r, i, ss] / norm
-        shrink = slide / (r_var + slide)  # Sherman-Morrison: R^-1 = (I - shrink t t^T) / r_var
-        for c1 in range(3):
+        for i in range(m):  # P H^T
+            for c in range(3):
+                acc = 0.0
+                for j in range(n):
+                    acc += p[i, j] * h[c, j]
+                pht[i, c] = acc
+        for c1 in range(3):  # S = H P H^T + R
             for c2 in range(3):
-                rinv[c1, c2] = ((1.0 if c1 == c2 else 0.0) - shrink * tan[c1] * tan[c2]) / r_var
+                acc = 0.0
+                for j in range(n):
+                    acc += h[c1, j] * pht[j, c2]
+                s[c1, c2] = acc + (r_var[r] if c1 == c2 else 0.0) + slide * tan[c1] * tan[c2]
+        _inv3(s, sinv)
         if gate > 0.0:
-            for i in range(n):  # ph = Pxx H^T
-                for c1 in range(3):
-                    acc = 0.0
-                    for j in range(n):
-                        acc += p[i, j] * h[c1, j]
-                    ph[i, c1] = acc
+            d2 = 0.0
             for c1 in range(3):
                 for c2 in range(3):
-                    acc = 0.0
-                    for j in range(n):
-                        acc += h[c1, j] * ph[j, c2]
-                    s[c1, c2] = acc + (r_var if c1 == c2 else 0.0) + slide * tan[c1] * tan[c2]
-            d2 = _mahalanobis3(s, nu)
+                    d2 += nu[c1] * sinv[c1, c2] * nu[c2]
             if d2 > gate:
                 rejected += 1
                 continue
         accepted[r] = True
-        for i in range(n):  # hr = H^T R^-1
-            for c1 in range(3):
-                hr[i, c1] = h[0, i] * rinv[0, c1] + h[1, i] * rinv[1, c1] + h[2, i] * rinv[2, c1]
-        for i in range(n):
-            for j in range(n):
-                a[i, j] += hr[i, 0] * h[0, j] + hr[i, 1] * h[1, j] + hr[i, 2] * h[2, j]
-            b[i] += hr[i, 0] * nu[0] + hr[i, 1] * nu[1] + hr[i, 2] * nu[2]
-    # Woodbury: P+ = P - P[:, :n] (I + A Pxx)^-1 A P[:n, :]   (small dense loops: no BLAS call overhead)
-    ipa = np.empty((n, n))
-    g = np.empty((n, m))
+        for i in range(m):  # K = P H^T S^-1
+            for c in range(3):
+                k[i, c] = pht[i, 0] * sinv[0, c] + pht[i, 1] * sinv[1, c] + pht[i, 2] * sinv[2, c]
+        for i in range(m):
+            dx[i] += k[i, 0] * nu[0] + k[i, 1] * nu[1] + k[i, 2] * nu[2]
+        for i in range(m):  # P -= K (P H^T)^T, symmetrised
+            for j in range(i, m):
+                d_ij = k[i, 0] * pht[j, 0] + k[i, 1] * pht[j, 1] + k[i, 2] * pht[j, 2]
+                d_ji = k[j, 0] * pht[i, 0] + k[j, 1] * pht[i, 1] + k[j, 2] * pht[i, 2]
+                val = 0.5 * ((p[i, j] - d_ij) + (p[j, i] - d_ji))
+                p[i, j] = val
+                p[j, i] = val
     for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += a[i, k] * p[k, j]
-            ipa[i, j] = acc + (1.0 if i == j else 0.0)
-        for j in range(m):
-            acc = 0.0
-            for k in range(n):
-                acc += a[i, k] * p[k, j]
-            g[i, j] = acc
-    _solve_inplace(ipa, g)
-    pnew = np.empty((m, m))
-    for i in range(m):  # P+ = P - P[:, :n] G, symmetrised
-        for j in range(i, m):
-            acc_ij = 0.0
-            acc_ji = 0.0
-            for k in range(n):
-                acc_ij += p[i, k] * g[k, j]
-                acc_ji += p[j, k] * g[k, i]
-            val = 0.5 * ((p[i, j] - acc_ij) + (p[j, i] - acc_ji))
-            pnew[i, j] = val
-            pnew[j, i] = val
-    for i in range(m):
-        acc = 0.0
-        for k in range(n):
-            acc += pnew[i, k] * b[k]
-        if i < n:
-            x[idx[i]] += acc
-        elif cv:
-            v[idx[i - n]] += acc
-    for i in range(m):
-        for j in range(m):
-            p[i, j] = pnew[i, j]
+        x[idx[i]] += dx[i]
+        if cv:
+            v[idx[i]] += dx[n + i]
     return rejected
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _inv3(a: np.ndarray, out: np.ndarray) -> None:
+    """Inverse of a symmetric positive definite 3x3 matrix (adjugate / determinant)."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
 
 
 @numba.njit(cache=True, nogil=True)
@@ -284,11 +230,26 @@ def step_filters(
     rejected = 0
     evaluated = -1
     dirty = True
+    n_fr = parent.shape[0]
+    rw = np.empty((n_fr, 3, 3))
+    ow = np.empty((n_fr, 3))
+    aw = np.empty((n_fr, 3))
+    det = np.empty(n_fr)
+    m3 = np.empty((3, 3))
+    r3 = np.empty((3, 3))
+    eval_rows = np.empty(rows_flat.shape[0], dtype=np.int64)
     for f in range(nf):
         if not active[f]:
             continue
         if dirty and stage[f] != evaluated:
-            _fk_jac(
+            # evaluate the model once for this stage, at the markers of its active filters only
+            n_eval = 0
+            for g in range(f, nf):
+                if active[g] and stage[g] == stage[f]:
+                    for k in range(rows_off[g], rows_off[g + 1]):
+                        eval_rows[n_eval] = rows_flat[k]
+                        n_eval += 1
+            _fk_jac_rows(
                 x,
                 parent,
                 rot0,
@@ -300,9 +261,16 @@ def step_filters(
                 point_frame,
                 point_local,
                 ancestors,
-                n_markers,
+                eval_rows,
+                n_eval,
                 pts,
                 jac,
+                rw,
+                ow,
+                aw,
+                det,
+                m3,
+                r3,
             )
             evaluated = stage[f]
             dirty = False
@@ -546,10 +514,14 @@ def coupling_step(
     Coupling c ties a driven state (DIP, thumb IP; local index ``cp_j[c]`` in filter
     ``cp_filter[c]``) to its driver (PIP, thumb MCP; ``cp_i[c]``). While all the digit's markers
     ``cp_rows[c]`` are present, the posterior pair enters exponentially weighted sums
-    ``stats[c]`` = (n, sx, sy, sxx, sxy, syy) (factor ``forget`` per frame). While the tip
-    marker ``cp_tip[c]`` is missing (or gated out) and ``n >= min_n``, the scalar pseudo-measurement
-    ``x_j - a x_i - b = 0`` of the regression line is applied, with the regression's residual
-    variance (at least ``min_sd^2``) as its noise. Returns how many were applied.
+    ``stats[c]`` = (n, sx, sy, sxx, sxy, syy) (factor ``forget`` per frame). The coupling holds
+    the *change* of the pair along the regression line: a digit whose DIP sat off the line (a
+    firm grip, a curled tip) keeps that offset ``stats[c, 6]`` (its residual at the last fully
+    visible frame) while the tip is hidden, and DIP follows PIP by the slope from there. While the
+    tip marker ``cp_tip[c]`` is missing (or gated out) and ``n >= min_n``, the scalar
+    pseudo-measurement ``x_j - a x_i - b - offset = 0`` is applied; its noise grows from
+    ``min_sd^2`` to the regression's residual variance over ``min_n`` frames of the gap
+    (``stats[c, 7]`` counts them). Returns how many were applied.
     """
     applied = 0
     for c in range(cp_filter.shape[0]):
@@ -560,18 +532,21 @@ def coupling_step(
         m = sizes[f]
         i, j = cp_i[c], cp_j[c]
         gi, gj = idx_flat[off + i], idx_flat[off + j]
+        n_eff = max(st[0], 1e-9)
+        mx, my = st[1] / n_eff, st[2] / n_eff
+        vxx = st[3] / n_eff - mx * mx
+        vxy = st[4] / n_eff - mx * my
+        vyy = st[5] / n_eff - my * my
+        a = min(max(vxy / vxx if vxx > 1e-8 else 0.0, 0.0), 1.5)
+        b = my - a * mx
         if not (valid[cp_tip[c]] and accepted[cp_tip[c]]) and st[0] >= min_n:
-            n_eff = st[0]
-            mx, my = st[1] / n_eff, st[2] / n_eff
-            vxx = st[3] / n_eff - mx * mx
-            vxy = st[4] / n_eff - mx * my
-            vyy = st[5] / n_eff - my * my
-            a = min(max(vxy / vxx if vxx > 1e-8 else 0.0, 0.0), 1.5)
-            b = my - a * mx
             res_var = max(vyy - 2.0 * a * vxy + a * a * vxx, min_sd * min_sd)
+            grow = min(st[7] / min_n, 1.0)
+            r_var = min_sd * min_sd + grow * (res_var - min_sd * min_sd)
+            st[7] += 1.0
             p = p3[f]
-            s = p[j, j] - 2.0 * a * p[i, j] + a * a * p[i, i] + res_var  # h P h^T + r, h = e_j - a e_i
-            innov = -(x[gj] - a * x[gi] - b)
+            s = p[j, j] - 2.0 * a * p[i, j] + a * a * p[i, i] + r_var  # h P h^T + r, h = e_j - a e_i
+            innov = -(x[gj] - a * x[gi] - b - st[6])
             hp = np.empty(m)
             for col in range(m):
                 hp[col] = p[j, col] - a * p[i, col]
@@ -591,6 +566,8 @@ def coupling_step(
                 all_present = False
         if all_present:
             xi, xj = x[gi], x[gj]
+            st[6] = xj - a * xi - b  # the offset the coupling keeps if the tip goes missing next
+            st[7] = 0.0
             st[0] = forget * st[0] + 1.0
             st[1] = forget * st[1] + xi
             st[2] = forget * st[2] + xj

@@ -79,6 +79,20 @@ def skin_slide_states(ms: MarkerSet = PROTOCOL_MARKER_SET) -> np.ndarray:
     return out
 
 
+def marker_variances(model: HandModel, marker_sd_mm: float) -> np.ndarray:
+    """Measurement variance per marker (M,): the marker SD, or the calibration's fit residual if larger.
+
+    The residual (RMS per axis of the calibrated model against that marker over the calibration
+    frames, stored in the model's meta) is what the model cannot explain: real skin markers over
+    a real thumb miss a 5-DoF chain by millimetres. Taking it as noise keeps the innovation gate
+    from rejecting good samples of a digit the model only roughly fits.
+    """
+    labels = model.marker_set.labels
+    fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
+    sd = np.array([max(marker_sd_mm, float(fit.get(lab, 0.0)) / np.sqrt(3.0)) for lab in labels])
+    return sd**2
+
+
 def _coupling_prior(
     n0: float, slope: float = 2 / 3, mean_deg: float = 30.0, sd_deg: float = 20.0, scatter_deg: float = 8.0
 ) -> np.ndarray:
@@ -134,7 +148,7 @@ class Tracker:
         bounds = state_bounds()
         self.lo, self.hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
         self.solver = FramewiseSolver(self.kin, *bounds)
-        self.r_var = opts.marker_sd_mm**2
+        self.r_var = marker_variances(model, opts.marker_sd_mm)
         self.gate = float(opts.gate)
         self.reinit_frames = max(1, int(round(opts.reinit_after_s * self.rate_hz)))
         self.x = np.zeros(N_STATES)
@@ -154,7 +168,9 @@ class Tracker:
         if self.options.scheme == "cascade":
             specs = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in self.marker_set.subchains()]
         else:
-            specs = [("full", tuple(range(N_STATES)), tuple(range(self.n_markers)), 0)]
+            ms = self.marker_set  # root, palm, then the digits proximal to distal (the update's order)
+            rows = ms.root_rows + ms.palm_rows + ms.digit_rows(*DIGITS)
+            specs = [("full", tuple(range(N_STATES)), rows, 0)]
         sd = _sd_per_state(self.options, accel=self.cv)
         init_sd = np.where(np.arange(N_STATES) < 3, 5.0, 5.0 * _DEG)
         self.filters: list[_Filter] = []
@@ -221,7 +237,8 @@ class Tracker:
         self._cp_j = np.array(cj, dtype=np.int64)
         self._cp_tip = np.array(tip, dtype=np.int64)
         self._cp_rows = np.array(rows, dtype=np.int64).reshape(len(pairs), 4)
-        self._cp_stats = np.tile(_coupling_prior(self.rate_hz * 0.5), (len(pairs), 1))
+        # regression sums (6), then the offset from the line and the frames since the tip was seen
+        self._cp_stats = np.tile(np.r_[_coupling_prior(self.rate_hz * 0.5), 0.0, 0.0], (len(pairs), 1))
         self._cp_forget = 1.0 - 1.0 / (self.options.coupling_memory_s * self.rate_hz)
         self._cp_min_n = 0.5 * self.rate_hz  # half a second of fully visible frames first
         self._cp_min_sd = self.options.coupling_min_sd_deg * _DEG
