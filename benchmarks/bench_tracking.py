@@ -3,7 +3,10 @@
 Run: .venv/bin/python benchmarks/bench_tracking.py
 Per-frame figures: median over frames of the forward step (cascade, full), or total time per
 frame (smoother: forward passes + backward; baseline: frame-wise least squares warm-started),
-each the median of 5 repeats. Not a test: machines are shared and noisy.
+each the median of 5 repeats. The baseline/cascade speed ratio is measured in interleaved pairs
+(cascade run, baseline run, 5 times) so that a change of the shared host's speed between the two
+measurements cannot fake or hide it; its median and minimum are printed. Not a test: machines
+are shared and noisy.
 """
 
 from __future__ import annotations
@@ -78,7 +81,11 @@ def main() -> None:
     ]
     for name, us in rows:
         print(f"  {name:34s} median {us:8.1f} us per frame")
-    print(f"  baseline / cascade speed ratio: {rows[-1][1] / rows[0][1]:.1f} x")
+    ratios = [baseline(model, data) / track(model, data).median_us for _ in range(REPEATS)]
+    print(
+        f"  baseline / cascade speed ratio, {REPEATS} interleaved pairs: median {statistics.median(ratios):.1f} x "
+        f"(min {min(ratios):.1f} x, max {max(ratios):.1f} x)"
+    )
 
     exe = Path(sys.executable).with_name("handtrack")
     with tempfile.TemporaryDirectory() as tmp:

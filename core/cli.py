@@ -75,7 +75,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if result.report.verdict == "fail" and not args.force:
         names = "; ".join(c.item for c in result.report.failures())
         raise CommandError(f"calibration failed ({names}); {args.output} not written (--force writes it anyway)")
-    result.model.save(args.output)
+    model = result.model
+    if args.labels:  # remembered so that `track` can say which map the trials need
+        from dataclasses import replace
+
+        model = replace(model, meta=model.meta | {"label_map": str(args.labels)})
+    model.save(args.output)
     print(f"wrote {args.output} (quality: {result.report.verdict})")
     return 0
 
@@ -110,16 +115,28 @@ def _tracker_options(args: argparse.Namespace):
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from core.io import read_trial
     from core.io.labels import load_label_map
-    from core.io.results import write_angles_csv, write_positions_csv
+    from core.io.markerdata import TrialFormatError
     from core.model.params import HandModel
+
+    model = HandModel.load(args.model)
+    mapping = load_label_map(args.labels)
+    try:
+        return _track(args, model, mapping)
+    except TrialFormatError as exc:
+        used = model.meta.get("label_map")
+        if used and not args.labels and "missing required marker label" in str(exc):
+            raise TrialFormatError(f"{exc} (the model was calibrated with --labels {used})") from None
+        raise
+
+
+def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
+    from core.io import read_trial
+    from core.io.results import write_angles_csv, write_positions_csv
     from core.tracking.api import track
     from core.tracking.stream import track_file
 
-    model = HandModel.load(args.model)
     options = _tracker_options(args)
-    mapping = load_label_map(args.labels)
     if not args.smooth:  # forward only: stream frames and rows (bounded memory for any length)
         summary = track_file(model, args.trial, args.output, args.positions, options, mapping, args.rate)
         print(summary.text())

@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.calibration import fit
+from core.calibration.errors import CalibrationError, check_handedness
 from core.calibration.geometry import bracelet_template, digit_geometry
 from core.calibration.quality import Check, QualityReport, grade
 from core.calibration.rootframe import (
@@ -48,10 +49,6 @@ MIN_DURATION_S = 2.0
 _X = np.array([1.0, 0.0, 0.0])
 
 
-class CalibrationError(ValueError):
-    """The trial(s) cannot give a model; the message says what is wrong and what to do."""
-
-
 @dataclass(frozen=True)
 class CalibrationResult:
     model: HandModel
@@ -70,26 +67,6 @@ ROOT_RIGID_MM = (1.5, 3.0)  # forearm-marker rigid-fit residual (median per tria
 def _digit_idx(d: str) -> list[int]:
     """A digit's 4 markers in the block of 20 digit markers."""
     return [_DIGIT_INDEX[lab] for lab in digit_marker_labels(d)]
-
-
-def _check_handedness(can: np.ndarray, hand: str) -> None:
-    """Fingers flex palmar: in canonical coordinates their tips go to -z of their MCP markers.
-
-    ``can`` holds the 20 digit markers (T, 20, 3). The bracelet labels (or, for other forearm
-    markers, the index and little-finger labels) fix radial and ulnar for either hand, so a wrong
-    ``hand`` shows up as the dorsal and palmar sides swapped: flexed fingertips on the dorsal side.
-    """
-    rel = np.concatenate([can[:, _DIGIT_INDEX[f"{d}_TIP"], 2] - can[:, _DIGIT_INDEX[f"{d}_MCP"], 2] for d in FINGERS])
-    rel = rel[np.isfinite(rel)]
-    if len(rel) == 0:
-        raise CalibrationError("no frame shows a fingertip and its MCP marker together")
-    lo, hi = np.percentile(rel, [5, 95])
-    if -lo < hi:
-        other = "left" if hand == "right" else "right"
-        raise CalibrationError(
-            f"the markers look like a {other} hand, but the subject file says {hand}: "
-            "correct 'hand' in the subject file, or check the bracelet labels WR1-WR4 (or the index/little labels)"
-        )
 
 
 def _label_checks(can: np.ndarray) -> list[Check]:
@@ -343,7 +320,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     can[~root_ok] = np.nan
     dig = can[:, ms.digit_slice]  # the 20 digit markers, canonical root coordinates
     palm_obs = can[:, list(ms.palm_rows)]
-    _check_handedness(dig, subject.hand)
+    check_handedness(dig, subject.hand)
     checks += _label_checks(dig)
     subject = estimate_for(subject, trials)  # thicknesses flagged as not measured come from these trials
     estimated = estimated_labels(subject)

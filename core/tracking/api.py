@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.calibration.calibrate import CalibrationError, _check_handedness
+from core.calibration.errors import CalibrationError, check_handedness
 from core.calibration.rootframe import root_frames
 from core.io.markerdata import MarkerData, TrialFormatError
 from core.model.kinematics import HandKinematics
@@ -100,7 +100,7 @@ def check_model_fits_trial(model: HandModel, data: MarkerData) -> None:
         return  # no root frame anywhere: the tracker reports that the trial cannot start
     can = bf.to_canonical(data.points)
     try:
-        _check_handedness(can[:, ms.digit_slice], model.hand)
+        check_handedness(can[:, ms.digit_slice], model.hand)
     except CalibrationError as exc:
         raise CalibrationError(f"{data.source}: {exc} (is this model for another hand?)") from None
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from core.calibration.geometry import rigid_fit
 from core.model.kinematics import HandKinematics, _fk_jac
@@ -113,8 +112,14 @@ def root_from_markers(kin: HandKinematics, z: np.ndarray, valid: np.ndarray) -> 
     local = kin.points(q)[:k]  # root markers in the root frame (mirrored for a left hand)
     rot, trans, _, _ = rigid_fit(local, np.where(valid[:k, None], z[:k], np.nan)[None])
     q[:3] = trans[0]
-    q[3:6] = Rotation.from_matrix(rot[0]).as_euler("XYZ")
+    q[3:6] = euler_xyz(rot[0])
     return q
+
+
+def euler_xyz(r: np.ndarray) -> np.ndarray:
+    """Intrinsic X-Y-Z Euler angles (rad) of a rotation matrix, R = Rx(a) Ry(b) Rz(c) (the root's convention)."""
+    b = np.arcsin(np.clip(r[0, 2], -1.0, 1.0))
+    return np.array([np.arctan2(-r[1, 2], r[2, 2]), b, np.arctan2(-r[0, 1], r[0, 0])])
 
 
 def usable_for_init(valid: np.ndarray, ms: MarkerSet = PROTOCOL_MARKER_SET) -> bool:

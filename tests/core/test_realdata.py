@@ -126,3 +126,22 @@ def test_real_trial_calibrates_and_tracks(name, moving, joint):
     tracked = np.degrees(result.states[:, STATE_INDEX[joint]])
     assert np.ptp(np.percentile(tracked, [2, 98])) > 30.0  # it did move
     assert np.corrcoef(tracked, geometric)[0, 1] > 0.95
+
+
+def test_command_line_on_a_real_trial(tmp_path, capsys):
+    """The CLI path a lab would take: no calipers, a label map with forearm markers, --force past the
+    single-digit coverage fail; track needs the same map and says so when it is left out."""
+    from core.cli import main
+
+    trial = DATA / "qualisys-hand-flexion" / "Middle_flexion_trial0.csv"
+    subject = tmp_path / "subject.json"
+    subject.write_text('{"subject": "G01", "hand": "right"}')
+    model = tmp_path / "MODEL.json"
+    args = ["calibrate", str(subject), str(trial), "-o", str(model), "--labels", str(QUALISYS_MAP)]
+    assert main(args + ["--estimate-thickness", "--force"]) == 0
+    out = tmp_path / "angles.csv"
+    assert main(["track", str(model), str(trial), "-o", str(out)]) == 2
+    assert "calibrated with --labels" in capsys.readouterr().err and not out.exists()
+    assert main(["track", str(model), str(trial), "-o", str(out), "--labels", str(QUALISYS_MAP)]) == 0
+    lines = out.read_text().splitlines()
+    assert len(lines) == 1 + 695 and all(line.split(",")[2] for line in lines[1:])  # every frame tracked
