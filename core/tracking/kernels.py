@@ -518,7 +518,8 @@ def coupling_step(
     the *change* of the pair along the regression line: a digit whose DIP sat off the line (a
     firm grip, a curled tip) keeps that offset ``stats[c, 6]`` (its residual at the last fully
     visible frame) while the tip is hidden, and DIP follows PIP by the slope from there. While the
-    tip marker ``cp_tip[c]`` is missing (or gated out) and ``n >= min_n``, the scalar
+    markers ``cp_tip[c, 0]`` and ``cp_tip[c, 1]`` are missing (or gated out; the same marker
+    twice for the tip alone) and ``n >= min_n``, the scalar
     pseudo-measurement ``x_j - a x_i - b - offset = 0`` is applied; its noise grows from
     ``min_sd^2`` to the regression's residual variance over ``min_n`` frames of the gap
     (``stats[c, 7]`` counts them). Returns how many were applied.
@@ -539,7 +540,10 @@ def coupling_step(
         vyy = st[5] / n_eff - my * my
         a = min(max(vxy / vxx if vxx > 1e-8 else 0.0, 0.0), 1.5)
         b = my - a * mx
-        if not (valid[cp_tip[c]] and accepted[cp_tip[c]]) and st[0] >= min_n:
+        hidden = not (valid[cp_tip[c, 0]] and accepted[cp_tip[c, 0]]) and not (
+            valid[cp_tip[c, 1]] and accepted[cp_tip[c, 1]]
+        )
+        if hidden and st[0] >= min_n:
             res_var = max(vyy - 2.0 * a * vxy + a * a * vxx, min_sd * min_sd)
             grow = min(st[7] / min_n, 1.0)
             r_var = min_sd * min_sd + grow * (res_var - min_sd * min_sd)

@@ -223,27 +223,37 @@ class Tracker:
         self._setup_coupling()
 
     def _setup_coupling(self) -> None:
-        """Driver/driven state pairs (PIP->DIP per finger, MCP->IP for the thumb) and their filters."""
-        pairs = [(f"{d}_PIP_flex", f"{d}_DIP_flex", d) for d in "IMRL"] + [("T_MCP_flex", "T_IP_flex", "T")]
+        """Driver/driven state pairs and their filters, applied in this order while markers are hidden:
+
+        MCP->PIP per finger (thumb: TM->MCP) while both the last joint's marker and the tip marker
+        are hidden (the middle joint is then seen only through its own marker's half-angle slide),
+        then PIP->DIP per finger and MCP->IP for the thumb while the tip marker is hidden. Priors
+        (replaced by the trial's own frames as they come): PIP ~ MCP (scatter 15 deg), DIP ~ 2/3 PIP.
+        """
+        pairs = [(f"{d}_MCP_flex", f"{d}_PIP_flex", d, (2, 3), 1.0, 15.0) for d in "IMRL"]
+        pairs += [("T_TM_flex", "T_MCP_flex", "T", (2, 3), 1.0, 15.0)]
+        pairs += [(f"{d}_PIP_flex", f"{d}_DIP_flex", d, (3, 3), 2 / 3, 8.0) for d in "IMRL"]
+        pairs += [("T_MCP_flex", "T_IP_flex", "T", (3, 3), 2 / 3, 8.0)]
         if not self.options.coupling:
             pairs = []
-        cf, ci, cj, tip, rows = [], [], [], [], []
-        for drv, dvn, d in pairs:
+        cf, ci, cj, tip, rows, prior = [], [], [], [], [], []
+        for drv, dvn, d, hidden, slope, scatter in pairs:
             si, sj = STATE_INDEX[drv], STATE_INDEX[dvn]
             k = next(k for k, f in enumerate(self.filters) if si in f.idx and sj in f.idx)
             cf.append(k)
             ci.append(int(np.flatnonzero(self.filters[k].idx == si)[0]))
             cj.append(int(np.flatnonzero(self.filters[k].idx == sj)[0]))
             digit_rows = self.marker_set.digit_rows(d)
-            tip.append(digit_rows[3])
+            tip.append([digit_rows[hidden[0]], digit_rows[hidden[1]]])
             rows.append(list(digit_rows))
+            prior.append(np.r_[_coupling_prior(self.rate_hz * 0.5, slope=slope, scatter_deg=scatter), 0.0, 0.0])
         self._cp_filter = np.array(cf, dtype=np.int64)
         self._cp_i = np.array(ci, dtype=np.int64)
         self._cp_j = np.array(cj, dtype=np.int64)
-        self._cp_tip = np.array(tip, dtype=np.int64)
+        self._cp_tip = np.array(tip, dtype=np.int64).reshape(len(pairs), 2)
         self._cp_rows = np.array(rows, dtype=np.int64).reshape(len(pairs), 4)
         # regression sums (6), then the offset from the line and the frames since the tip was seen
-        self._cp_stats = np.tile(np.r_[_coupling_prior(self.rate_hz * 0.5), 0.0, 0.0], (len(pairs), 1))
+        self._cp_stats = np.array(prior, dtype=np.float64).reshape(len(pairs), 8)
         self._cp_forget = 1.0 - 1.0 / (self.options.coupling_memory_s * self.rate_hz)
         self._cp_min_n = 0.5 * self.rate_hz  # half a second of fully visible frames first
         self._cp_min_sd = self.options.coupling_min_sd_deg * _DEG
