@@ -38,7 +38,7 @@ from app.views.live_views import RollingAnglesWidget
 from app.views.stream_picker import StreamPickerWidget
 from core.io.markerdata import TrialFormatError
 from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS, N_STATES
+from core.model.layout import N_STATES, marker_set_from_map
 from core.streaming.channels import protocol_index
 from core.streaming.listen import StreamListener
 from core.streaming.lsl import ANGLES_TYPE
@@ -99,6 +99,7 @@ class LivePage(QWidget):
         self.markers: MarkerSource | None = None
         self.angles: StreamListener | None = None
         self.marker_index: np.ndarray | None = None
+        self.marker_labels: tuple[str, ...] | None = None  # the rows of marker_index
         self.angles_path: Path | None = None
         self.record_path: Path | None = None
         self.last_status: dict = {}
@@ -228,7 +229,10 @@ class LivePage(QWidget):
         try:
             self.markers = MarkerSource(self.stream, poll_s=POLL_S)
             layout = self.markers.open()
-            self.marker_index = protocol_index(layout.labels, MARKER_LABELS, self.label_map, self.stream.name)
+            self.marker_labels = (
+                self.kin.marker_labels if self.kin is not None else marker_set_from_map(self.label_map).labels
+            )
+            self.marker_index = protocol_index(layout.labels, self.marker_labels, self.label_map, self.stream.name)
             self.markers.start()
             self.angles = StreamListener(self.publish, ANGLES_TYPE, WINDOW_S * 1.5, poll_s=POLL_S)
         except TrialFormatError as exc:
@@ -330,7 +334,7 @@ class LivePage(QWidget):
         rate = self.stream.rate_hz if self.stream.rate_hz > 0 else 100.0
         pts = self._marker_rows(int(WINDOW_S * rate))
         if pts is not None:
-            self.raster.set_visibility(np.isfinite(pts).all(axis=2), rate, ending_now=True)
+            self.raster.set_visibility(np.isfinite(pts).all(axis=2), rate, ending_now=True, labels=self.marker_labels)
 
     def _draw_hand(self, row: np.ndarray) -> None:
         pts = self._marker_rows(1)

@@ -26,7 +26,7 @@ from app.views.live_views import MarkerVisibilityWidget
 from app.views.stream_picker import StreamPickerWidget
 from app.workers import Job
 from core.io.markerdata import TrialFormatError
-from core.model.layout import MARKER_LABELS
+from core.model.layout import marker_set_from_map
 from core.streaming.channels import protocol_index
 from core.streaming.recorder import Recorder
 from core.streaming.source import MarkerSource
@@ -111,7 +111,8 @@ class LiveRecordDialog(QDialog):
 
         def work(progress, stop):
             layout = source.open()
-            protocol_index(layout.labels, MARKER_LABELS, self.label_map, f"LSL stream {summary.name!r}")
+            wanted = marker_set_from_map(self.label_map).labels  # the session's marker set
+            protocol_index(layout.labels, wanted, self.label_map, f"LSL stream {summary.name!r}")
             return source
 
         self.job = Job(work, self)
