@@ -210,9 +210,8 @@ class Tracker:
         self._digit_rows = np.array([self.marker_set.digit_rows(d) for d in DIGITS], dtype=np.int64)
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
         self._digit_missing = np.zeros(len(DIGITS), dtype=np.int64)
-        self._digit_lost = np.zeros(
-            len(DIGITS), dtype=np.int64
-        )  # frames running with half or more of its markers gated out
+        # frames running with half or more of a digit's markers gated out
+        self._digit_lost = np.zeros(len(DIGITS), dtype=np.int64)
         self._lost_frames = int(self.options.lost_after_frames) if self.gate > 0 else 0
         self._pts = np.empty((len(self.kin.point_names), 3))
         n = self.n_markers
