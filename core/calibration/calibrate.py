@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.calibration import fit
-from core.calibration.errors import CalibrationError, check_handedness
+from core.calibration.errors import DIGIT_INDEX, CalibrationError, check_handedness
 from core.calibration.geometry import bracelet_template, digit_geometry
 from core.calibration.quality import Check, QualityReport, grade
 from core.calibration.rootframe import (
@@ -35,7 +35,6 @@ from core.calibration.wrist import fit_wrist_centre
 from core.io.markerdata import MarkerData
 from core.model.kinematics import HandKinematics
 from core.model.layout import (
-    DIGIT_MARKER_LABELS,
     DIGIT_NAMES,
     DIGITS,
     FINGERS,
@@ -60,13 +59,12 @@ class CalibrationResult:
     subject: Subject | None = None  # the subject as used (estimated thicknesses filled in)
 
 
-_DIGIT_INDEX = {lab: i for i, lab in enumerate(DIGIT_MARKER_LABELS)}
 ROOT_RIGID_MM = (1.5, 3.0)  # forearm-marker rigid-fit residual (median per trial): pass / warn limits
 
 
 def _digit_idx(d: str) -> list[int]:
     """A digit's 4 markers in the block of 20 digit markers."""
-    return [_DIGIT_INDEX[lab] for lab in digit_marker_labels(d)]
+    return [DIGIT_INDEX[lab] for lab in digit_marker_labels(d)]
 
 
 def _label_checks(can: np.ndarray) -> list[Check]:
@@ -95,7 +93,7 @@ def _dorsal_refs(can: np.ndarray) -> dict[str, np.ndarray]:
         idx = _digit_idx(d)
         refs[d] = np.cross(_X, can[:, idx[3]] - can[:, idx[0]])
     thumb = can[:, _digit_idx("T")].mean(axis=1)
-    palm = can[:, [_DIGIT_INDEX[f"{d}_MCP"] for d in FINGERS]].mean(axis=1)
+    palm = can[:, [DIGIT_INDEX[f"{d}_MCP"] for d in FINGERS]].mean(axis=1)
     refs["T"] = thumb - palm  # the thumb's nail faces away from the palm
     return refs
 

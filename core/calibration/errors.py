@@ -6,7 +6,7 @@ import numpy as np
 
 from core.model.layout import DIGIT_MARKER_LABELS, FINGERS
 
-_DIGIT_INDEX = {lab: i for i, lab in enumerate(DIGIT_MARKER_LABELS)}
+DIGIT_INDEX = {lab: i for i, lab in enumerate(DIGIT_MARKER_LABELS)}
 
 
 class CalibrationError(ValueError):
@@ -20,7 +20,7 @@ def check_handedness(can: np.ndarray, hand: str) -> None:
     markers, the index and little-finger labels) fix radial and ulnar for either hand, so a wrong
     ``hand`` shows up as the dorsal and palmar sides swapped: flexed fingertips on the dorsal side.
     """
-    rel = np.concatenate([can[:, _DIGIT_INDEX[f"{d}_TIP"], 2] - can[:, _DIGIT_INDEX[f"{d}_MCP"], 2] for d in FINGERS])
+    rel = np.concatenate([can[:, DIGIT_INDEX[f"{d}_TIP"], 2] - can[:, DIGIT_INDEX[f"{d}_MCP"], 2] for d in FINGERS])
     rel = rel[np.isfinite(rel)]
     if len(rel) == 0:
         raise CalibrationError("no frame shows a fingertip and its MCP marker together")

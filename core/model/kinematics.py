@@ -263,6 +263,42 @@ def _frames_upto(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, 
             aw[k, 2] = 0.0
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _place_point(i, ow, rw, point_frame, point_local, pts):
+    """Lab position of point ``i`` from its frame's world pose."""
+    f = point_frame[i]
+    for r in range(3):
+        pts[i, r] = (
+            ow[f, r]
+            + rw[f, r, 0] * point_local[i, 0]
+            + rw[f, r, 1] * point_local[i, 1]
+            + rw[f, r, 2] * point_local[i, 2]
+        )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _point_jacobian(i, ow, aw, point_frame, ancestors, state, scale, pts, jac):
+    """Jacobian row block of point ``i`` (3, 29): identity for the root translation, ``scale a x lever`` per joint."""
+    f = point_frame[i]
+    for r in range(3):
+        for c in range(jac.shape[2]):
+            jac[i, r, c] = 0.0
+        jac[i, r, r] = 1.0
+    for a in range(ancestors.shape[1]):
+        k = ancestors[f, a]
+        if k < 0:
+            break
+        s = state[k]
+        sc = scale[k]
+        dx = pts[i, 0] - ow[k, 0]
+        dy = pts[i, 1] - ow[k, 1]
+        dz = pts[i, 2] - ow[k, 2]
+        ax, ay, az = aw[k, 0], aw[k, 1], aw[k, 2]
+        jac[i, 0, s] += sc * (ay * dz - az * dy)
+        jac[i, 1, s] += sc * (az * dx - ax * dz)
+        jac[i, 2, s] += sc * (ax * dy - ay * dx)
+
+
 @numba.njit(cache=True, nogil=True)
 def _fk_jac(q, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors, n_jac, pts, jac):
     nf = parent.shape[0]
@@ -273,35 +309,10 @@ def _fk_jac(q, parent, rot0, trans0, axis, state, scale, det0, point_frame, poin
     m = np.empty((3, 3))
     rot = np.empty((3, 3))
     _frames(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, m, rot)
-    npt = point_frame.shape[0]
-    for i in range(npt):
-        f = point_frame[i]
-        for r in range(3):
-            pts[i, r] = (
-                ow[f, r]
-                + rw[f, r, 0] * point_local[i, 0]
-                + rw[f, r, 1] * point_local[i, 1]
-                + rw[f, r, 2] * point_local[i, 2]
-            )
+    for i in range(point_frame.shape[0]):
+        _place_point(i, ow, rw, point_frame, point_local, pts)
     for i in range(n_jac):
-        f = point_frame[i]
-        for r in range(3):
-            for c in range(jac.shape[2]):
-                jac[i, r, c] = 0.0
-            jac[i, r, r] = 1.0
-        for a in range(ancestors.shape[1]):
-            k = ancestors[f, a]
-            if k < 0:
-                break
-            s = state[k]
-            sc = scale[k]
-            dx = pts[i, 0] - ow[k, 0]
-            dy = pts[i, 1] - ow[k, 1]
-            dz = pts[i, 2] - ow[k, 2]
-            ax, ay, az = aw[k, 0], aw[k, 1], aw[k, 2]
-            jac[i, 0, s] += sc * (ay * dz - az * dy)
-            jac[i, 1, s] += sc * (az * dx - ax * dz)
-            jac[i, 2, s] += sc * (ax * dy - ay * dx)
+        _point_jacobian(i, ow, aw, point_frame, ancestors, state, scale, pts, jac)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -338,32 +349,8 @@ def _fk_jac_rows(
         upto = max(upto, point_frame[rows[k]] + 1)
     _frames_upto(q, parent, rot0, trans0, axis, state, scale, det0, rw, ow, aw, det, m, rot, upto)
     for k in range(n_rows):
-        i = rows[k]
-        f = point_frame[i]
-        for r in range(3):
-            pts[i, r] = (
-                ow[f, r]
-                + rw[f, r, 0] * point_local[i, 0]
-                + rw[f, r, 1] * point_local[i, 1]
-                + rw[f, r, 2] * point_local[i, 2]
-            )
-        for r in range(3):
-            for c in range(jac.shape[2]):
-                jac[i, r, c] = 0.0
-            jac[i, r, r] = 1.0
-        for a in range(ancestors.shape[1]):
-            j = ancestors[f, a]
-            if j < 0:
-                break
-            s = state[j]
-            sc = scale[j]
-            dx = pts[i, 0] - ow[j, 0]
-            dy = pts[i, 1] - ow[j, 1]
-            dz = pts[i, 2] - ow[j, 2]
-            ax, ay, az = aw[j, 0], aw[j, 1], aw[j, 2]
-            jac[i, 0, s] += sc * (ay * dz - az * dy)
-            jac[i, 1, s] += sc * (az * dx - ax * dz)
-            jac[i, 2, s] += sc * (ax * dy - ay * dx)
+        _place_point(rows[k], ow, rw, point_frame, point_local, pts)
+        _point_jacobian(rows[k], ow, aw, point_frame, ancestors, state, scale, pts, jac)
 
 
 @numba.njit(cache=True, nogil=True)

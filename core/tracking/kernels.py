@@ -210,7 +210,6 @@ def step_filters(
     point_frame,
     point_local,
     ancestors,
-    n_markers,
 ):
     """Predict every filter, then update the ``active`` ones in order (one compiled call per frame).
 
@@ -350,7 +349,6 @@ def frame_step(
     point_frame,
     point_local,
     ancestors,
-    n_markers,
 ):
     """One ordinary frame in one call: validity, planning, prediction and updates.
 
@@ -434,7 +432,6 @@ def frame_step(
         point_frame,
         point_local,
         ancestors,
-        n_markers,
     )
     coupling_step(
         x,

@@ -354,7 +354,6 @@ class Tracker:
                 self._slide_state,
                 self._slide_var,
                 *self.kin._args,
-                self.n_markers,
             )
             if rejected >= 0:
                 self._finish(rejected)
