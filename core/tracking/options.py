@@ -43,7 +43,7 @@ class TrackerOptions:
     marker_sd_mm: float = 0.6
     skin_slide_sd_mm: float = 2.0
     coupling: bool = True
-    coupling_memory_s: float = 20.0  # time constant of the online regression
+    coupling_memory_s: float = 2.0  # time constant of the online regression (the current task's synergy)
     coupling_min_sd_deg: float = 2.0
     gate: float = 21.1
     lost_after_frames: int = 3

@@ -1,0 +1,106 @@
+"""Occlusion on real recordings: hide markers that were recorded, and compare the prediction with them.
+
+    .venv/bin/python benchmarks/eval_real_occlusion.py [--every FRAMES] [--burst FRAMES] [OPTION=VALUE ...]
+
+The simulator's missing/visible error ratio has ground truth; real files have one too for a marker
+that was recorded and is then hidden on purpose. For each real Qualisys trial (calibrated per marker
+placement, as in ``eval_realdata.py``), the moving digit's tip marker, then its last two markers,
+are hidden in bursts (``--burst`` frames, one every ``--every`` frames from frame 60); the trial is
+tracked; the model's prediction of the tip marker is compared with the recorded one. Printed: RMS
+distance (mm) over the hidden frames and over the other frames, and their ratio. ``OPTION=VALUE``
+pairs are TrackerOptions fields (e.g. ``coupling=False``, ``coupling_memory_s=20``) for comparison
+with the defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from eval_realdata import DATA, LABEL_MAP, MOVING  # noqa: E402
+
+from core.calibration.calibrate import calibrate  # noqa: E402
+from core.calibration.rootframe import placement_groups  # noqa: E402
+from core.calibration.thickness import with_estimated_thicknesses  # noqa: E402
+from core.io.labels import load_label_map  # noqa: E402
+from core.io.markerdata import MarkerData  # noqa: E402
+from core.io.trial import read_trial  # noqa: E402
+from core.model.kinematics import HandKinematics  # noqa: E402
+from core.model.layout import digit_marker_labels  # noqa: E402
+from core.tracking.api import track  # noqa: E402
+from core.tracking.options import TrackerOptions  # noqa: E402
+
+
+def options_from(pairs: list[str]) -> TrackerOptions:
+    known = {f.name for f in fields(TrackerOptions)}
+    values = {}
+    for pair in pairs:
+        name, _, text = pair.partition("=")
+        if name not in known:
+            raise SystemExit(f"unknown tracker option {name!r}; known: {', '.join(sorted(known))}")
+        try:
+            values[name] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            values[name] = text
+    return replace(TrackerOptions(), **values)
+
+
+def hidden_tip_error(model, data: MarkerData, hide: list[str], mask: np.ndarray, options: TrackerOptions):
+    """RMS tip-marker prediction error (mm) over the hidden frames and over the rest."""
+    pts = data.points.copy()
+    for label in hide:
+        pts[mask, data.labels.index(label)] = np.nan
+    res = track(model, MarkerData(data.labels, data.rate_hz, pts, data.source + " (hidden)"), options)
+    ok = np.isfinite(res.states).all(axis=1)
+    tip = data.labels.index(hide[-1])
+    pred = HandKinematics(model).points_many(np.where(ok[:, None], res.states, 0.0))[:, tip]
+    err = np.linalg.norm(pred - data.points[:, tip], axis=1)
+    usable = ok & np.isfinite(err)
+    return (float(np.sqrt(np.mean(err[usable & m] ** 2))) for m in (mask, ~mask))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--every", type=int, default=120)
+    ap.add_argument("--burst", type=int, default=30)
+    ap.add_argument("option", nargs="*", help="TrackerOptions field=value")
+    args = ap.parse_args()
+    options = options_from(args.option)
+    mapping = load_label_map(LABEL_MAP)
+    files = sorted(DATA.glob("*_trial0.csv"))
+    trials = [read_trial(f).select(label_map=mapping) for f in files]
+    nroot = len(trials[0].labels) - 20 - 2
+    print(
+        f"bursts of {args.burst} frames every {args.every}; options differing from the defaults: {args.option or 'none'}"
+    )
+    print("trial            hidden markers   hidden mm  visible mm  ratio")
+    for group in placement_groups([t.points[:, :nroot] for t in trials]):
+        cal_trials = [trials[i] for i in group]
+        subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, cal_trials)
+        model = calibrate(subject, cal_trials).model
+        for i in group:
+            data = trials[i]
+            labels = digit_marker_labels(MOVING[files[i].stem.removesuffix("_trial0")])
+            mask = np.zeros(data.n_frames, dtype=bool)
+            for start in range(60, data.n_frames - args.burst, args.every):
+                mask[start : start + args.burst] = True
+            for hide in (labels[3:], labels[2:]):
+                hidden, visible = hidden_tip_error(model, data, hide, mask, options)
+                print(
+                    f"{files[i].stem.removesuffix('_trial0'):16s} {'+'.join(hide):16s} "
+                    f"{hidden:9.2f}  {visible:10.2f}  {hidden / visible:5.2f}"
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
