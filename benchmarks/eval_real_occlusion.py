@@ -26,14 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from eval_realdata import DATA, LABEL_MAP, MOVING  # noqa: E402
+from eval_realdata import MOVING, calibrate_group, load_trials, placement_groups_of  # noqa: E402
 
-from core.calibration.calibrate import calibrate  # noqa: E402
-from core.calibration.rootframe import placement_groups  # noqa: E402
-from core.calibration.thickness import with_estimated_thicknesses  # noqa: E402
-from core.io.labels import load_label_map  # noqa: E402
 from core.io.markerdata import MarkerData  # noqa: E402
-from core.io.trial import read_trial  # noqa: E402
 from core.model.kinematics import HandKinematics  # noqa: E402
 from core.model.layout import digit_marker_labels  # noqa: E402
 from core.tracking.api import track  # noqa: E402
@@ -65,7 +60,7 @@ def hidden_tip_error(model, data: MarkerData, hide: list[str], mask: np.ndarray,
     pred = HandKinematics(model).points_many(np.where(ok[:, None], res.states, 0.0))[:, tip]
     err = np.linalg.norm(pred - data.points[:, tip], axis=1)
     usable = ok & np.isfinite(err)
-    return (float(np.sqrt(np.mean(err[usable & m] ** 2))) for m in (mask, ~mask))
+    return tuple(float(np.sqrt(np.mean(err[usable & m] ** 2))) for m in (mask, ~mask))
 
 
 def main() -> int:
@@ -75,18 +70,13 @@ def main() -> int:
     ap.add_argument("option", nargs="*", help="TrackerOptions field=value")
     args = ap.parse_args()
     options = options_from(args.option)
-    mapping = load_label_map(LABEL_MAP)
-    files = sorted(DATA.glob("*_trial0.csv"))
-    trials = [read_trial(f).select(label_map=mapping) for f in files]
-    nroot = len(trials[0].labels) - 20 - 2
+    files, trials = load_trials()
     print(
         f"bursts of {args.burst} frames every {args.every}; options differing from the defaults: {args.option or 'none'}"
     )
     print("trial            hidden markers   hidden mm  visible mm  ratio")
-    for group in placement_groups([t.points[:, :nroot] for t in trials]):
-        cal_trials = [trials[i] for i in group]
-        subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, cal_trials)
-        model = calibrate(subject, cal_trials).model
+    for group in placement_groups_of(trials):
+        model = calibrate_group(trials, group).model
         for i in group:
             data = trials[i]
             labels = digit_marker_labels(MOVING[files[i].stem.removesuffix("_trial0")])

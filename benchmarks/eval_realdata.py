@@ -113,21 +113,35 @@ def evaluate(model, data, task: str, hand: str) -> dict:
     }
 
 
+def load_trials() -> tuple[list[Path], list]:
+    """The six trial files and their MarkerData, selected through the label map."""
+    mapping = load_label_map(LABEL_MAP)
+    files = sorted(DATA.glob("*_trial0.csv"))
+    return files, [read_trial(f).select(label_map=mapping) for f in files]
+
+
+def placement_groups_of(trials: list, together: bool = False) -> list[list[int]]:
+    """Trial indices per marker placement (told apart by the forearm markers), or one group of all."""
+    nroot = len(trials[0].labels) - 20 - 2
+    return [list(range(len(trials)))] if together else placement_groups([t.points[:, :nroot] for t in trials])
+
+
+def calibrate_group(trials: list, group: list[int], hand: str = "right"):
+    """Calibrate on the trials of one group, thicknesses estimated from hand size."""
+    cal_trials = [trials[i] for i in group]
+    return calibrate(with_estimated_thicknesses({"subject": "ganguly2021", "hand": hand}, cal_trials), cal_trials)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--together", action="store_true", help="one model from all six trials")
     ap.add_argument("--hand", default="right")
     args = ap.parse_args()
-    mapping = load_label_map(LABEL_MAP)
-    files = sorted(DATA.glob("*_trial0.csv"))
-    trials = [read_trial(f).select(label_map=mapping) for f in files]
-    nroot = len(trials[0].labels) - 20 - 2
-    groups = [list(range(len(trials)))] if args.together else placement_groups([t.points[:, :nroot] for t in trials])
+    files, trials = load_trials()
+    groups = placement_groups_of(trials, args.together)
     print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))
     for g in groups:
-        cal_trials = [trials[i] for i in g]
-        subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": args.hand}, cal_trials)
-        cal = calibrate(subject, cal_trials)
+        cal = calibrate_group(trials, g, args.hand)
         fails = [c.item for c in cal.report.checks if c.verdict == "fail"]
         print(f"\n== calibration on {' + '.join(files[i].stem for i in g)}: verdict {cal.report.verdict}")
         model_rms = {c.item: round(c.value, 2) for c in cal.report.checks if c.section == "model"}
