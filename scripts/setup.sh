@@ -31,3 +31,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -c scripts/constraints.txt -e ".[test]"
+
+# Compile the numba kernels into their on-disk cache now (about 40 s the first time, a few
+# seconds afterwards): numba holds the GIL while compiling, which would stall the app's window.
+.venv/bin/python -m core.jit
