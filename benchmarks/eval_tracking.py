@@ -67,11 +67,16 @@ def main(seeds: list[int], offsets: bool) -> None:
                 vis = data.visible()
                 for name in ("forward", "smoothed"):
                     err = rows[name][2]
-                    ratios = []
+                    hidden, seen = [], []
                     for k, d in enumerate("TIMRL"):
                         miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
-                        ratios.append(np.sqrt(np.mean(err[miss, k] ** 2)) / np.sqrt(np.mean(err[~miss, k] ** 2)))
+                        hidden.append(np.sqrt(np.mean(err[miss, k] ** 2)))
+                        seen.append(np.sqrt(np.mean(err[~miss, k] ** 2)))
+                    ratios = np.array(hidden) / np.array(seen)
                     print(f"  {name:9s} tip error with some marker of the digit missing / all visible: {fmt(ratios)}")
+                    print(
+                        f"  {name:9s}   tip RMSE mm while some marker is missing {fmt(hidden)}, all visible {fmt(seen)}"
+                    )
                 if trial == "pinch":
                     est = rows["forward"][3]
                     contact = []

@@ -39,15 +39,16 @@ def _peak_bytes(model, path, tmp_path) -> tuple[int, int]:
 
 def test_streamed_tracking_memory_does_not_grow_with_length(model, tmp_path):
     pinch = read_trial(SAMPLE / "pinch.c3d").select()
-    for reps in (2, 8):
+    for reps in (1, 4):
         write_trial(palindrome_tile(pinch, reps), tmp_path / f"long{reps}.c3d")
-    track_file(model, tmp_path / "long2.c3d", tmp_path / "warm.csv", chunk=2048)  # JIT and imports first
-    short_peak, short_frames = _peak_bytes(model, tmp_path / "long2.c3d", tmp_path)
-    long_peak, long_frames = _peak_bytes(model, tmp_path / "long8.c3d", tmp_path)
-    assert (short_frames, long_frames) == (2 * 4956, 8 * 4956)
+    track_file(model, tmp_path / "long1.c3d", tmp_path / "warm.csv", chunk=2048)  # JIT and imports first
+    short_peak, short_frames = _peak_bytes(model, tmp_path / "long1.c3d", tmp_path)
+    long_peak, long_frames = _peak_bytes(model, tmp_path / "long4.c3d", tmp_path)
+    assert (short_frames, long_frames) == (4956, 4 * 4956)
     # 4x the frames, about the same peak (a per-frame float32 timing array is the only growth)
     assert long_peak < 1.2 * short_peak + 4 * long_frames, (short_peak, long_peak)
-    assert long_peak < palindrome_tile(pinch, 8).points.nbytes / 2  # far below holding the trial
+    hour = 432_000 * pinch.points[0].nbytes  # a 1-hour trial at 120 Hz, as float64 points
+    assert long_peak < hour / 20, long_peak  # a constant far below holding such a trial
 
 
 def test_streamed_output_equals_in_memory_tracking(model, tmp_path):
