@@ -23,7 +23,7 @@ from core.calibration.calibrate import calibrate
 from core.io.markerdata import MarkerData
 from core.model import kinematics
 from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS
+from core.model.layout import MARKER_INDEX, MARKER_LABELS, digit_marker_labels
 from core.model.limits import state_bounds
 from core.simulate.session import subject_of
 from core.simulate.subject import make_subject
@@ -60,8 +60,9 @@ def warm_up(seed: int = 0) -> None:
     calibration = [MarkerData(MARKER_LABELS, RATE_HZ, obs, "warm-up calibration")]
     fitted = calibrate(subject_of(model), calibration, max_frames=24).model  # few frames: the kernels, not the fit
     obs, _ = observe(kin, grasp_trajectory(rng)[:360], rng)
-    obs[100:160, 8:12] = np.nan  # a whole digit hidden for 0.5 s: re-initialised when it returns
-    obs[200, 13] += 40.0  # a ghost sample for the gate
+    index = [MARKER_INDEX[lab] for lab in digit_marker_labels("I")]
+    obs[100:160, index] = np.nan  # a whole digit hidden for 0.5 s: re-initialised when it returns
+    obs[200, MARKER_INDEX["M_PIP"]] += 40.0  # a ghost sample for the gate
     data = MarkerData(MARKER_LABELS, RATE_HZ, obs, "warm-up trial")
     for scheme in SCHEMES:
         for process in PROCESS_MODELS:
@@ -77,7 +78,7 @@ def main() -> int:
     t0 = time.perf_counter()
     warm_up()
     fresh = compiled_now()
-    what = f"compiled {len(fresh)} of {len(dispatchers())} kernels" if fresh else "all kernels were already compiled"
+    what = f"compiled {len(fresh)} into the cache" if fresh else "all loaded from the cache"
     print(f"numba kernels: {what} ({time.perf_counter() - t0:.1f} s)")
     return 0
 

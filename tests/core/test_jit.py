@@ -38,7 +38,7 @@ def _run(*args: str) -> str:
 def test_after_the_warm_up_the_app_work_compiles_nothing():
     first = _run("-m", "core.jit")  # what scripts/setup.sh runs; quick when the cache is already warm
     assert first.startswith("numba kernels: ")
-    assert _run("-m", "core.jit").startswith("numba kernels: all kernels were already compiled")
+    assert _run("-m", "core.jit").startswith("numba kernels: all loaded from the cache")
     out = dict(line.split(": ", 1) for line in _run("-c", APP_WORK).splitlines())
     assert out["compiled"] == "", f"compiled in the app's work although warmed up: {out['compiled']}"
     assert int(out["loaded"]) >= 8  # the top-level kernels came from the cache (the rest are inlined)
