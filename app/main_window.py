@@ -101,6 +101,7 @@ class MainWindow(QMainWindow):
         self.calibration_page.set_folder(session.path)
         self.live_page.set_folder(session.path)
         self.session_page.folder_label.setText(str(session.path))
+        self.session_page.show_recovered([p.relative_to(session.path) for p in session.recovered])
         self.session_page.operator.setText(self.state.operator)
         self.session_page.notes.blockSignals(True)
         self.session_page.notes.setPlainText(self.state.notes)

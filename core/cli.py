@@ -253,6 +253,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         None if args.no_publish else args.publish,
         args.wait,
         status,
+        overwrite=args.overwrite,
     )
     if status is not None:
         status({"event": "summary", "samples": summary.samples, "tracked": summary.tracked} | summary.latency)
@@ -273,6 +274,11 @@ def _add_live(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-publish", action="store_true", help="do not publish the joint angles over LSL")
     p.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the stream to appear")
     p.add_argument("--status-json", action="store_true", help="print a JSON status line every second (for the GUI)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (never needed for a killed run's files: they are recovered first)",
+    )
     _add_track_options(p)
     p.set_defaults(func=_cmd_live)
 

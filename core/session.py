@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.calibration.subject import Subject, SubjectError
+from core.io.unfinished import is_recovered
 
 TRIAL_SUFFIXES = (".c3d", ".csv", ".trc", ".tsv")
 
@@ -19,6 +20,7 @@ class SessionFolder:
     subject_error: str | None
     trials: tuple[Path, ...]
     model_path: Path | None
+    recovered: tuple[Path, ...] = ()  # recordings and row files saved from runs that were cut short
 
     @property
     def name(self) -> str:
@@ -37,9 +39,20 @@ class SessionFolder:
                 subject = Subject.load(sj)
             except SubjectError as exc:
                 err = str(exc)
-        trials = tuple(sorted(p for p in path.iterdir() if p.suffix.lower() in TRIAL_SUFFIXES and p.is_file()))
+        trials = tuple(
+            sorted(
+                p
+                for p in path.iterdir()
+                if p.suffix.lower() in TRIAL_SUFFIXES
+                and p.is_file()
+                and not (is_recovered(p) and p.suffix.lower() == ".csv")  # a cut-short run's angle rows
+            )
+        )
         model = path / "MODEL.json"
-        return cls(path, subject, err, trials, model if model.exists() else None)
+        recovered = tuple(
+            sorted(p for d in (path, path / "live") if d.is_dir() for p in d.iterdir() if is_recovered(p))
+        )
+        return cls(path, subject, err, trials, model if model.exists() else None, recovered)
 
 
 @dataclass
@@ -74,5 +87,6 @@ class SessionState:
 
         from core.io.atomic import atomic_path
 
-        with atomic_path(Path(folder) / "session.json") as tmp:
+        # saved on every edit: atomic (a kill leaves the old or the new file), not synced each time
+        with atomic_path(Path(folder) / "session.json", durable=False) as tmp:
             tmp.write_text(json.dumps(asdict(self), indent=2))

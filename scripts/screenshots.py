@@ -17,11 +17,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
 from PySide6.QtCore import QTimer  # noqa: E402
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
 from app.main_window import MainWindow  # noqa: E402
 from core.io import read_trial  # noqa: E402
+from core.streaming.recorder import Recorder  # noqa: E402
 from core.streaming.replay import replay  # noqa: E402
 
 
@@ -31,6 +33,11 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp())
     session = tmp / "SIM01"
     shutil.copytree(ROOT / "sample_data", session, ignore=shutil.ignore_patterns("session.json", "MODEL.json"))
+    # a recording the app was killed in the middle of: opening the session recovers it (step1b)
+    head = read_trial(session / "calibration.c3d")
+    cut = Recorder(session / "calibration_live_20261215-101500.c3d", head.labels, head.rate_hz, {"name": "Qualisys"})
+    cut.append(np.arange(1200) / head.rate_hz, head.points[:1200])
+    cut.abandon()
     app = QApplication.instance() or QApplication([])
     window = MainWindow(session)
     window.resize(1580, 960)
@@ -47,6 +54,8 @@ def main() -> None:
         steps.append((ms, fn))
 
     later(1200, lambda: (window.go_to("session"), None))
+    later(600, lambda: shoot("step1b_recovered.png"))
+    later(100, lambda: window.recovery_notice.close())
     later(600, lambda: shoot("step1_session.png"))
     later(100, lambda: window.go_to("subject"))
     later(600, lambda: shoot("step2_thicknesses.png"))

@@ -104,6 +104,8 @@ class LivePage(QWidget):
         self.record_path: Path | None = None
         self.last_status: dict = {}
         self.summary: dict = {}
+        self.engine_error = ""  # the engine's one-line reason when it fails
+        self.failure_notice: QMessageBox | None = None
         self.state = "idle"
         self.redraws = 0
         self._ticks = 0
@@ -186,6 +188,7 @@ class LivePage(QWidget):
         self.publish = f"HandTrack joint angles ({summary.name})"
         self.stream = summary
         self.last_status, self.summary = {}, {}
+        self.engine_error = ""
         self.engine = QProcess(self)
         self.engine.setWorkingDirectory(str(Path(__file__).resolve().parents[2]))
         self.engine.readyReadStandardOutput.connect(self._engine_stdout)
@@ -224,6 +227,8 @@ class LivePage(QWidget):
         for line in text.splitlines():
             if line.strip():
                 self.say(line.removeprefix("handtrack: "))
+            if line.startswith("handtrack: error: "):
+                self.engine_error = line.removeprefix("handtrack: error: ")
 
     def _engine_ready(self) -> None:
         try:
@@ -283,6 +288,11 @@ class LivePage(QWidget):
         else:
             why = "stopped" if stopping else "ended on its own"
             self.status.setText(f"The tracker {why} with an error (exit code {code}); see the log")
+            if self.engine_error:
+                self.failure_notice = QMessageBox(
+                    QMessageBox.Icon.Critical, "Live tracking stopped", self.engine_error, parent=self
+                )
+                self.failure_notice.open()  # not modal
         self.engine = None
 
     # -- redraw from the buffers ---------------------------------------------------------------

@@ -17,6 +17,7 @@ from PySide6.QtWidgets import (
     QFormLayout,
     QHBoxLayout,
     QLabel,
+    QMessageBox,
     QPlainTextEdit,
     QPushButton,
     QVBoxLayout,
@@ -26,6 +27,7 @@ from app.views.live_views import MarkerVisibilityWidget
 from app.views.stream_picker import StreamPickerWidget
 from app.workers import Job
 from core.io.markerdata import TrialFormatError
+from core.io.unfinished import is_disk_full
 from core.model.layout import marker_set_from_map
 from core.streaming.channels import protocol_index
 from core.streaming.recorder import Recorder
@@ -47,6 +49,7 @@ class LiveRecordDialog(QDialog):
         self.source: MarkerSource | None = None
         self.recorder: Recorder | None = None
         self.saved: Path | None = None
+        self.failure_notice: QMessageBox | None = None
         self._t_record = 0.0
         self._t_count = 0.0
         layout = QVBoxLayout(self)
@@ -191,6 +194,33 @@ class LiveRecordDialog(QDialog):
         self.recordingSaved.emit(str(info.c3d))
         self.state = "preview"
 
+    def _recording_failed(self, src: MarkerSource) -> None:
+        """A write failed (a full disk, ...): stop, keep every sample written, and tell the operator where."""
+        recorder, self.recorder = self.recorder, None
+        self.stop_button.setEnabled(False)
+        self.state = "failed"
+        cause = "The disk is full" if is_disk_full(src.exception) else f"Recording failed ({src.error})"
+        try:
+            info = recorder.finish()  # works if the cause was not the disk, or space was freed meanwhile
+        except (OSError, TrialFormatError):
+            recorder.close_for_recovery()
+            info = None
+        if info is not None:
+            where = f"The {info.samples} samples recorded so far are saved in {info.c3d}."
+            self.saved = info.c3d
+            self.recordingSaved.emit(str(info.c3d))
+        else:
+            where = (
+                f"The {recorder.samples} samples recorded so far are kept in {recorder.dir}; "
+                "they become a C3D file when the session is next opened (free some space first)."
+            )
+        self.status.setText(f"{cause}: recording stopped")
+        self.say(f"{cause}: recording stopped. {where}")
+        self.failure_notice = QMessageBox(
+            QMessageBox.Icon.Critical, "Recording stopped", f"{cause}: the recording stopped.\n\n{where}", parent=self
+        )
+        self.failure_notice.open()  # not modal: the dialog stays usable
+
     # -- the display timer --------------------------------------------------------------------
     def _tick(self) -> None:
         src = self.source
@@ -202,6 +232,9 @@ class LiveRecordDialog(QDialog):
         rows, _ = src.ring.latest(int(rate))
         if len(rows):
             self.bars.update_visible(np.isfinite(rows[:, 1:].reshape(len(rows), -1, 3)).all(axis=2))
+        if src.state == "failed" and self.state == "recording":
+            self._recording_failed(src)
+            return
         if src.state == "lost":
             self.status.setText("Stream lost: what was recorded is kept; waiting for it to return…")
         elif self.state == "countdown":

@@ -72,6 +72,15 @@ class SessionPage(QWidget):
         form.addRow("Operator", self.operator)
         form.addRow("Notes", self.notes)
         layout.addLayout(form)
+        self.recovered_label = QLabel("Recovered after a crash (kept under these names; nothing was overwritten):")
+        self.recovered = QListWidget()
+        self.recovered.setMaximumHeight(90)
+        self.recovered.setToolTip(
+            "Recordings and angle files of runs that were cut short, saved when the session opened"
+        )
+        layout.addWidget(self.recovered_label)
+        layout.addWidget(self.recovered)
+        self.show_recovered([])
         self.operator.editingFinished.connect(self.detailsEdited)
         self.notes.textChanged.connect(self.detailsEdited)
         self.refresh_recent()
@@ -93,6 +102,13 @@ class SessionPage(QWidget):
             self.marker_set.insertItem(self.marker_set.count() - 1, Path(path).stem, path)
             i = self.marker_set.findData(path)
         self.marker_set.setCurrentIndex(i)
+
+    def show_recovered(self, paths) -> None:
+        """List the session's recovered files (the list is hidden when there are none)."""
+        self.recovered.clear()
+        self.recovered.addItems([str(p) for p in paths])
+        self.recovered_label.setVisible(bool(paths))
+        self.recovered.setVisible(bool(paths))
 
     def refresh_recent(self) -> None:
         self.recent.clear()

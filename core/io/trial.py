@@ -10,14 +10,15 @@ from core.io.markerdata import MarkerData, TrialFormatError
 from core.io.qtm_tsv import MAGIC as QTM_MAGIC
 from core.io.qtm_tsv import read_qtm_tsv
 from core.io.trc import read_trc, write_trc
+from core.io.vendor_csv import MOTIVE_MAGIC, is_nexus, read_motive_csv, read_nexus_csv
 
 TABLE_SUFFIXES = ("", ".csv", ".tsv", ".txt", ".tab")
 
 
 def detect_format(path: Path) -> str:
-    """'c3d', 'trc', 'qtm-tsv' or 'table', from the file's first bytes (not its ending)."""
+    """'c3d', 'trc', 'qtm-tsv', 'motive', 'nexus' or 'table', from the file's first bytes (not its ending)."""
     with path.open("rb") as fh:
-        head = fh.read(512)
+        head = fh.read(4096)
     if len(head) >= 2 and head[1] == 0x50:  # C3D: byte 2 of the header block is the parameter-block key 0x50
         return "c3d"
     text = head.decode("latin-1").lstrip("\ufeff")
@@ -25,11 +26,16 @@ def detect_format(path: Path) -> str:
         return "trc"
     if text.startswith(QTM_MAGIC):
         return "qtm-tsv"
+    if text.startswith(MOTIVE_MAGIC):
+        return "motive"
+    if is_nexus(text.splitlines()[:2]):
+        return "nexus"
     return "table"
 
 
 def read_trial(path: str | Path, rate_hz: float | None = None) -> MarkerData:
-    """Read a trial whatever its ending says: C3D, TRC, QTM TSV, or a delimited single-header table.
+    """Read a trial whatever its ending says: C3D, TRC, QTM TSV, OptiTrack Motive or Vicon Nexus CSV, or a
+    delimited single-header table.
 
     ``rate_hz`` is used only where the file has none.
     """
@@ -48,6 +54,10 @@ def read_trial(path: str | Path, rate_hz: float | None = None) -> MarkerData:
         return read_trc(path)
     if kind == "qtm-tsv":
         return read_qtm_tsv(path)
+    if kind == "motive":
+        return read_motive_csv(path)
+    if kind == "nexus":
+        return read_nexus_csv(path)
     if suffix in TABLE_SUFFIXES:
         return read_csv(path, rate_hz)
     try:

@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from core.io.markerdata import TrialFormatError
+from core.io.unfinished import PARTIAL, DiskFullError, OutputExistsError, is_disk_full, refuse_existing
 from core.model.params import HandModel
 from core.streaming.live import LiveTracker, warm_up
 from core.streaming.lsl import StreamSummary, find_marker_streams
-from core.streaming.recorder import Recorder, RecordingInfo, partial_dir, recover
+from core.streaming.recorder import Recorder, RecordingInfo, partial_dir, recover_recording, recover_rows
 from core.streaming.source import MarkerSource
 from core.tracking.options import TrackerOptions
 
@@ -91,6 +92,7 @@ def run_live(
     wait_s: float = 10.0,
     status: Callable[[dict], None] | None = None,
     status_every_s: float = 1.0,
+    overwrite: bool = False,
 ) -> LiveSummary:
     """Track a live stream until ``duration_s`` has passed or it has ended; Ctrl-C also stops cleanly.
 
@@ -99,12 +101,18 @@ def run_live(
 
     ``status(dict)``, when given, is called once when tracking starts (``event: ready``) and then
     every ``status_every_s`` with counts and the latency over the last 5 s (``event: status``).
+
+    Nothing already on disk is lost: a killed run's rows (``*.partial``) and recording
+    (``*.recording/``) at these paths are first recovered to ``*.recovered-<time>.*`` names, and an
+    existing output is refused unless ``overwrite``. If a write fails (a full disk) the run stops
+    and says in one line where every sample written so far is kept.
     """
     if hasattr(os, "SCHED_BATCH") and os.sched_getscheduler(0) == os.SCHED_BATCH:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    if record is not None and partial_dir(record).exists():
-        info = recover(partial_dir(record), record)
-        say(f"recovered an unfinished recording: {info.samples} samples -> {info.c3d}")
+    outputs = [Path(p) for p in (angles_csv, positions_csv, record) if p is not None]
+    for line in recover_before_run(outputs, record):
+        say(line)
+    refuse_existing(outputs, overwrite)
     summary = choose_stream(stream, wait_s)
     warm_up(model, summary.rate_hz if summary.rate_hz > 0 else 100.0, options)
     source = MarkerSource(summary, ended_after_s=2.0, give_up_s=END_AFTER_S)
@@ -145,7 +153,7 @@ def run_live(
         for ev in source.drain_events():
             say(ev.message)
         if source.state == "failed":
-            raise TrialFormatError(source.error or "the stream failed")
+            raise _failure(source, live, recorder)
         ok = live.tracker.init_frame >= 0
         if not ok:
             raise TrialFormatError(
@@ -158,12 +166,7 @@ def run_live(
         say("stopped by the operator")
     finally:
         source.stop()
-        live.close(complete=ok)
-        if not ok:
-            for w in (live.angles, live.positions):
-                if w is not None and w.partial.exists():
-                    w.partial.unlink()
-        rec_info = recorder.finish() if recorder is not None else None
+        rec_info = _close_outputs(live, recorder, ok, failed=source.state == "failed")
     return LiveSummary(
         summary.name,
         live.samples,
@@ -174,3 +177,57 @@ def run_live(
         live.latency_summary(),
         rec_info,
     )
+
+
+def recover_before_run(outputs: list[Path], record: str | Path | None) -> list[str]:
+    """Recover what a killed run left at these output paths (never overwritten); a line for each."""
+    lines = []
+    if record is not None and partial_dir(record).exists():
+        lines.append(recover_recording(partial_dir(record)))
+    for out in outputs:
+        partial = out.with_name(out.name + PARTIAL)
+        if partial.exists():
+            lines.append(recover_rows(partial))
+    if record is not None and partial_dir(record).exists():  # recovery failed: the folder stays as it is
+        raise OutputExistsError(f"{partial_dir(record)} holds an unfinished recording that could not be recovered")
+    return lines
+
+
+def _kept(live: LiveTracker, recorder: Recorder | None) -> str:
+    """Where a failed run's data is, for the operator."""
+    where = []
+    if recorder is not None and recorder.samples:
+        where.append(f"{recorder.samples} recorded samples in {recorder.dir}")
+    rows = [w for w in (live.angles, live.positions) if w is not None and w.rows]
+    where += [f"{w.rows} rows in {w.partial}" for w in rows]
+    if not where:
+        return "nothing had been written yet"
+    return "kept: " + ", ".join(where) + " (turned into files by the next run to these paths or by opening the session)"
+
+
+def _failure(source: MarkerSource, live: LiveTracker, recorder: Recorder | None) -> Exception:
+    if is_disk_full(source.exception):
+        folder = (recorder.dir.parent if recorder is not None else live.angles.partial.parent).resolve()
+        return DiskFullError(f"disk full in {folder}: stopped after {live.samples} samples; {_kept(live, recorder)}")
+    return TrialFormatError(f"{source.error or 'the stream failed'}; {_kept(live, recorder)}")
+
+
+def _close_outputs(live: LiveTracker, recorder: Recorder | None, ok: bool, failed: bool) -> RecordingInfo | None:
+    """Finish the files of a run that ended (``ok``), or keep them for recovery (``failed``)."""
+    if failed:
+        live.close(complete=False)
+        if recorder is not None:
+            recorder.close_for_recovery()
+        return None
+    live.close(complete=ok)
+    if not ok:  # tracking never started: the rows hold nothing but empty fields
+        for w in (live.angles, live.positions):
+            if w is not None and w.partial.exists():
+                w.partial.unlink()
+    if recorder is None:
+        return None
+    try:
+        return recorder.finish()
+    except OSError as exc:  # e.g. no room for the C3D: the samples stay in the folder
+        say(f"could not write {recorder.c3d_path} ({exc}); its {recorder.samples} samples are kept in {recorder.dir}")
+        return None

@@ -8,12 +8,14 @@ queueing plus the filter step.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from core.io.unfinished import PARTIAL
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
 from core.model.params import HandModel
@@ -40,13 +42,15 @@ def warm_up(model: HandModel, rate_hz: float, options: TrackerOptions | None = N
 class RowWriter:
     """CSV rows written as they come to ``<path>.partial``, renamed to ``path`` by :meth:`close`.
 
-    A process that dies leaves only the ``.partial`` file, which never looks complete.
+    A process that dies leaves only the ``.partial`` file, which never looks complete; an existing
+    ``.partial`` (a killed run's rows) is never opened for writing: recover it first
+    (:func:`core.io.unfinished.recover_partial_rows`).
     """
 
     def __init__(self, path: str | Path, columns: tuple[str, ...], n_values: int, n_tail: int = 0) -> None:
         self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + ".partial")
-        self._fh = self.partial.open("w")
+        self.partial = self.path.with_name(self.path.name + PARTIAL)
+        self._fh = self.partial.open("x")  # exclusive: FileExistsError rather than truncating a killed run's rows
         self._fh.write(",".join(columns) + "\n")
         tail = ",%d" * n_tail
         self._fmt = "%d,%.6f" + ",%.4f" * n_values + tail + "\n"
@@ -69,13 +73,24 @@ class RowWriter:
             self._flushed = now
 
     def close(self, complete: bool = True) -> None:
+        """Flush and sync; with ``complete`` rename to the final name, else leave the ``.partial`` for recovery.
+
+        An incomplete close never raises (a full disk may refuse the last buffered rows; the
+        whole rows already written stay, and recovery drops a torn last line).
+        """
         if self._fh.closed:
+            return
+        if not complete:
+            with contextlib.suppress(OSError):
+                self._fh.flush()
+                os.fsync(self._fh.fileno())
+            with contextlib.suppress(OSError):
+                self._fh.close()
             return
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
-        if complete:
-            os.replace(self.partial, self.path)
+        os.replace(self.partial, self.path)
 
 
 class LiveTracker:

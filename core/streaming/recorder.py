@@ -5,7 +5,10 @@ LSL timestamp then x, y, z in mm per marker) and flushed as they arrive; the hea
 (``header.json``: labels, rate, stream) is written before the first sample. When the
 recording stops it becomes ``<name>.c3d`` plus ``<name>.timestamps.txt`` (CSV text: the LSL time of each
 frame), and the ``.recording`` folder is removed. A ``.recording`` folder found later is a
-recording that was cut short; :func:`recover` turns every complete row it holds into the C3D.
+recording that was cut short; :func:`recover` turns every complete row it holds into a C3D under
+a name no later run takes (``<name>.recovered-<time>.c3d``), so a new recording to the same path
+can never overwrite it. Recovery is idempotent: the folder names its target before the C3D is
+written, so a recovery that is itself killed is finished by the next one, to the same file.
 
 Gaps (a lost stream, dropped samples) appear in the C3D as NaN frames, so its time axis stays
 true; the timestamps file says which frames were received.
@@ -24,6 +27,7 @@ import numpy as np
 from core.io.atomic import atomic_path
 from core.io.c3d import write_c3d
 from core.io.markerdata import MarkerData, TrialFormatError
+from core.io.unfinished import PARTIAL, recover_partial_rows, recovered_name
 
 FORMAT = "handtrack.recording/1"
 _FSYNC_EVERY_S = 1.0
@@ -89,7 +93,7 @@ class Recorder:
         rows = np.empty((k, self.width))
         rows[:, 0] = timestamps
         rows[:, 1:] = np.asarray(points_mm, dtype=float).reshape(k, -1)
-        self._fh.write(rows.tobytes())  # unbuffered: in the OS as soon as this returns
+        _write_all(self._fh, rows.tobytes())  # unbuffered: in the OS as soon as this returns
         self.samples += k
         now = time.monotonic()
         if now - self._last_sync > _FSYNC_EVERY_S:
@@ -108,6 +112,15 @@ class Recorder:
             _remove(self.dir)
             return None
         return recover(self.dir, self.c3d_path)
+
+    def close_for_recovery(self) -> None:
+        """Close after a failure (a full disk): every whole row stays in the folder for :func:`recover`."""
+        if not self._fh.closed:
+            try:
+                os.fsync(self._fh.fileno())
+            except OSError:
+                pass
+            self._fh.close()
 
     def abandon(self) -> None:
         """Close without converting (the partial folder stays and will be recovered next time)."""
@@ -142,14 +155,47 @@ def frames_from_timestamps(timestamps: np.ndarray, rate_hz: float) -> tuple[np.n
     return frames, int((steps > 1).sum())
 
 
+def _write_all(fh, data: bytes) -> None:
+    """Write every byte (an unbuffered write may be short on a nearly full disk; the rest must follow)."""
+    view = memoryview(data)
+    while len(view):
+        n = fh.write(view)
+        if not n:
+            raise OSError(f"could not write to {fh.name}")
+        view = view[n:]
+
+
+def _target(folder: Path, c3d_path: str | Path | None) -> Path:
+    """Where ``folder`` becomes a C3D: the name it already chose, else ``c3d_path``, else a recovered name."""
+    chosen = folder / "target.json"
+    if chosen.exists():
+        try:
+            return folder.with_name(json.loads(chosen.read_text())["c3d"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # unreadable: choose again (the rows are untouched)
+    if c3d_path is not None:
+        target = Path(c3d_path)
+    else:
+        samples = folder / "samples.bin"
+        when = samples.stat().st_mtime if samples.exists() else None
+        target = recovered_name(folder.with_suffix(".c3d"), when)
+    with atomic_path(chosen) as tmp:
+        tmp.write_text(json.dumps({"c3d": target.name}))
+    return target
+
+
 def recover(folder: str | Path, c3d_path: str | Path | None = None) -> RecordingInfo:
-    """Turn a partial recording folder into its C3D and timestamps CSV; the folder is then removed."""
+    """Turn a partial recording folder into its C3D and timestamps CSV; the folder is then removed.
+
+    ``c3d_path`` is given only by the recorder that owns the folder (:meth:`Recorder.finish`);
+    a cut-short recording goes to ``<name>.recovered-<time>.c3d`` beside the folder, never over a file.
+    """
     folder = Path(folder)
     header, ts, pts = read_partial(folder)
     if len(ts) == 0:
         raise TrialFormatError(f"{folder}: the recording holds no complete sample")
     rate = float(header["rate_hz"])
-    c3d_path = Path(c3d_path) if c3d_path else folder.with_suffix(".c3d")
+    c3d_path = _target(folder, c3d_path)
     frames, gaps = frames_from_timestamps(ts, rate)
     grid = np.full((frames[-1] + 1, len(header["labels"]), 3), np.nan)
     grid[frames] = pts
@@ -168,21 +214,56 @@ def recover(folder: str | Path, c3d_path: str | Path | None = None) -> Recording
 
 
 def _remove(folder: Path) -> None:
-    for p in folder.iterdir():
+    """Remove a converted folder: renamed first (atomic), so a kill mid-way never leaves half a recording."""
+    done = folder.with_name(f".{folder.name}.done-{os.getpid()}")
+    os.replace(folder, done)
+    for p in done.iterdir():
         p.unlink()
-    folder.rmdir()
+    done.rmdir()
+
+
+def _holds_no_sample(folder: Path) -> bool:
+    """True for a folder killed before its first whole sample (nothing in it to lose)."""
+    samples = folder / "samples.bin"
+    if not samples.exists():
+        return not any(p.name == "target.json" for p in folder.iterdir())
+    try:
+        width = 8 * (1 + 3 * len(json.loads((folder / "header.json").read_text())["labels"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return False  # samples without a readable header: keep them for a person to look at
+    return samples.stat().st_size < width
+
+
+def recover_recording(part: str | Path) -> str:
+    """Recover one cut-short recording folder; the line that tells the operator where it went."""
+    part = Path(part)
+    if _holds_no_sample(part):
+        _remove(part)
+        return f"removed {part.name}: a recording stopped before its first sample (it held no data)"
+    try:
+        info = recover(part)
+    except (TrialFormatError, OSError, ValueError) as exc:
+        return f"could not recover {Path(part).name}: {exc} (left as it is; nothing was deleted)"
+    return f"recovered {info.samples} samples of an unfinished recording into {info.c3d.name}"
+
+
+def recover_rows(partial: str | Path) -> str:
+    """Recover one cut-short row file (``*.csv.partial``); the line for the operator."""
+    partial = Path(partial)
+    try:
+        target, rows = recover_partial_rows(partial)
+    except OSError as exc:
+        return f"could not recover {partial.name}: {exc} (left as it is; nothing was deleted)"
+    if rows == 0:
+        return f"removed {partial.name}: a run stopped before its first row (it held no data)"
+    return f"recovered {rows} rows of an unfinished run into {target.name}"
 
 
 def recover_unfinished(folder: str | Path) -> list[str]:
-    """Recover every cut-short recording in ``folder``; one line per recording for the operator."""
-    lines = []
-    for part in unfinished_recordings(folder):
-        try:
-            info = recover(part)
-            lines.append(f"recovered {info.samples} samples of an unfinished recording into {info.c3d.name}")
-        except (TrialFormatError, OSError, ValueError) as exc:
-            lines.append(f"could not recover {part.name}: {exc} (left as it is)")
-    return lines
+    """Recover every cut-short recording and row file in ``folder`` (and its ``live/``); a line for each."""
+    return [recover_recording(p) for p in unfinished_recordings(folder)] + [
+        recover_rows(p) for p in unfinished_rows(folder)
+    ]
 
 
 def unfinished_recordings(folder: str | Path) -> list[Path]:
@@ -191,3 +272,13 @@ def unfinished_recordings(folder: str | Path) -> list[Path]:
     if not folder.is_dir():
         return []
     return sorted(p for p in folder.iterdir() if p.is_dir() and p.suffix == ".recording")
+
+
+def unfinished_rows(folder: str | Path) -> list[Path]:
+    """Row files (``*.partial``) that a killed run left in ``folder`` or ``folder/live``."""
+    folder = Path(folder)
+    found: list[Path] = []
+    for d in (folder, folder / "live"):
+        if d.is_dir():
+            found += sorted(p for p in d.iterdir() if p.is_file() and p.name.endswith(PARTIAL))
+    return found

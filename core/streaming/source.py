@@ -70,6 +70,7 @@ class MarkerSource:
         self.gaps = 0
         self.gap_samples = 0
         self.error: str | None = None
+        self.exception: BaseException | None = None  # what made a consumer fail (a full disk, ...)
         self.layout: MarkerLayout | None = None
         self._ring_s = ring_s
         self.ring: RingBuffer | None = None  # rows: timestamp, then x, y, z per marker
@@ -181,6 +182,7 @@ class MarkerSource:
                 self._deliver(ts, pts)
         except Exception as exc:  # a consumer failed (disk full, ...): stop and say why
             self.state = "failed"
+            self.exception = exc
             self.error = f"{type(exc).__name__}: {exc}"
             self._post("failed", f"stream {self.summary.name!r}: {self.error}")
         finally:

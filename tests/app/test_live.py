@@ -131,7 +131,11 @@ def test_opening_a_session_recovers_a_cut_short_recording(qtbot, tmp_path, head)
     window = MainWindow(folder)
     qtbot.addWidget(window)
     assert not partial_dir(folder / "calibration_live.c3d").exists()
-    back = read_trial(folder / "calibration_live.c3d")
+    assert not (folder / "calibration_live.c3d").exists()  # a name a later recording may take
+    recovered = list(folder.glob("calibration_live.recovered-*.c3d"))
+    assert len(recovered) == 1 and recovered[0] in window.session.recovered
+    assert window.session_page.recovered.count() == 2 and not window.session_page.recovered.isHidden()
+    back = read_trial(recovered[0])
     np.testing.assert_allclose(back.points, head.points[:200], atol=1e-3, equal_nan=True)
     assert "recovered 200 samples" in window.statusBar().currentMessage()
     assert window.recovery_notice.text().startswith("recovered 200 samples")

@@ -1,0 +1,186 @@
+"""The app's writers killed at seeded random moments (autosave, the live-recording dialog), and a full disk.
+
+Children are forked from a server that imported the app once (``tests/forkserver.py``); each
+builds its own QApplication and window, and dies by SIGKILL. See ``tests/core/test_nothing_lost.py``
+for the command-line writers.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from app.pages.live_page import LivePage
+from app.pages.live_record_dialog import LiveRecordDialog
+from core.calibration.subject import Subject
+from core.io import read_trial
+from core.io.markerdata import MarkerData
+from core.io.unfinished import is_recovered
+from core.model.params import HandModel
+from core.session import SessionFolder, SessionState
+from core.streaming.lsl import find_marker_streams
+from core.streaming.recorder import recover_unfinished, unfinished_recordings
+from core.streaming.replay import replay
+from tests.conftest import SAMPLE
+from tests.core.test_nothing_lost import MOMENTS, assert_run_of_source, last_count, moments, spawn_stream, stop
+from tests.forkserver import ForkServer
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = ForkServer(["tests.kill_targets:warm_app"])
+    yield srv
+    srv.close()
+
+
+@pytest.fixture(scope="module")
+def head(tmp_path_factory):
+    from core.io.c3d import write_c3d
+
+    data = read_trial(SAMPLE / "pinch.c3d")
+    head = MarkerData(data.labels, data.rate_hz, data.points[:480], "pinch-head")
+    path = tmp_path_factory.mktemp("head") / "head.c3d"
+    write_c3d(head, path)
+    return head, path
+
+
+def _time_to(server, call, args, log, word, limit_s=30.0) -> float:
+    """Seconds from fork until the child prints ``word`` (it is then killed)."""
+    t0 = time.monotonic()
+    pid = server.run(call, args, log)
+    while not (log.exists() and word in log.read_text(errors="replace")):
+        assert time.monotonic() - t0 < limit_s, log.read_text() if log.exists() else "no log"
+        time.sleep(0.01)
+    took = time.monotonic() - t0
+    subprocess.run(["kill", "-9", str(pid)], check=False)
+    server.wait(pid)
+    return took
+
+
+def test_autosave_killed_at_random_moments(server, tmp_path):
+    folder = tmp_path / "S01"
+    folder.mkdir()
+    shutil.copy(SAMPLE / "subject.json", folder)
+    settings = str(tmp_path / "settings")
+    ready = _time_to(server, "tests.kill_targets:autosave", [str(folder), settings], tmp_path / "r.log", "saved notes")
+    saves = 0
+    for k, t in enumerate(moments(1804, ready + 1.0)):
+        log = tmp_path / f"{k}.log"
+        _, sig, _ = server.run_and_kill("tests.kill_targets:autosave", [str(folder), settings], log, float(t))
+        assert sig == signal.SIGKILL
+        notes = last_count(log, "saved notes")
+        text = (folder / "session.json").read_text()
+        state = json.loads(text)  # never half a file
+        assert set(state) >= {"operator", "notes", "step"}
+        subject = Subject.load(folder / "subject.json")
+        if "saved notes" in log.read_text():
+            saves += 1
+            assert state["notes"].startswith("edit ") and int(state["notes"][5:]) >= notes, f"moment {t:.3f} s"
+        if "saved subject" in log.read_text():  # this run's save, or a later one of this run
+            assert int(subject.subject[1:]) >= last_count(log, "saved subject")
+    assert saves >= MOMENTS // 3  # a good share of the moments fell while saving
+    Subject.load(folder / "subject.json").save(folder / "subject.json")  # the next saves clear what kills left
+    SessionState.load(folder).save(folder)
+    assert [p.name for p in folder.iterdir() if ".part-" in p.name] == []
+
+
+def test_live_recording_dialog_killed_at_random_moments(server, head, tmp_path):
+    data, trial = head
+    name = f"ht-dlg-{uuid.uuid4().hex[:8]}"
+    stream = spawn_stream(trial, name)
+    settings = str(tmp_path / "settings")
+    recorded = 0
+    try:
+        ready = _time_to(
+            server,
+            "tests.kill_targets:record_dialog",
+            [str(tmp_path / "r"), name, settings],
+            tmp_path / "r.log",
+            "samples",
+        )
+        for k, t in enumerate(moments(1805, ready + 1.5)):
+            d = tmp_path / f"run{k}"
+            d.mkdir()
+            log = tmp_path / f"{k}.log"
+            _, sig, _ = server.run_and_kill("tests.kill_targets:record_dialog", [str(d), name, settings], log, float(t))
+            assert sig == signal.SIGKILL
+            on_disk = last_count(log)
+            finals = [p for p in d.glob("*.c3d") if not is_recovered(p)]
+            assert finals == [], f"moment {t:.3f} s: {finals} under a final name"
+            recover_unfinished(d)  # what opening the session does
+            assert unfinished_recordings(d) == []
+            rec = [p for p in d.glob("*.c3d") if is_recovered(p)]
+            if on_disk:
+                assert len(rec) == 1, f"moment {t:.3f} s: {on_disk} samples written, nothing recovered"
+                got = read_trial(rec[0])
+                assert got.n_frames >= on_disk
+                assert_run_of_source(got.points, data.points)
+                recorded += 1
+    finally:
+        stop(stream)
+    assert recorded >= MOMENTS // 3
+
+
+# -- a full disk, in the app ----------------------------------------------------------------------------
+def _replaying(data, rate_scale=4.0):
+    name = f"ht-gui-full-{uuid.uuid4().hex[:8]}"
+    stop_ev = threading.Event()
+    th = threading.Thread(target=replay, args=(data, name, rate_scale, True, stop_ev), daemon=True)
+    th.start()
+    found = find_marker_streams(5.0, name=name)
+    assert found
+    return found[0], stop_ev
+
+
+def test_record_dialog_on_a_full_disk_says_where_the_samples_are(qtbot, head, small_disk):
+    data, _ = head
+    summary, stop_ev = _replaying(data)
+    dialog = LiveRecordDialog(small_disk)
+    qtbot.addWidget(dialog)
+    dialog.countdown.setValue(0)
+    dialog.duration.setValue(60)
+    dialog.connect_stream(summary)
+    qtbot.waitUntil(lambda: dialog.state == "preview", timeout=10000)
+    dialog.start_recording()
+    qtbot.waitUntil(lambda: dialog.failure_notice is not None, timeout=20000)
+    stop_ev.set()
+    text = dialog.failure_notice.text()
+    assert text.startswith("The disk is full: the recording stopped.")
+    folder = unfinished_recordings(small_disk)[0]
+    assert str(folder) in text and "when the session is next opened" in text
+    assert dialog.state == "failed" and dialog.failure_notice.isVisible()
+    kept = int(text.split("The ")[2].split(" samples")[0])
+    assert kept > 100
+    subprocess.run(["mount", "-o", "remount,size=64m", str(small_disk)], check=True)
+    lines = recover_unfinished(small_disk)
+    assert lines[0].startswith(f"recovered {kept} samples")
+    rec = [p for p in small_disk.glob("*.c3d") if is_recovered(p)]
+    got = read_trial(rec[0])
+    assert got.n_frames == kept
+    assert_run_of_source(got.points, data.points)
+    assert rec[0] in SessionFolder.open(small_disk).recovered  # the session page lists it
+
+
+def test_live_page_on_a_full_disk_shows_the_engine_reason(qtbot, head, small_disk):
+    data, _ = head
+    model = HandModel.load(SAMPLE / "truth" / "model.json")
+    summary, stop_ev = _replaying(data)
+    page = LivePage()
+    qtbot.addWidget(page)
+    page.set_model(model)
+    page.set_folder(small_disk)
+    page.start(summary)
+    qtbot.waitUntil(lambda: page.failure_notice is not None, timeout=40000)
+    stop_ev.set()
+    text = page.failure_notice.text()
+    assert text.startswith(f"disk full in {small_disk}") and "recorded samples in" in text
+    assert page.state == "failed"
+    assert np.isfinite(page.summary.get("samples", 0))
