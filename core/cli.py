@@ -54,9 +54,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from core.calibration.subject import Subject
     from core.io import read_trial
     from core.io.labels import load_label_map
+    from core.io.markerdata import common_marker_set
 
     mapping = load_label_map(args.labels)
-    trials = [read_trial(p, rate_hz=args.rate).select(label_map=mapping) for p in args.trials]
+    trials = common_marker_set([read_trial(p, rate_hz=args.rate) for p in args.trials], mapping)
+    for note in dict.fromkeys(n for t in trials for n in t.notices):
+        print(f"notice: {note}")
     if args.estimate_thickness:
         from core.calibration.subject import SubjectError
         from core.calibration.thickness import with_estimated_thicknesses
@@ -139,9 +142,13 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
     options = _tracker_options(args)
     if not args.smooth:  # forward only: stream frames and rows (bounded memory for any length)
         summary = track_file(model, args.trial, args.output, args.positions, options, mapping, args.rate)
+        for note in summary.notices:
+            print(f"notice: {note}")
         print(summary.text())
         return 0
     data = read_trial(args.trial, rate_hz=args.rate).select(model.marker_set.labels, label_map=mapping)
+    for note in data.notices:
+        print(f"notice: {note}")
     result = track(model, data, options, smooth=True)
     write_angles_csv(args.output, result.states, result.rate_hz, result.n_missing, result.first_frame)
     if args.positions:

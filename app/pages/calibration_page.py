@@ -148,8 +148,9 @@ class CalibrationPage(QWidget):
             self.accept_button.setEnabled(False)
             self.report_button.setEnabled(False)
             self.table.setRowCount(0)
+        notes = "".join(f"\nNote: {n.split(': ', 1)[-1]}" for n in trial.notices)  # e.g. a forearm marker not exported
         self.trial_label.setText(
-            f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz"
+            f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz{notes}"
         )
         self.raster.set_visibility(trial.visible(), trial.rate_hz, labels=trial.labels)
         self.scrubber.setRange(0, trial.n_frames - 1)

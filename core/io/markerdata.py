@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.model.layout import ROLES, marker_set_from_map
+from core.model.layout import MIN_ROOT_MARKERS, ROLES, MarkerSet, marker_set_from_map
 
 
 class TrialFormatError(ValueError):
@@ -66,9 +66,14 @@ class MarkerData:
         ``labels`` defaults to the marker set the map describes (the 24 protocol markers for a
         map without ``forearm``/``palm`` roles); markers with a role keep their own label.
         Unknown extra markers are dropped; a required label that is absent, or that two source
-        labels map onto, or that is missing in every frame, raises :class:`TrialFormatError`.
+        labels map onto, or that is missing in every frame, raises :class:`TrialFormatError` --
+        except a forearm or palm marker whose role keeps enough markers without
+        it (3 forearm markers; any number of palm markers): that is a notice in ``meta["notices"]``,
+        and the marker is left out of a derived marker set, or kept as missing in every frame
+        when ``labels`` were given (a model's marker set; the tracker does without it).
         """
-        if labels is None:
+        derived = labels is None
+        if derived:
             try:
                 labels = marker_set_from_map(dict(label_map or {})).labels
             except ValueError as exc:
@@ -82,15 +87,44 @@ class MarkerData:
                     f"{self.source}: labels {self.labels[ours[target]]!r} and {lab!r} both map to {target!r}"
                 )
             ours[target] = i
-        missing = [lab for lab in labels if lab not in ours]
+        alive = {lab for lab, i in ours.items() if np.isfinite(self.points[:, i]).all(axis=1).any()}
+        spare = _spare_markers(tuple(labels), alive)
+        missing = [lab for lab in labels if lab not in ours and lab not in spare]
         if missing:
             raise TrialFormatError(f"{self.source}: missing required marker label(s): {', '.join(missing)}")
-        idx = [ours[lab] for lab in labels]
-        pts = self.points[:, idx, :]
-        dead = [lab for lab, alive in zip(labels, np.isfinite(pts).all(axis=2).any(axis=0)) if not alive]
+        dead = [lab for lab in labels if lab in ours and lab not in alive and lab not in spare]
         if dead:
             raise TrialFormatError(f"{self.source}: marker(s) missing in every frame: {', '.join(dead)}")
-        return MarkerData(tuple(labels), self.rate_hz, pts, self.source, self.first_frame, dict(self.meta))
+        notices = [
+            f"{self.source}: marker {lab} is {'not in the file' if lab not in ours else 'missing in every frame'}; "
+            f"{'left out of the marker set' if derived else 'tracked without it'} (its role has enough markers)"
+            for lab in spare
+        ]
+        if derived:
+            labels = tuple(lab for lab in labels if lab not in spare)
+        pts = np.full((self.n_frames, len(labels), 3), np.nan)
+        for k, lab in enumerate(labels):
+            if lab in ours:
+                pts[:, k] = self.points[:, ours[lab]]
+        meta = dict(self.meta) | ({"notices": notices} if notices else {})
+        return MarkerData(tuple(labels), self.rate_hz, pts, self.source, self.first_frame, meta)
+
+    @property
+    def notices(self) -> list[str]:
+        """What :meth:`select` did without (a forearm or palm marker absent from the file), for the operator."""
+        return list(self.meta.get("notices", []))
+
+
+def _spare_markers(labels: tuple[str, ...], present: set[str]) -> list[str]:
+    """Root/palm markers of ``labels`` not in ``present`` whose role still has enough markers without them."""
+    try:
+        ms = MarkerSet.from_labels(labels)
+    except ValueError:
+        return []
+    root_absent = [lab for lab in ms.root if lab not in present]
+    # forearm markers only: the bracelet is one rigid rectangle whose known size the calibration uses
+    root_ok = not ms.is_bracelet and len(ms.root) - len(root_absent) >= MIN_ROOT_MARKERS
+    return (root_absent if root_ok else []) + [lab for lab in ms.palm if lab not in present]
 
 
 def check_units_mm(points: np.ndarray, source: str) -> None:
@@ -112,3 +146,20 @@ def check_units_mm(points: np.ndarray, source: str) -> None:
             f"{source}: marker cloud spans only {np.median(ext):.3g} units; the values look like metres, "
             "but millimetres are required"
         )
+
+
+def common_marker_set(trials: list[MarkerData], label_map: Mapping[str, str] | None = None) -> list[MarkerData]:
+    """Each trial label-mapped onto the marker set they all hold (a forearm or palm marker one trial lacks
+    is left out of every trial, with a notice); see :meth:`MarkerData.select`."""
+    selected = [t.select(label_map=label_map) for t in trials]
+    shared = [lab for lab in selected[0].labels if all(lab in t.labels for t in selected[1:])]
+    if all(t.labels == tuple(shared) for t in selected):
+        return selected
+    out = []
+    for raw, sel in zip(trials, selected):
+        dropped = [lab for lab in sel.labels if lab not in shared]
+        again = raw.select(tuple(shared), label_map)
+        notes = sel.notices + [f"{raw.source}: marker {lab} is left out: another trial lacks it" for lab in dropped]
+        out.append(MarkerData(again.labels, again.rate_hz, again.points, again.source, again.first_frame,
+                              dict(again.meta) | {"notices": notes}))  # fmt: skip
+    return out

@@ -36,6 +36,7 @@ class StreamSummary:
     init_frame: int
     reinitialisations: int
     median_us: float
+    notices: tuple[str, ...] = ()
 
     def text(self) -> str:
         return summary_line(
@@ -44,7 +45,8 @@ class StreamSummary:
 
 
 def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk: int, labels: tuple[str, ...]):
-    """(rate, first_frame, n_frames, chunk iterator factory of (k, M, 3) arrays in the order of ``labels``)."""
+    """(rate, first_frame, n_frames, chunk iterator factory of (k, M, 3) arrays in the order of ``labels``,
+    notices for the operator)."""
     lay = layout(path) if path.suffix.lower() == ".c3d" else None
     if lay is None:
         data = read_trial(path, rate_hz=rate_hz).select(labels, label_map=label_map)
@@ -53,6 +55,7 @@ def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk:
             data.first_frame,
             data.n_frames,
             lambda: (data.points[s : s + chunk] for s in range(0, data.n_frames, chunk)),
+            data.notices,
         )
     # map labels once on an empty trial, then check every required marker appears somewhere
     probe = MarkerData(lay.labels, lay.rate_hz, np.full((1, len(lay.labels), 3), np.nan), str(path))
@@ -63,19 +66,25 @@ def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk:
     except TrialFormatError as exc:
         if "missing in every frame" not in str(exc):  # the probe has no samples: only label errors count
             raise
-    idx = np.array([ours[lab] for lab in labels])
+    absent = [k for k, lab in enumerate(labels) if lab not in ours]  # a forearm/palm marker the file lacks
+    notices = [f"{path}: marker {labels[k]} is not in the file; tracked without it (its role has enough markers)"
+               for k in absent]  # fmt: skip
+    idx = np.array([ours.get(lab, 0) for lab in labels])
 
     def chunks() -> Iterator[np.ndarray]:
         for block in iter_chunks(path, lay, chunk):
-            yield block[:, idx]
+            out = block[:, idx]
+            out[:, absent] = np.nan
+            yield out
 
     seen = np.zeros(len(labels), dtype=bool)
     for block in chunks():
         seen |= np.isfinite(block).all(axis=2).any(axis=0)
-    dead = [lab for lab, s in zip(labels, seen) if not s]
-    if dead:
-        raise TrialFormatError(f"{path}: marker(s) missing in every frame: {', '.join(dead)}")
-    return lay.rate_hz, lay.first_frame, lay.n_frames, chunks
+    dead = [lab for k, (lab, s) in enumerate(zip(labels, seen)) if not s and k not in absent]
+    if dead:  # the same rule as MarkerData.select, now that the samples are known
+        once = np.where(np.repeat(seen[None, :, None], 3, axis=2), 0.0, np.nan)
+        notices += MarkerData(labels, lay.rate_hz, once, str(path)).select(labels).notices
+    return lay.rate_hz, lay.first_frame, lay.n_frames, chunks, notices
 
 
 def track_file(
@@ -91,7 +100,7 @@ def track_file(
     """Track ``path`` frame by frame and write the CSVs of interfaces.md as rows arrive (atomically)."""
     path = Path(path)
     labels = model.marker_set.labels
-    rate, first, n_frames, chunks = _source(path, rate_hz, label_map or {}, chunk, labels)
+    rate, first, n_frames, chunks, notices = _source(path, rate_hz, label_map or {}, chunk, labels)
     head = next(iter(chunks()))[: int(20 * rate)]
     check_model_fits_trial(model, MarkerData(labels, rate, head, str(path)))
     tracker = Tracker(model, rate, options)
@@ -153,4 +162,5 @@ def track_file(
         tracker.init_frame,
         tracker.reinit_count,
         float(np.median(after_init)) if len(after_init) else float("nan"),
+        tuple(notices),
     )

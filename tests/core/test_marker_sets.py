@@ -97,9 +97,17 @@ def test_marker_set_errors(forearm_case, tmp_path):
     bad.write_text('{"RS": "forearm", "US": "forearm"}')
     with pytest.raises(TrialFormatError, match="3 or more forearm markers"):
         load_label_map(bad)
-    # a trial recorded without one of the palm markers the map names: a clear error, not a guess
+    # a trial recorded without one of the palm markers the map names: the marker set does without it, and says so
     raw = MarkerData(pinch.labels[:-1], RATE_HZ, pinch.points[:, :-1], "no-cmc5")
-    with pytest.raises(TrialFormatError, match="missing required marker label.*CMC5"):
+    got = raw.select(label_map=ROLES)
+    assert got.labels == pinch.labels[:-1]
+    assert got.notices == [
+        "no-cmc5: marker CMC5 is not in the file; left out of the marker set (its role has enough markers)"
+    ]
+    # without two of the four forearm markers the root frame cannot be fitted: a clear error, not a guess
+    no_root = [i for i, lab in enumerate(pinch.labels) if lab not in ("RS", "US")]
+    raw = MarkerData(tuple(pinch.labels[i] for i in no_root), RATE_HZ, pinch.points[:, no_root], "no-styloids")
+    with pytest.raises(TrialFormatError, match="missing required marker label.*RS, US"):
         raw.select(label_map=ROLES)
     # a bracelet (protocol) trial given to the forearm model
     proto = MarkerData(

@@ -19,8 +19,11 @@ from core.calibration.rootframe import placement_groups
 from core.calibration.thickness import with_estimated_thicknesses
 from core.io import read_trial
 from core.io.labels import load_label_map
+from core.io.markerdata import MarkerData
+from core.io.results import read_angles_csv
 from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS, STATE_INDEX, MarkerSet
+from core.model.layout import MARKER_LABELS, POSITION_POINTS, STATE_INDEX, MarkerSet
+from core.model.params import HandModel
 from core.tracking.api import track
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "realdata"
@@ -53,6 +56,8 @@ def test_the_copies_are_the_shared_files():
         names = sorted(p.name for p in (SHARED / sub).iterdir())
         assert sorted(p.name for p in (DATA / sub).iterdir()) == names
         assert all(filecmp.cmp(SHARED / sub / n, DATA / sub / n, shallow=False) for n in names)
+    more = "qualisys-hand-flexion-more"  # one file of it is copied
+    assert all(filecmp.cmp(SHARED / more / p.name, p, shallow=False) for p in (DATA / more).iterdir())
 
 
 @pytest.mark.parametrize("path", QUALISYS, ids=lambda p: p.stem)
@@ -145,3 +150,40 @@ def test_command_line_on_a_real_trial(tmp_path, capsys):
     assert main(["track", str(model), str(trial), "-o", str(out), "--labels", str(QUALISYS_MAP)]) == 0
     lines = out.read_text().splitlines()
     assert len(lines) == 1 + 695 and all(line.split(",")[2] for line in lines[1:])  # every frame tracked
+
+
+def test_a_trial_without_one_forearm_marker_is_calibrated_and_tracked(tmp_path, capsys):
+    """Middle_flexion_trial1 has no EL column at all: three forearm markers remain, so it is a notice."""
+    from core.cli import main
+
+    trial = DATA / "qualisys-hand-flexion-more" / "Middle_flexion_trial1.csv"
+    assert "EL" not in read_trial(trial).labels
+    subject = tmp_path / "subject.json"
+    subject.write_text('{"subject": "G01", "hand": "right"}')
+    model = tmp_path / "MODEL.json"
+    args = ["calibrate", str(subject), str(trial), "-o", str(model), "--labels", str(QUALISYS_MAP)]
+    assert main(args + ["--estimate-thickness", "--force"]) == 0
+    out = capsys.readouterr().out
+    assert f"notice: {trial}: marker EL is not in the file; left out of the marker set" in out
+    assert HandModel.load(model).marker_set.root == ("RS", "US", "EM")
+    angles = tmp_path / "angles.csv"
+    assert main(["track", str(model), str(trial), "-o", str(angles), "--labels", str(QUALISYS_MAP)]) == 0
+    rows = read_angles_csv(angles)
+    assert len(rows) == read_trial(trial).n_frames and np.isfinite(rows[:, 2:31]).all()  # zero frames lost
+
+
+def test_a_model_with_four_forearm_markers_tracks_a_file_that_lost_one():
+    """The same trial with and without its EL column: the root frame from 3 markers gives the same hand."""
+    data = _mapped("Middle_flexion")
+    subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data])
+    model = calibrate(subject, [data]).model
+    keep = [i for i, lab in enumerate(data.labels) if lab != "EL"]
+    raw = MarkerData(tuple(data.labels[i] for i in keep), data.rate_hz, data.points[:, keep], "no-EL")
+    lost = raw.select(model.marker_set.labels)
+    assert lost.notices == ["no-EL: marker EL is not in the file; tracked without it (its role has enough markers)"]
+    full, without = track(model, data), track(model, lost)
+    kin = HandKinematics(model)
+    tips = [kin.n_markers + POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
+    gap = np.linalg.norm(kin.points_many(full.states)[:, tips] - kin.points_many(without.states)[:, tips], axis=2)
+    assert np.isfinite(without.states).all()
+    assert np.sqrt(np.mean(gap**2)) < 1.0  # mm: the fingertips agree within a millimetre RMS
