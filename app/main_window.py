@@ -21,6 +21,7 @@ from core.model.layout import marker_set_from_map
 from core.model.params import HandModel
 from core.session import SessionFolder, SessionState
 from core.streaming.recorder import recover_unfinished
+from core.tracking.options import TrackerOptions
 
 STEPS = ("session", "subject", "calibration", "tracking", "live")
 STEP_TITLES = {
@@ -68,6 +69,7 @@ class MainWindow(QMainWindow):
         self.subject_page.subjectSaved.connect(self._subject_saved)
         self.calibration_page.modelAccepted.connect(self._model_accepted)
         self.tracking_page.exported.connect(lambda folder: self.statusBar().showMessage(f"Exported to {folder}"))
+        self.tracking_page.settings.optionsChanged.connect(self.set_tracker_options)
         self._build_menus()
         self.statusBar().showMessage("Ready: open or create a session")
         self.steps.setCurrentRow(0)
@@ -98,6 +100,13 @@ class MainWindow(QMainWindow):
         self.session = session
         self.state = SessionState.load(session.path)
         self.set_label_map(self.state.label_map or "", save=False)
+        try:
+            options = TrackerOptions.from_dict(self.state.tracker_options)
+        except ValueError as exc:
+            QMessageBox.warning(self, "Tracking settings reset", f"session.json: {exc}\n\nThe defaults are used.")
+            options = TrackerOptions()
+        self.tracking_page.settings.set_options(options)
+        self.set_tracker_options(options, save=False)
         self.calibration_page.set_folder(session.path)
         self.live_page.set_folder(session.path)
         self.session_page.folder_label.setText(str(session.path))
@@ -162,6 +171,13 @@ class MainWindow(QMainWindow):
             self._autosave()
             self.statusBar().showMessage(f"Marker set: {Path(path).stem if path else 'protocol labels'}")
         return True
+
+    def set_tracker_options(self, options: TrackerOptions, save: bool = True) -> None:
+        """The session's tracker settings, used by offline and live tracking alike (and saved with the session)."""
+        self.live_page.options = options
+        self.state.tracker_options = options.to_dict()
+        if save:
+            self._autosave()
 
     def _details_edited(self) -> None:
         self._autosave()

@@ -105,16 +105,9 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
 
 def _tracker_options(args: argparse.Namespace):
-    from core.tracking.options import TrackerOptions
+    from core.tracking.options import options_from_args
 
-    return TrackerOptions(
-        scheme=args.scheme,
-        process=args.process,
-        missing=args.missing,
-        joint_limits=not args.no_limits,
-        gate=args.gate,
-        marker_sd_mm=args.marker_sd_mm,
-    )
+    return options_from_args(args)
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
@@ -158,22 +151,9 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
 
 
 def _add_track_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--scheme",
-        choices=("cascade", "full"),
-        default="cascade",
-        help="four-filter cascade (paper) or one 29-state EKF",
-    )
-    p.add_argument("--process", choices=("random_walk", "constant_velocity"), default="random_walk")
-    p.add_argument(
-        "--missing",
-        choices=("drop", "extrapolate"),
-        default="drop",
-        help="missing markers: drop rows, or the paper's extrapolation",
-    )
-    p.add_argument("--gate", type=float, default=21.1, help="innovation gate (squared Mahalanobis, 0 = off)")
-    p.add_argument("--marker-sd-mm", type=float, default=0.6)
-    p.add_argument("--no-limits", action="store_true", help="do not keep angles within physiological ranges")
+    from core.tracking.options import add_option_flags
+
+    add_option_flags(p)
 
 
 def _add_track(sub: argparse._SubParsersAction) -> None:

@@ -65,6 +65,7 @@ class SessionState:
     calibration_trials: list[str] | None = None
     tracked: list[str] | None = None
     label_map: str | None = None  # path of the label map JSON for this session's marker set
+    tracker_options: dict | None = None  # TrackerOptions.to_dict(): offline and live tracking use the same
 
     @classmethod
     def load(cls, folder: str | Path) -> SessionState:
@@ -77,7 +78,7 @@ class SessionState:
             d = json.loads(path.read_text())
         except json.JSONDecodeError:
             return cls(notes=f"(session.json was unreadable and has been reset: {path})")
-        keys = ("operator", "notes", "step", "calibration_trials", "tracked", "label_map")
+        keys = ("operator", "notes", "step", "calibration_trials", "tracked", "label_map", "tracker_options")
         known = {k: d[k] for k in keys if k in d}
         return cls(**known)
 

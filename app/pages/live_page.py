@@ -43,7 +43,7 @@ from core.streaming.channels import protocol_index
 from core.streaming.listen import StreamListener
 from core.streaming.lsl import ANGLES_TYPE
 from core.streaming.source import MarkerSource
-from core.tracking.options import TrackerOptions
+from core.tracking.options import TrackerOptions, option_argv
 
 REDRAW_MS = 30  # ~33 redraws of the plots per second (>= 30 with a margin for a slow tick)
 POLL_S = 0.03  # the page's own stream readers fetch in batches: the display needs no per-sample wake-ups
@@ -56,12 +56,9 @@ WINDOW_S = 10.0
 def engine_command(
     model_path: Path, angles: Path, stream: str, publish: str, record: Path | None, opts: TrackerOptions
 ):
-    """The ``handtrack live`` command line the page runs (tracker options as on the tracking page)."""
+    """The ``handtrack live`` command line the page runs, with the session's tracker options."""
     cmd = [sys.executable, "-m", "core", "live", str(model_path), "-o", str(angles), "--stream", stream]
-    cmd += ["--publish", publish, "--status-json", "--scheme", opts.scheme, "--process", opts.process]
-    cmd += ["--missing", opts.missing, "--gate", str(opts.gate), "--marker-sd-mm", str(opts.marker_sd_mm)]
-    if not opts.joint_limits:
-        cmd.append("--no-limits")
+    cmd += ["--publish", publish, "--status-json", *option_argv(opts)]
     if record is not None:
         cmd += ["--record", str(record)]
     return cmd
@@ -105,6 +102,7 @@ class LivePage(QWidget):
         self.last_status: dict = {}
         self.summary: dict = {}
         self.engine_error = ""  # the engine's one-line reason when it fails
+        self.engine_options: dict | None = None
         self.failure_notice: QMessageBox | None = None
         self.state = "idle"
         self.redraws = 0
@@ -198,6 +196,8 @@ class LivePage(QWidget):
         if self.label_map_path:
             cmd += ["--labels", self.label_map_path]
         self.state = "starting"
+        self.engine_options = None
+        self.say(f"tracker settings: {' '.join(option_argv(self.options)) or 'the defaults'}")
         self.start_button.setEnabled(False)
         self.stop_button.setEnabled(True)
         self.status.setText(f"Starting the tracker on {summary.name}…")
@@ -216,6 +216,7 @@ class LivePage(QWidget):
                 self.say(line)
                 continue
             if msg.get("event") == "ready":
+                self.engine_options = msg.get("options")  # the settings the tracker process really runs with
                 self._engine_ready()
             elif msg.get("event") == "status":
                 self.last_status = msg

@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, QUrl, Signal
 from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import (
-    QCheckBox,
-    QComboBox,
-    QDoubleSpinBox,
     QFileDialog,
-    QFormLayout,
-    QGroupBox,
     QHBoxLayout,
     QLabel,
     QListWidget,
@@ -29,61 +23,13 @@ from PySide6.QtWidgets import (
 from app.views.angle_plots import AnglePlotsWidget
 from app.views.dropout_view import DropoutRasterWidget
 from app.views.hand_view import HandViewWidget
+from app.views.settings_panel import SettingsPanelWidget
 from app.workers import Job
 from core.io import read_trial
 from core.io.results import write_angles_csv, write_positions_csv
 from core.tracking.api import TrackingResult, track
-from core.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
 
 TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
-
-
-class SettingsPanel(QGroupBox):
-    """EKF settings with the library's defaults and a reset."""
-
-    def __init__(self, parent=None) -> None:
-        super().__init__("EKF settings", parent)
-        form = QFormLayout(self)
-        self.combos: dict[str, QComboBox] = {}
-        for name, choices in (("scheme", SCHEMES), ("process", PROCESS_MODELS), ("missing", MISSING_MODES)):
-            box = QComboBox()
-            box.addItems(list(choices))
-            form.addRow(name.replace("_", " "), box)
-            self.combos[name] = box
-        self.spins: dict[str, QDoubleSpinBox] = {}
-        for f in fields(TrackerOptions):
-            if f.type in ("float", float) and f.name not in self.combos:
-                spin = QDoubleSpinBox()
-                spin.setRange(0.0, 100000.0)
-                spin.setDecimals(2)
-                form.addRow(f.name.replace("_", " "), spin)
-                self.spins[f.name] = spin
-        self.limits = QCheckBox("keep joint angles within physiological limits")
-        self.coupling = QCheckBox("DIP-PIP coupling while a fingertip marker is hidden")
-        form.addRow(self.limits)
-        form.addRow(self.coupling)
-        reset = QPushButton("Reset to defaults")
-        reset.clicked.connect(self.reset)
-        form.addRow(reset)
-        self.reset()
-
-    def reset(self) -> None:
-        self.set_options(TrackerOptions())
-
-    def set_options(self, opts: TrackerOptions) -> None:
-        for name, box in self.combos.items():
-            box.setCurrentText(getattr(opts, name))
-        for name, spin in self.spins.items():
-            spin.setValue(getattr(opts, name))
-        self.limits.setChecked(opts.joint_limits)
-        self.coupling.setChecked(opts.coupling)
-
-    def options(self) -> TrackerOptions:
-        values = {name: box.currentText() for name, box in self.combos.items()}
-        values |= {name: spin.value() for name, spin in self.spins.items()}
-        return replace(
-            TrackerOptions(), joint_limits=self.limits.isChecked(), coupling=self.coupling.isChecked(), **values
-        )
 
 
 class TrackingPage(QWidget):
@@ -116,7 +62,7 @@ class TrackingPage(QWidget):
         self.export_button = QPushButton("Export CSVs…")
         self.export_button.setEnabled(False)
         self.export_button.clicked.connect(self._choose_export)
-        self.settings = SettingsPanel()
+        self.settings = SettingsPanelWidget()
         for w in (
             QLabel("Trials to track"),
             self.files,
@@ -166,6 +112,7 @@ class TrackingPage(QWidget):
         if not paths:
             return
         model, options, label_map = self.model, self.settings.options(), dict(self.label_map)
+        smooth = self.settings.smooth.isChecked()
 
         def work(progress, should_stop):
             done = {}
@@ -179,7 +126,7 @@ class TrackingPage(QWidget):
                     if t % 500 == 0:
                         progress(base + int(1000 * t / n), 1000 * len(paths))
 
-                done[path] = track(model, data, options, on_frame=tick, should_stop=should_stop)
+                done[path] = track(model, data, options, smooth=smooth, on_frame=tick, should_stop=should_stop)
                 trials[path] = data
                 positions[path] = done[path].positions(model)  # here, not in the GUI thread
                 progress(base + 1000, 1000 * len(paths))

@@ -137,7 +137,10 @@ def run_live(
     source.consumers.append(live)
     source.start()
     if status is not None:
-        status({"event": "ready", "stream": summary.name, "rate_hz": summary.rate_hz, "publish": publish})
+        used = (options or TrackerOptions()).to_dict()  # what this tracker runs with, for the caller to check
+        status(
+            {"event": "ready", "stream": summary.name, "rate_hz": summary.rate_hz, "publish": publish, "options": used}
+        )
     next_status = time.monotonic() + status_every_s
     ok = False
     try:

@@ -1,71 +1,201 @@
-"""Tracker settings with documented defaults (all units in names)."""
+"""Tracker settings: one dataclass, and for every field its unit, help text and command-line flag.
+
+Everything that shows or takes an option (``handtrack track``/``live`` flags, the app's settings
+panels, the session file) is generated from :func:`option_specs`, so a field added here is added
+everywhere with its default stated once.
+
+scheme : ``cascade`` (the paper: root -> index-middle-wrist -> thumb, ring-little) or ``full``
+    (one 29-state filter).
+process : ``random_walk`` (the paper's static model; ``*_velocity_sd`` are the paper's sigma_R)
+    or ``constant_velocity`` (states and rates; ``*_accel_sd`` drive it).
+missing : ``drop`` (missing markers contribute no rows) or ``extrapolate`` (the paper: a
+    sub-filter with a missing marker continues its last change, x_k = 2 x_{k-1} - x_{k-2}).
+marker_sd_mm : measurement noise per axis (marker noise, placement error).
+skin_slide_sd_mm : extra noise of a joint marker along its arc: the skin-stretch model
+    alpha = theta / 2 is approximate, and without it a hidden fingertip marker would leave the
+    last joint's angle to be read from the joint marker's sub-millimetre slide.
+gate : innovation gate on each marker's squared Mahalanobis distance (0 disables); the default
+    is the chi-square(3) 0.9999 quantile, so a genuine sample is rejected about once in 10^4.
+coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP) to the one
+    before it (PIP; thumb MCP) by a line learned online from this trial's fully visible frames
+    (the interphalangeal coupling of real hands), starting from the anatomical prior
+    DIP ~ 2/3 PIP worth half a second of frames; the line's scatter is its uncertainty.
+lost_after_frames : a digit with half or more of its present markers (2 or more) failing the gate
+    this many frames in a row is re-initialised by frame-wise least squares (its prediction, not
+    its markers, is wrong: a ghost sample fails alone). 0 disables.
+joint_limits : keep angles within the physiological ranges of ``core.model.limits``.
+reinit_after_s : a sub-chain whose markers were all missing this long is re-initialised by
+    frame-wise least squares when they return.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from typing import Any
 
 SCHEMES = ("cascade", "full")
 PROCESS_MODELS = ("random_walk", "constant_velocity")
 MISSING_MODES = ("drop", "extrapolate")
 
 
+def _opt(default: Any, label: str, help: str, unit: str = "", flag: str = "", choices: tuple = (), basic=False):
+    """A field with what a person needs to set it: a label, a sentence, the unit, the CLI flag."""
+    meta = {"label": label, "help": help, "unit": unit, "flag": flag, "choices": choices, "basic": basic}
+    return field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class TrackerOptions:
-    """How the EKF runs.
+    """How the EKF runs (see the module docstring for what each setting does)."""
 
-    scheme : ``cascade`` (the paper: root -> index-middle-wrist -> thumb, ring-little) or ``full``
-        (one 29-state filter).
-    process : ``random_walk`` (the paper's static model; ``*_velocity_sd`` are the paper's sigma_R)
-        or ``constant_velocity`` (states and rates; ``*_accel_sd`` drive it).
-    missing : ``drop`` (missing markers contribute no rows) or ``extrapolate`` (the paper: a
-        sub-filter with a missing marker continues its last change, x_k = 2 x_{k-1} - x_{k-2}).
-    marker_sd_mm : measurement noise per axis (marker noise, placement error).
-    skin_slide_sd_mm : extra noise of a joint marker along its arc: the skin-stretch model
-        alpha = theta / 2 is approximate, and without it a hidden fingertip marker would leave the
-        last joint's angle to be read from the joint marker's sub-millimetre slide.
-    gate : innovation gate on each marker's squared Mahalanobis distance (0 disables); the default
-        is the chi-square(3) 0.9999 quantile, so a genuine sample is rejected about once in 10^4.
-    coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP) to the one
-        before it (PIP; thumb MCP) by a line learned online from this trial's fully visible frames
-        (the interphalangeal coupling of real hands), starting from the anatomical prior
-        DIP ~ 2/3 PIP worth half a second of frames; the line's scatter is its uncertainty.
-    lost_after_frames : a digit with half or more of its present markers (2 or more) failing the gate
-        this many frames in a row is re-initialised by frame-wise least squares (its prediction, not its markers, is wrong:
-        a ghost sample fails alone). 0 disables.
-    joint_limits : keep angles within the physiological ranges of ``core.model.limits``.
-    reinit_after_s : a sub-chain whose markers were all missing this long is re-initialised by
-        frame-wise least squares when they return.
-    """
-
-    scheme: str = "cascade"
-    process: str = "random_walk"
-    missing: str = "drop"
-    marker_sd_mm: float = 0.6
-    skin_slide_sd_mm: float = 2.0
-    coupling: bool = True
-    coupling_memory_s: float = 2.0  # time constant of the online regression (the current task's synergy)
-    coupling_min_sd_deg: float = 2.0
-    gate: float = 21.1
-    lost_after_frames: int = 3
-    joint_limits: bool = True
-    reinit_after_s: float = 0.25
-    root_translation_velocity_sd: float = 150.0  # mm/s
-    root_rotation_velocity_sd: float = 90.0  # deg/s
-    wrist_velocity_sd: float = 120.0  # deg/s
-    finger_velocity_sd: float = 250.0  # deg/s
-    thumb_velocity_sd: float = 250.0  # deg/s
-    root_translation_accel_sd: float = 3000.0  # mm/s^2 (constant-velocity model)
-    root_rotation_accel_sd: float = 1500.0  # deg/s^2
-    wrist_accel_sd: float = 2500.0  # deg/s^2
-    finger_accel_sd: float = 6000.0  # deg/s^2
-    thumb_accel_sd: float = 6000.0  # deg/s^2
+    scheme: str = _opt("cascade", "Filter layout", "four filters in the paper's order, or one 29-state filter",
+                       choices=SCHEMES)  # fmt: skip
+    process: str = _opt("random_walk", "Motion model", "random walk (the paper) or constant velocity",
+                        choices=PROCESS_MODELS)  # fmt: skip
+    missing: str = _opt("drop", "Missing markers", "leave them out of the update, or the paper's extrapolation",
+                        choices=MISSING_MODES)  # fmt: skip
+    marker_sd_mm: float = _opt(0.6, "Marker noise", "how far a marker sample may stray from where it is (per axis)",
+                               "mm", basic=True)  # fmt: skip
+    skin_slide_sd_mm: float = _opt(2.0, "Skin slide", "extra uncertainty of a joint marker along its arc", "mm")
+    coupling: bool = _opt(True, "DIP-PIP coupling", "while a fingertip marker is hidden, tie DIP to PIP "
+                          "(thumb IP to MCP) as this trial's visible frames show", flag="--no-coupling")  # fmt: skip
+    coupling_memory_s: float = _opt(2.0, "Coupling memory", "time constant of the learned DIP-PIP line", "s")
+    coupling_min_sd_deg: float = _opt(2.0, "Coupling floor", "the least uncertainty of the learned line", "deg")
+    gate: float = _opt(21.1, "Outlier gate", "squared Mahalanobis distance over which a marker sample is rejected "
+                       "(0: never)")  # fmt: skip
+    lost_after_frames: int = _opt(3, "Lost after", "a digit whose markers fail the gate this many frames running is "
+                                  "re-solved (0: never)", "frames")  # fmt: skip
+    joint_limits: bool = _opt(True, "Physiological limits", "keep joint angles within physiological ranges",
+                              flag="--no-limits", basic=True)  # fmt: skip
+    reinit_after_s: float = _opt(0.25, "Re-solve after", "a chain hidden this long is re-solved when it returns", "s")
+    root_translation_velocity_sd: float = _opt(150.0, "Forearm speed", "random walk: forearm translation", "mm/s")
+    root_rotation_velocity_sd: float = _opt(90.0, "Forearm turning", "random walk: forearm rotation", "deg/s")
+    wrist_velocity_sd: float = _opt(120.0, "Wrist speed", "random walk: wrist angles", "deg/s")
+    finger_velocity_sd: float = _opt(250.0, "Finger speed", "random walk: finger angles", "deg/s")
+    thumb_velocity_sd: float = _opt(250.0, "Thumb speed", "random walk: thumb angles", "deg/s")
+    root_translation_accel_sd: float = _opt(3000.0, "Forearm acceleration", "constant velocity: forearm", "mm/s^2")
+    root_rotation_accel_sd: float = _opt(1500.0, "Forearm angular acceleration", "constant velocity", "deg/s^2")
+    wrist_accel_sd: float = _opt(2500.0, "Wrist acceleration", "constant velocity: wrist angles", "deg/s^2")
+    finger_accel_sd: float = _opt(6000.0, "Finger acceleration", "constant velocity: finger angles", "deg/s^2")
+    thumb_accel_sd: float = _opt(6000.0, "Thumb acceleration", "constant velocity: thumb angles", "deg/s^2")
 
     def __post_init__(self) -> None:
         for name, allowed in (("scheme", SCHEMES), ("process", PROCESS_MODELS), ("missing", MISSING_MODES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}, not {getattr(self, name)!r}")
         for name, value in asdict(self).items():
-            if isinstance(value, float) and (value < 0 or value != value):
+            if isinstance(value, (float, int)) and not isinstance(value, bool) and (value < 0 or value != value):
                 raise ValueError(f"{name} must be a non-negative number, not {value!r}")
         if self.marker_sd_mm <= 0:
             raise ValueError("marker_sd_mm must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> TrackerOptions:
+        """From a saved dict; unknown keys (an older or newer version's) are ignored, bad values raise ValueError."""
+        known = {s.name: s for s in option_specs()}
+        values = {}
+        for k, v in (d or {}).items():
+            if k in known:
+                values[k] = known[k].parse(v)
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class OptionSpec:
+    """One setting as the command line and the app show it."""
+
+    name: str
+    kind: type
+    default: Any
+    label: str
+    help: str
+    unit: str
+    flag: str
+    choices: tuple
+    basic: bool
+
+    def parse(self, value: Any) -> Any:
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise ValueError(f"{self.name} must be true or false, not {value!r}")
+            return value
+        if self.choices:
+            return str(value)
+        try:
+            return self.kind(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{self.name} must be a number, not {value!r}") from None
+
+    @property
+    def text(self) -> str:
+        """Help with the unit and the default, for a tooltip or ``--help``."""
+        unit = f" ({self.unit})" if self.unit else ""
+        shown = (
+            ("on" if self.default else "off")
+            if self.kind is bool
+            else f"{self.default:g}"
+            if not self.choices
+            else self.default
+        )
+        return f"{self.help}{unit}; default {shown}"
+
+
+_KINDS = {"str": str, "float": float, "int": int, "bool": bool}
+
+
+def option_specs() -> list[OptionSpec]:
+    """Every field of :class:`TrackerOptions` with its unit, help and flag, in declaration order."""
+    out = []
+    for f in fields(TrackerOptions):
+        kind = _KINDS[f.type if isinstance(f.type, str) else f.type.__name__]
+        m = f.metadata
+        flag = m["flag"] or "--" + f.name.replace("_", "-")
+        default = f.default if f.default is not MISSING else None
+        out.append(OptionSpec(f.name, kind, default, m["label"], m["help"], m["unit"], flag, m["choices"], m["basic"]))
+    return out
+
+
+def add_option_flags(parser) -> None:
+    """Add a flag for every option to an ``argparse`` parser (bools that default on get ``--no-...``)."""
+    group = parser.add_argument_group("tracker options (defaults as in core/tracking/options.py)")
+    for s in option_specs():
+        if s.kind is bool:
+            what = f"turn off: {s.help} (on by default)" if s.default else f"{s.help} (off by default)"
+            group.add_argument(s.flag, dest=s.name, action="store_false" if s.default else "store_true", help=what)
+        else:
+            metavar = None if s.choices else (s.unit or "X")
+            group.add_argument(
+                s.flag,
+                dest=s.name,
+                type=s.kind,
+                choices=s.choices or None,
+                default=s.default,
+                help=s.text,
+                metavar=metavar,
+            )
+    parser.set_defaults(**{s.name: s.default for s in option_specs() if s.kind is bool})
+
+
+def options_from_args(args) -> TrackerOptions:
+    """The :class:`TrackerOptions` that parsed flags of :func:`add_option_flags` describe."""
+    return TrackerOptions(**{s.name: getattr(args, s.name) for s in option_specs()})
+
+
+def option_argv(opts: TrackerOptions) -> list[str]:
+    """The flags that make ``handtrack track``/``live`` run with ``opts`` (only what differs from the default)."""
+    argv: list[str] = []
+    for s in option_specs():
+        value = getattr(opts, s.name)
+        if value == s.default:
+            continue
+        argv += [s.flag] if s.kind is bool else [s.flag, repr(value) if s.kind is float else str(value)]
+    return argv
+
+
+def scaled_speeds(opts: TrackerOptions, factor: float) -> TrackerOptions:
+    """Every velocity and acceleration SD times ``factor`` (the basic panel's "movement speed")."""
+    names = [s.name for s in option_specs() if s.name.endswith(("_velocity_sd", "_accel_sd"))]
+    return replace(opts, **{n: getattr(opts, n) * factor for n in names})
