@@ -137,6 +137,7 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
         summary = track_file(model, args.trial, args.output, args.positions, options, mapping, args.rate)
         for note in summary.notices:
             print(f"notice: {note}")
+        _write_mot(args)
         print(summary.text())
         return 0
     data = read_trial(args.trial, rate_hz=args.rate).select(model.marker_set.labels, label_map=mapping)
@@ -146,8 +147,16 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
     write_angles_csv(args.output, result.states, result.rate_hz, result.n_missing, result.first_frame)
     if args.positions:
         write_positions_csv(args.positions, result.positions(model), result.rate_hz, result.first_frame)
+    _write_mot(args)
     print(result.summary())
     return 0
+
+
+def _write_mot(args: argparse.Namespace) -> None:
+    if args.mot:
+        from core.io.mot import angles_csv_to_mot
+
+        angles_csv_to_mot(args.output, args.mot, Path(args.trial).stem)
 
 
 def _add_track_options(p: argparse.ArgumentParser) -> None:
@@ -162,6 +171,7 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
     p.add_argument("trial", metavar="TRIAL")
     p.add_argument("-o", "--output", required=True, metavar="ANGLES.csv")
     p.add_argument("--positions", metavar="POSITIONS.csv")
+    p.add_argument("--mot", metavar="MOTION.mot", help="also write the angles as an OpenSim motion file (degrees)")
     p.add_argument("--smooth", action="store_true", help="add a Rauch-Tung-Striebel backward pass (offline)")
     p.add_argument("--labels", metavar="MAP.json")
     p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")

@@ -26,6 +26,7 @@ from app.views.hand_view import HandViewWidget
 from app.views.settings_panel import SettingsPanelWidget
 from app.workers import Job
 from core.io import read_trial
+from core.io.mot import angles_csv_to_mot
 from core.io.results import write_angles_csv, write_positions_csv
 from core.tracking.api import TrackingResult, track
 
@@ -59,7 +60,7 @@ class TrackingPage(QWidget):
         self.progress = QProgressBar()
         self.status = QLabel("")
         self.status.setWordWrap(True)
-        self.export_button = QPushButton("Export CSVs…")
+        self.export_button = QPushButton("Export CSVs and OpenSim .mot…")
         self.export_button.setEnabled(False)
         self.export_button.clicked.connect(self._choose_export)
         self.settings = SettingsPanelWidget()
@@ -96,9 +97,11 @@ class TrackingPage(QWidget):
         self.model = model
 
     def add_trials(self, paths) -> None:
+        """Add trial files; one file is listed once however its path is written (relative, absolute, a link)."""
         for p in paths:
-            if not self.files.findItems(str(p), Qt.MatchFlag.MatchExactly):
-                self.files.addItem(str(p))
+            resolved = str(Path(p).resolve())
+            if not self.files.findItems(resolved, Qt.MatchFlag.MatchExactly):
+                self.files.addItem(resolved)
 
     def _choose(self) -> None:
         paths, _ = QFileDialog.getOpenFileNames(self, "Trials to track", "", TRIAL_FILTER)
@@ -199,10 +202,11 @@ class TrackingPage(QWidget):
         written = []
         for path, result in self.results.items():
             stem = Path(path).stem
-            a, p = folder / f"{stem}_angles.csv", folder / f"{stem}_positions.csv"
+            a, p, m = folder / f"{stem}_angles.csv", folder / f"{stem}_positions.csv", folder / f"{stem}_angles.mot"
             write_angles_csv(a, result.states, result.rate_hz, result.n_missing, result.first_frame)
             write_positions_csv(p, self.positions[path], result.rate_hz, result.first_frame)
-            written += [a, p]
+            angles_csv_to_mot(a, m, stem)  # for OpenSim
+            written += [a, p, m]
         self.status.setText(f"Exported {len(written)} files to {folder}")
         self.exported.emit(str(folder))
         return written

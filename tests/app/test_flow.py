@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -12,7 +13,9 @@ from PySide6.QtCore import QElapsedTimer, Qt, QTimer
 from app.main_window import MainWindow
 from core.calibration.subject import Subject
 from core.cli import main
+from core.io.mot import read_mot
 from core.io.results import read_angles_csv
+from core.model.layout import ANGLE_COLUMNS
 from tests.conftest import SAMPLE
 
 
@@ -80,6 +83,12 @@ def test_whole_flow_matches_the_command_line(qtbot, session, tmp_path, no_dialog
     assert gui.shape == cli.shape
     np.testing.assert_allclose(gui, cli, atol=2e-4)  # both printed to 4 decimals
     assert (out / "pinch_positions.csv").exists()
+    meta, columns, rows = read_mot(out / "pinch_angles.mot")  # for OpenSim: the same angles, in degrees
+    assert meta["inDegrees"] == "yes" and int(meta["nRows"]) == len(gui) and columns[1:] == list(ANGLE_COLUMNS[2:-1])
+    np.testing.assert_allclose(np.array(rows), gui[:, 1:-1], atol=1e-9)
+    # the same file added again under another spelling of its path is listed once
+    trk.add_trials([str(Path(os.path.relpath(session / "pinch.c3d")))])
+    assert trk.files.count() == 1
     # a new trial (e.g. one just recorded live) drops the old review instead of showing it on the wrong frames
     assert cal.load_trial(session / "pinch.c3d")
     assert cal.result is None and not cal.accept_button.isEnabled() and cal.table.rowCount() == 0

@@ -201,3 +201,26 @@ def test_own_c3d_reader_equals_ezc3d(name):
     assert ours.labels == tuple(c["parameters"]["POINT"]["LABELS"]["value"])
     assert ours.rate_hz == c["parameters"]["POINT"]["RATE"]["value"][0]
     np.testing.assert_array_equal(ours.points, theirs)
+
+
+def test_mot_follows_opensims_layout(tmp_path):
+    """OpenSim's Storage layout: name, version=1, nRows, nColumns (time included), inDegrees=yes, endheader,
+    a tab-separated header row starting with 'time', then the rows; a frame not yet tracked is NaN."""
+    from core.cli import main
+    from core.io.mot import MOT_COLUMNS, read_mot
+    from core.io.results import read_angles_csv
+
+    a, m = tmp_path / "a.csv", tmp_path / "pinch.mot"
+    args = ["track", "sample_data/truth/model.json", "sample_data/pinch.c3d", "-o", str(a), "--mot", str(m)]
+    assert main(args) == 0
+    lines = m.read_text().split("\n")
+    assert lines[:6] == ["pinch", "version=1", f"nRows={len(read_angles_csv(a))}", "nColumns=30", "inDegrees=yes",
+                         "endheader"]  # fmt: skip
+    assert lines[6].split("\t") == list(MOT_COLUMNS) and MOT_COLUMNS[1] == "root_tx_mm"
+    meta, columns, rows = read_mot(m)
+    angles = read_angles_csv(a)
+    assert all(len(r) == 30 for r in rows)
+    np.testing.assert_allclose(np.array(rows), angles[:, 1:-1], atol=1e-9, equal_nan=True)
+    # the smoothed path writes it too
+    assert main(args[:-2] + ["--mot", str(m), "--smooth"]) == 0
+    assert int(read_mot(m)[0]["nRows"]) == len(angles)
