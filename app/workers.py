@@ -12,15 +12,18 @@ class _Runner(QObject):
     finished = Signal(object)
     failed = Signal(str)
     progressed = Signal(int, int)
+    notified = Signal(object)
 
-    def __init__(self, fn: Callable, thread: QThread) -> None:
+    def __init__(self, fn: Callable, thread: QThread, notify: bool) -> None:
         super().__init__()
         self._fn = fn
         self._thread = thread
+        self._notify = notify
 
     def run(self) -> None:
         try:
-            result = self._fn(self.progressed.emit, self._thread.isInterruptionRequested)
+            extra = (self.notified.emit,) if self._notify else ()
+            result = self._fn(self.progressed.emit, self._thread.isInterruptionRequested, *extra)
         except InterruptedError as exc:
             self.failed.emit(f"cancelled: {exc}")
         except Exception as exc:  # shown to the operator as a dialog, never a crash
@@ -32,20 +35,23 @@ class _Runner(QObject):
 
 
 class Job(QObject):
-    """Runs ``fn(report_progress, should_stop)`` in its own thread.
+    """Runs ``fn(report_progress, should_stop)`` (with ``notify``: ``fn(report_progress, should_stop, notify)``)
+    in its own thread.
 
     Signals (delivered in the GUI thread): ``jobFinished(result)``, ``jobFailed(message)``,
-    ``jobProgressed(done, total)``. ``cancel()`` asks the function to stop (it polls ``should_stop``).
+    ``jobProgressed(done, total)``, ``jobNotified(object)`` for each ``notify(object)``. ``cancel()`` asks the function to stop (it polls ``should_stop``).
     """
 
     jobFinished = Signal(object)
     jobFailed = Signal(str)
     jobProgressed = Signal(int, int)
+    jobNotified = Signal(object)
 
-    def __init__(self, fn: Callable, parent: QObject | None = None) -> None:
+    def __init__(self, fn: Callable, parent: QObject | None = None, notify: bool = False) -> None:
         super().__init__(parent)
         self._thread = QThread()
-        self._runner = _Runner(fn, self._thread)
+        self._runner = _Runner(fn, self._thread, notify)
+        self._runner.notified.connect(self.jobNotified)
         self._runner.moveToThread(self._thread)
         self._thread.started.connect(self._runner.run)
         self._runner.finished.connect(self.jobFinished)

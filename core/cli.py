@@ -144,7 +144,15 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
     for note in data.notices:
         print(f"notice: {note}")
     result = track(model, data, options, smooth=True)
-    write_angles_csv(args.output, result.states, result.rate_hz, result.n_missing, result.first_frame)
+    write_angles_csv(
+        args.output,
+        result.states,
+        result.rate_hz,
+        result.n_missing,
+        result.first_frame,
+        result.fit_rms_mm,
+        result.flags,
+    )
     if args.positions:
         write_positions_csv(args.positions, result.positions(model), result.rate_hz, result.first_frame)
     _write_mot(args)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -21,14 +22,15 @@ from PySide6.QtWidgets import (
 )
 
 from app.views.angle_plots import AnglePlotsWidget
+from app.views.batch_summary import BatchSummaryWidget
 from app.views.dropout_view import DropoutRasterWidget
 from app.views.hand_view import HandViewWidget
 from app.views.settings_panel import SettingsPanelWidget
 from app.workers import Job
-from core.io import read_trial
 from core.io.mot import angles_csv_to_mot
 from core.io.results import write_angles_csv, write_positions_csv
-from core.tracking.api import TrackingResult, track
+from core.tracking.api import TrackingResult
+from core.tracking.batch import track_batch, trial_files
 
 TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
 
@@ -52,6 +54,8 @@ class TrackingPage(QWidget):
         self.files = QListWidget()
         add = QPushButton("Add trials…")
         add.clicked.connect(self._choose)
+        add_folder = QPushButton("Add a folder of trials…")
+        add_folder.clicked.connect(self._choose_folder)
         self.track_button = QPushButton("Track")
         self.track_button.clicked.connect(self.run)
         self.cancel_button = QPushButton("Cancel")
@@ -68,6 +72,7 @@ class TrackingPage(QWidget):
             QLabel("Trials to track"),
             self.files,
             add,
+            add_folder,
             self.track_button,
             self.cancel_button,
             self.progress,
@@ -85,10 +90,13 @@ class TrackingPage(QWidget):
         self.plots = AnglePlotsWidget()
         self.raster = DropoutRasterWidget()
         self.view = HandViewWidget()
+        self.summary = BatchSummaryWidget()
+        self.summary.trialChosen.connect(self._summary_clicked)
+        right.addWidget(self.summary)
         right.addWidget(self.plots)
         right.addWidget(self.raster)
         right.addWidget(self.view)
-        right.setSizes([520, 120, 260])
+        right.setSizes([110, 480, 110, 220])
         layout.addWidget(right, 1)
         self.files.currentTextChanged.connect(self.show_trial)
         self.plots.cursorMoved.connect(self._cursor)
@@ -102,6 +110,22 @@ class TrackingPage(QWidget):
             resolved = str(Path(p).resolve())
             if not self.files.findItems(resolved, Qt.MatchFlag.MatchExactly):
                 self.files.addItem(resolved)
+
+    def _choose_folder(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Folder of trials")
+        if folder:
+            self.add_folder(folder)
+
+    def add_folder(self, folder: str | Path) -> int:
+        """Add every marker trial in ``folder`` (not HandTrack's own outputs); returns how many were new."""
+        before = self.files.count()
+        self.add_trials([str(p) for p in trial_files(folder)])
+        return self.files.count() - before
+
+    def _summary_clicked(self, k: int) -> None:
+        path = self.batch_paths[k]
+        if path in self.results:
+            self.files.setCurrentRow([self.files.item(i).text() for i in range(self.files.count())].index(path))
 
     def _choose(self) -> None:
         paths, _ = QFileDialog.getOpenFileNames(self, "Trials to track", "", TRIAL_FILTER)
@@ -117,49 +141,66 @@ class TrackingPage(QWidget):
         model, options, label_map = self.model, self.settings.options(), dict(self.label_map)
         smooth = self.settings.smooth.isChecked()
 
-        def work(progress, should_stop):
-            done = {}
-            trials = {}
-            positions = {}
-            for k, path in enumerate(paths):
-                data = read_trial(path).select(model.marker_set.labels, label_map=label_map)
-                base = k * 1000
+        def work(progress, should_stop, notify):
+            track_batch(
+                model,
+                paths,
+                options,
+                label_map,
+                smooth,
+                on_progress=lambda k, frac: notify(("progress", k, frac)),
+                on_done=lambda k, data, result, summary, pos: notify(("done", k, data, result, summary, pos)),
+                on_failed=lambda k, message: notify(("failed", k, message)),
+                should_stop=should_stop,
+            )
+            return paths
 
-                def tick(t, _x, n=data.n_frames, base=base):
-                    if t % 500 == 0:
-                        progress(base + int(1000 * t / n), 1000 * len(paths))
-
-                done[path] = track(model, data, options, smooth=smooth, on_frame=tick, should_stop=should_stop)
-                trials[path] = data
-                positions[path] = done[path].positions(model)  # here, not in the GUI thread
-                progress(base + 1000, 1000 * len(paths))
-            return done, trials, positions
-
+        self.batch_paths = paths
+        self.batch_fraction = dict.fromkeys(range(len(paths)), 0.0)
+        self.summary.set_trials(paths)
+        self.progress.setRange(0, 1000)
         self.progress.setValue(0)
         self.track_button.setEnabled(False)
         self.cancel_button.setEnabled(True)
-        self.status.setText("Tracking…")
-        self.job = Job(work, self)
-        self.job.jobProgressed.connect(
-            lambda done, total: (self.progress.setMaximum(total), self.progress.setValue(done))
-        )
+        self.status.setText(f"Tracking {len(paths)} trial(s) on {min(len(paths), os.cpu_count() or 1)} process(es)…")
+        self.job = Job(work, self, notify=True)
+        self.job.jobNotified.connect(self._batch_event)
         self.job.jobFinished.connect(self._finished)
         self.job.jobFailed.connect(self._failed)
         self.job.start()
+
+    def _batch_event(self, event) -> None:
+        """Per-trial progress and results, as they come from the pool (in the GUI thread)."""
+        kind, k = event[0], event[1]
+        path = self.batch_paths[k]
+        if kind == "progress":
+            self.batch_fraction[k] = event[2]
+            self.summary.set_status(k, f"tracking {100 * event[2]:.0f} %")
+        elif kind == "done":
+            _, _, data, result, summary, positions = event
+            self.results[path], self.trials[path], self.positions[path] = result, data, positions
+            self.batch_fraction[k] = 1.0
+            self.summary.set_summary(k, summary)
+            self.export_button.setEnabled(True)
+        else:
+            self.batch_fraction[k] = 1.0
+            self.summary.set_status(k, "failed: " + event[2], failed=True)
+        self.progress.setValue(int(1000 * sum(self.batch_fraction.values()) / max(1, len(self.batch_fraction))))
 
     def cancel(self) -> None:
         if self.job is not None:
             self.job.cancel()
 
-    def _finished(self, payload) -> None:
-        results, trials, positions = payload
-        self.results.update(results)
-        self.trials.update(trials)
-        self.positions.update(positions)
+    def _finished(self, paths) -> None:
+        results = {p: self.results[p] for p in paths if p in self.results}
         self.track_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
         self.export_button.setEnabled(bool(self.results))
-        self.status.setText("\n".join(f"{Path(p).name}: {r.summary()}" for p, r in results.items()))
+        failed = len(paths) - len(results)
+        self.status.setText(
+            f"Tracked {len(results)} of {len(paths)} trial(s)"
+            + (f"; {failed} failed (see the table)" if failed else "")
+        )
         if results:
             first = next(iter(results))
             self.files.setCurrentRow([self.files.item(i).text() for i in range(self.files.count())].index(first))
@@ -169,7 +210,12 @@ class TrackingPage(QWidget):
     def _failed(self, message: str) -> None:
         self.track_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
+        self.export_button.setEnabled(bool(self.results))
         self.status.setText(message.splitlines()[0])
+        if message.startswith("cancelled"):
+            for k, frac in self.batch_fraction.items():
+                if frac < 1.0:
+                    self.summary.set_status(k, "cancelled")
         if not message.startswith("cancelled"):
             QMessageBox.warning(self, "Tracking failed", f"{message}\n\nCheck the trial file and its labels.")
 
@@ -203,7 +249,9 @@ class TrackingPage(QWidget):
         for path, result in self.results.items():
             stem = Path(path).stem
             a, p, m = folder / f"{stem}_angles.csv", folder / f"{stem}_positions.csv", folder / f"{stem}_angles.mot"
-            write_angles_csv(a, result.states, result.rate_hz, result.n_missing, result.first_frame)
+            write_angles_csv(
+                a, result.states, result.rate_hz, result.n_missing, result.first_frame, result.fit_rms_mm, result.flags
+            )
             write_positions_csv(p, self.positions[path], result.rate_hz, result.first_frame)
             angles_csv_to_mot(a, m, stem)  # for OpenSim
             written += [a, p, m]

@@ -7,11 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from core.io.atomic import atomic_path
 from core.io.csv_io import parse_number_rows, write_table
 from core.io.markerdata import TrialFormatError
 from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS
 
 _N_TRANSLATION = 3  # root_tx..tz are mm; every other state is an angle
+QUALITY_COLUMNS = ("fit_rms_mm", "flags")  # after n_missing (interfaces.md)
 
 
 def states_to_angle_table(
@@ -26,11 +28,30 @@ def states_to_angle_table(
 
 
 def write_angles_csv(
-    path: str | Path, states_rad: np.ndarray, rate_hz: float, n_missing: np.ndarray, first_frame: int = 0
+    path: str | Path,
+    states_rad: np.ndarray,
+    rate_hz: float,
+    n_missing: np.ndarray,
+    first_frame: int = 0,
+    fit_rms_mm: np.ndarray | None = None,
+    flags: list[str] | tuple[str, ...] | None = None,
 ) -> None:
+    """The joint-angle CSV; with ``fit_rms_mm`` and ``flags`` (per frame) their columns follow ``n_missing``."""
     table = states_to_angle_table(states_rad, rate_hz, n_missing, first_frame)
-    fmt = ["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"]
-    write_table(path, list(ANGLE_COLUMNS), table, fmt)
+    if fit_rms_mm is None:
+        fmt = ["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"]
+        write_table(path, list(ANGLE_COLUMNS), table, fmt)
+        return
+    line = ",".join(["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"])
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
+        fh.write(",".join(ANGLE_COLUMNS + QUALITY_COLUMNS) + "\n")
+        for row, fit, fl in zip(table, fit_rms_mm, flags if flags is not None else [""] * len(table)):
+            fh.write((line % tuple(row)).replace("nan", "") + "," + quality_cells(fit, fl) + "\n")
+
+
+def quality_cells(fit_rms_mm: float, flags: str) -> str:
+    """The ``fit_rms_mm,flags`` cells of one row (empty fit where no marker was seen)."""
+    return (f"{fit_rms_mm:.3f}" if fit_rms_mm == fit_rms_mm else "") + "," + flags
 
 
 def write_positions_csv(
@@ -43,21 +64,40 @@ def write_positions_csv(
     write_table(path, list(POSITION_COLUMNS), table, ["%d", "%.6f"] + [f"%.{precision}f"] * (table.shape[1] - 2))
 
 
-def _read(path: Path, columns: tuple[str, ...]) -> np.ndarray:
+def _lines(path: Path) -> list[str]:
     opener = gzip.open if str(path).endswith(".gz") else open
     with opener(path, "rt") as fh:
         lines = fh.read().splitlines()
     if not lines:
         raise TrialFormatError(f"{path}: empty file")
+    return lines
+
+
+def _read(path: Path, columns: tuple[str, ...]) -> np.ndarray:
+    """The numeric ``columns`` (a prefix of the header; later columns, found by name, are skipped)."""
+    lines = _lines(path)
     header = lines[0].split(",")
-    if tuple(header) != columns:
+    if tuple(header[: len(columns)]) != columns:
         raise TrialFormatError(f"{path}: columns are not those of interfaces.md")
-    return parse_number_rows([ln.split(",") for ln in lines[1:] if ln], 2, str(path), header)
+    rows = [ln.split(",")[: len(columns)] for ln in lines[1:] if ln]
+    return parse_number_rows(rows, 2, str(path), list(columns))
 
 
 def read_angles_csv(path: str | Path) -> np.ndarray:
     """The joint-angle CSV as a (T, 32) array, in its own units (mm, deg)."""
     return _read(Path(path), ANGLE_COLUMNS)
+
+
+def read_angle_quality(path: str | Path) -> tuple[np.ndarray, list[str]]:
+    """``fit_rms_mm`` (T,) and ``flags`` (T,) of a joint-angle CSV that has them."""
+    lines = _lines(Path(path))
+    header = lines[0].split(",")
+    if not set(QUALITY_COLUMNS) <= set(header):
+        raise TrialFormatError(f"{path}: no fit_rms_mm and flags columns")
+    i, j = header.index("fit_rms_mm"), header.index("flags")
+    cells = [ln.split(",") for ln in lines[1:] if ln]
+    fit = np.array([float(c[i]) if c[i] else np.nan for c in cells])
+    return fit, [c[j] for c in cells]
 
 
 def read_positions_csv(path: str | Path) -> np.ndarray:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.io.results import QUALITY_COLUMNS, quality_cells
 from core.io.unfinished import PARTIAL
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
@@ -23,6 +24,7 @@ from core.streaming.channels import protocol_index
 from core.streaming.lsl import angles_outlet, local_clock
 from core.streaming.ring import RingBuffer
 from core.tracking.options import TrackerOptions
+from core.tracking.quality import FrameQuality
 from core.tracking.tracker import Tracker
 
 _N_LINEAR = 3  # root_tx..tz stay mm; the other states go out in degrees
@@ -47,12 +49,14 @@ class RowWriter:
     (:func:`core.io.unfinished.recover_partial_rows`).
     """
 
-    def __init__(self, path: str | Path, columns: tuple[str, ...], n_values: int, n_tail: int = 0) -> None:
+    def __init__(
+        self, path: str | Path, columns: tuple[str, ...], n_values: int, n_tail: int = 0, text_tail: bool = False
+    ) -> None:
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + PARTIAL)
         self._fh = self.partial.open("x")  # exclusive: FileExistsError rather than truncating a killed run's rows
         self._fh.write(",".join(columns) + "\n")
-        tail = ",%d" * n_tail
+        tail = ",%d" * n_tail + (",%s" if text_tail else "")
         self._fmt = "%d,%.6f" + ",%.4f" * n_values + tail + "\n"
         self._empty = "%d,%.6f" + "," * n_values + tail + "\n"  # before initialisation: empty fields
         self.rows = 0
@@ -127,7 +131,8 @@ class LiveTracker:
         self.rate_hz = float(rate_hz)
         self.tracker = Tracker(model, rate_hz, options)
         self.kin = HandKinematics(model) if positions_csv else None
-        self.angles = RowWriter(angles_csv, ANGLE_COLUMNS, N_STATES, 1) if angles_csv else None
+        self.angles = RowWriter(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS, N_STATES, 1, True) if angles_csv else None
+        self.quality = FrameQuality(model)
         self.positions = RowWriter(positions_csv, POSITION_COLUMNS, 63) if positions_csv else None
         self.outlet = angles_outlet(publish, ANGLE_COLUMNS[2:], rate_hz) if publish else None
         # display rows: time_s, 29 states (deg/mm), then one visibility flag per marker (24 for the protocol)
@@ -176,7 +181,8 @@ class LiveTracker:
                     self.outlet.push_sample(np.r_[out, n_missing].astype(np.float32), ts)
             lat[i] = (local_clock() - ts) * 1e3
             if self.angles is not None:
-                self.angles.write(frame, time_s, out, (n_missing,))
+                fit = self.quality.frame(x, z, None if x is None else self.tracker.gated(), self.tracker.events)
+                self.angles.write(frame, time_s, out, (n_missing, quality_cells(*fit)))
             if self.positions is not None:
                 self.positions.write(
                     frame, time_s, None if x is None else self.kin.points(x)[self.kin.n_markers :].reshape(-1)

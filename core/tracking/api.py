@@ -15,6 +15,7 @@ from core.model.kinematics import HandKinematics
 from core.model.layout import N_STATES, PROTOCOL_MARKER_SET
 from core.model.params import HandModel
 from core.tracking.options import TrackerOptions
+from core.tracking.quality import trial_quality
 from core.tracking.smoother import smooth_trial
 from core.tracking.tracker import Tracker
 
@@ -32,6 +33,8 @@ class TrackingResult:
     step_us: np.ndarray  # (T,) time per frame of the forward pass
     smoothed: bool
     first_frame: int = 0
+    fit_rms_mm: np.ndarray | None = None  # (T,) RMS distance of the seen markers from the model (NaN: none seen)
+    flags: tuple[str, ...] = ()  # (T,) "reinit:T;misfit:M;gated:I_TIP" (interfaces.md)
 
     @property
     def median_us(self) -> float:
@@ -124,6 +127,8 @@ def track(
     states = np.full((n, N_STATES), np.nan)
     rejected = np.zeros(n, dtype=np.int64)
     step_us = np.zeros(n)
+    gated = np.zeros((n, tracker.n_markers), dtype=bool)
+    events: list[list[str]] = [[] for _ in range(n)]
     pts = data.points
     for t in range(n):
         if should_stop is not None and t % 256 == 0 and should_stop():
@@ -134,6 +139,8 @@ def track(
         if x is not None:
             states[t] = x
             rejected[t] = tracker.last_rejected
+            gated[t] = tracker.gated()
+            events[t] = tracker.events
         if on_frame is not None and not smooth:
             on_frame(t, x)
     if tracker.init_frame < 0:
@@ -147,6 +154,7 @@ def track(
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)
     n_missing = (~np.isfinite(pts).all(axis=2)).sum(axis=1)
+    fit, flags = trial_quality(model, states, pts, gated, events)
     return TrackingResult(
         states,
         data.rate_hz,
@@ -157,4 +165,6 @@ def track(
         step_us,
         smooth,
         data.first_frame,
+        fit,
+        flags,
     )

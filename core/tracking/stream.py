@@ -18,11 +18,13 @@ from core.io import read_trial
 from core.io.atomic import atomic_path
 from core.io.c3d_stream import iter_chunks, layout
 from core.io.markerdata import MarkerData, TrialFormatError
+from core.io.results import QUALITY_COLUMNS, quality_cells
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
 from core.model.params import HandModel
 from core.tracking.api import check_model_fits_trial, summary_line
 from core.tracking.options import TrackerOptions
+from core.tracking.quality import FrameQuality
 from core.tracking.tracker import Tracker
 
 _DEG_COLS = slice(3, None)
@@ -106,14 +108,15 @@ def track_file(
     tracker = Tracker(model, rate, options)
     kin = HandKinematics(model) if positions_csv else None
     step_us = np.empty(n_frames, dtype=np.float32)
-    angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + "\n"
+    quality = FrameQuality(model)
+    angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + ",%s\n"
     pos_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 63) + "\n"
-    empty_angles = "%d,%.6f" + "," * 29 + ",%d\n"
+    empty_angles = "%d,%.6f" + "," * 29 + ",%d,%s\n"
     empty_pos = "%d,%.6f" + "," * 63 + "\n"
     t = 0
     tracked = 0
     with atomic_path(angles_csv) as a_tmp, a_tmp.open("w") as fa:
-        fa.write(",".join(ANGLE_COLUMNS) + "\n")
+        fa.write(",".join(ANGLE_COLUMNS + QUALITY_COLUMNS) + "\n")
         pos_ctx = atomic_path(positions_csv) if positions_csv else None
         p_tmp = pos_ctx.__enter__() if pos_ctx else None
         fp = p_tmp.open("w") if p_tmp else None
@@ -129,14 +132,17 @@ def track_file(
                     frame = first + t
                     time_s = frame / rate
                     if x is None:
-                        fa.write(empty_angles % (frame, time_s, missing[k]))
+                        fa.write(
+                            empty_angles % (frame, time_s, missing[k], quality_cells(*quality.frame(None, block[k])))
+                        )
                         if fp:
                             fp.write(empty_pos % (frame, time_s))
                     else:
                         tracked += 1
                         vals = x.copy()
                         vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
-                        fa.write(angle_fmt % (frame, time_s, *vals, missing[k]))
+                        cells = quality_cells(*quality.frame(x, block[k], tracker.gated(), tracker.events))
+                        fa.write(angle_fmt % (frame, time_s, *vals, missing[k], cells))
                         if fp:
                             fp.write(pos_fmt % (frame, time_s, *kin.points(x)[kin.n_markers :].reshape(-1)))
                     t += 1

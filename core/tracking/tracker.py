@@ -167,6 +167,7 @@ class Tracker:
         self.rejected_total = 0
         self.last_rejected = 0
         self.reinit_count = 0
+        self.events: list[str] = []  # what was unusual in the last frame ("reinit:T"), for the flags column
         self._build_filters()
 
     def _build_filters(self) -> None:
@@ -306,6 +307,8 @@ class Tracker:
         a filter all of whose states are held is skipped. The cascaded smoother uses it.
         """
         self.frame += 1
+        self.events = []
+        self._accepted[:] = True  # the updates clear it for every row they process; True = not rejected
         z = np.ascontiguousarray(z, dtype=np.float64)
         if self.initialised and self.history is None and fixed is None:
             rejected = kernels.frame_step(
@@ -359,6 +362,7 @@ class Tracker:
                 self._finish(rejected)
                 return self.x.copy()
         valid = np.isfinite(z).all(axis=1)
+        self._valid[:] = valid
         zc = np.where(valid[:, None], z, 0.0)
         if not self.initialised:
             if not usable_for_init(valid, self.marker_set):
@@ -450,6 +454,10 @@ class Tracker:
         self._finish(rejected)
         self._record(priors)
 
+    def gated(self) -> np.ndarray:
+        """(M,) the samples of the last frame that the innovation gate rejected."""
+        return self._valid & ~self._accepted
+
     def _finish(self, rejected: int) -> None:
         self.rejected_total += rejected
         self.last_rejected = rejected
@@ -467,6 +475,9 @@ class Tracker:
         self._missing_run[k] = 0
         self._coasting[k] = False
         self.reinit_count += 1
+        self.events += [f"reinit:{d}" for d, st in zip(DIGITS, self._digit_states) if np.isin(st, f.idx).any()] or [
+            "reinit:root"
+        ]
 
     def _reinit_digit(self, d: int, z: np.ndarray, valid: np.ndarray) -> None:
         """A digit back after a long absence: its states by frame-wise least squares, its variances reset."""
@@ -484,6 +495,7 @@ class Tracker:
                     f.p[:, rows] = 0.0
                     f.p[rows, rows] = f.p0[rows, rows]
         self.reinit_count += 1
+        self.events.append(f"reinit:{DIGITS[d]}")
 
     def _snapshot(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         return [(self.x[f.idx].copy(), self.v[f.idx].copy(), f.p.copy()) for f in self.filters]

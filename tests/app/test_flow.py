@@ -7,7 +7,6 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-import pytest
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
 
 from app.main_window import MainWindow
@@ -17,23 +16,6 @@ from core.io.mot import read_mot
 from core.io.results import read_angles_csv
 from core.model.layout import ANGLE_COLUMNS
 from tests.conftest import SAMPLE
-
-
-@pytest.fixture
-def session(tmp_path):
-    folder = tmp_path / "S01"
-    folder.mkdir()
-    for name in ("calibration.c3d", "pinch.c3d"):
-        shutil.copy(SAMPLE / name, folder / name)
-    return folder
-
-
-@pytest.fixture
-def no_dialogs(monkeypatch):
-    shown = []
-    for kind in ("warning", "information"):
-        monkeypatch.setattr(f"PySide6.QtWidgets.QMessageBox.{kind}", lambda *a, shown=shown: shown.append(a[2]))
-    return shown
 
 
 def _type_subject(qtbot, page, subject: Subject) -> None:
@@ -156,8 +138,12 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
         gaps.append((last[0], now - last[0]))
         last[0] = now
 
-    def progressed(done, total):
-        if done >= total and done_at[0] is None:
+    finished = []
+
+    def progressed(event):  # the pool's per-trial events; the batch is done when every trial is
+        if event[0] in ("done", "failed"):
+            finished.append(event[1])
+        if len(finished) == 4 and done_at[0] is None:
             done_at[0] = clock.elapsed()
 
     timer = QTimer()
@@ -165,7 +151,7 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     timer.start(10)
     with qtbot.waitSignal(trk.batchFinished, timeout=120_000):
         trk.run()
-        trk.job.jobProgressed.connect(progressed)
+        trk.job.jobNotified.connect(progressed)
     timer.stop()
     gaps = [g for start, g in gaps[1:] if done_at[0] is None or start < done_at[0]]
     assert len(gaps) > 50
@@ -186,7 +172,10 @@ def test_cancel_mid_batch(qtbot, session, no_dialogs):
             trk.cancel()
     assert failed.args[0].startswith("cancelled")
     assert trk.track_button.isEnabled() and not trk.cancel_button.isEnabled()
-    assert not trk.results  # nothing half-done is offered for export
+    # nothing half-done is offered for export: a trial is either whole or marked cancelled
+    assert all(np.isfinite(r.states).all(axis=1).sum() == len(r.states) for r in trk.results.values())
+    status = [trk.summary.row_texts(r)[1] for r in range(trk.summary.rowCount())]
+    assert all(s in ("done", "cancelled") for s in status) and "cancelled" in status
     assert not no_dialogs  # cancelling is not an error dialog
 
 

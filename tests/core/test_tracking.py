@@ -261,3 +261,59 @@ def test_compiled_and_python_paths_agree(session):
         b = np.array([slow.step(z) for z in data.points[:1500]])
         np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(fast._cp_stats, slow._cp_stats)
+
+
+def test_a_label_swap_is_flagged_and_forgotten_within_10_frames(session):
+    """1 s of the index and middle DIP and tip markers swapped: every frame flagged, then back on truth."""
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pos, _ = _truth(out, "pinch")
+    pts = data.points.copy()
+    a = [MARKER_INDEX[lab] for lab in ("I_DIP", "I_TIP", "M_DIP", "M_TIP")]
+    start, stop = 1200, 1200 + int(data.rate_hz)
+    pts[start:stop, a] = pts[start:stop][:, [a[2], a[3], a[0], a[1]]]
+    result = track(model, MarkerData(data.labels, data.rate_hz, pts, "swapped"))
+    assert all("misfit:I" in f or "gated:I_" in f for f in result.flags[start + 3 : stop])
+    assert any("reinit:I" in f for f in result.flags[start:stop])
+
+    def tip_error(res):
+        return np.linalg.norm(res.positions(model)[:, TIPS[1:3]] - pos[:, TIPS[1:3]], axis=2).max(axis=1)
+
+    err, ref = tip_error(result), tip_error(track(model, data))
+    assert err[stop : stop + 11].min() <= 2.0 and err[stop + 10] <= 2.0, err[stop : stop + 12].round(2)
+    assert np.abs(err - ref)[stop + 10 : stop + 240].max() < 0.5  # from then on as if nothing had happened
+    assert not any("misfit" in f for f in result.flags[stop + 10 :])
+
+
+def test_fit_rms_is_the_seen_markers_distance_from_the_model(session, tmp_path):
+    """``fit_rms_mm`` as written equals a recomputation from the written angles, and the truth's own fit."""
+    from core.io.results import read_angle_quality
+
+    out, model = session
+    a = tmp_path / "a.csv"
+    assert main(["track", _save(model, tmp_path), str(out / "pinch.c3d"), "-o", str(a)]) == 0
+    fit, flags = read_angle_quality(a)
+    rows = read_angles_csv(a)
+    data = read_trial(out / "pinch.c3d").select()
+    kin = HandKinematics(model)
+    states = rows[:, 2:31].copy()
+    states[:, 3:] = np.radians(states[:, 3:])
+    err = np.linalg.norm(kin.points_many(states)[:, : kin.n_markers] - data.points, axis=2)
+    again = np.sqrt(np.nanmean(err**2, axis=1))
+    assert np.abs(fit - again).max() < 0.2 and len(flags) == len(rows)  # 4-decimal degrees in the CSV
+    truth = read_angles_csv(out / "truth" / "pinch_angles.csv")[:, 2:31]
+    truth[:, 3:] = np.radians(truth[:, 3:])
+    true_model = HandModel.load(out / "truth" / "model.json")
+    true_kin = HandKinematics(true_model)
+    true_fit = np.sqrt(
+        np.nanmean(
+            np.linalg.norm(true_kin.points_many(truth)[:, : true_kin.n_markers] - data.points, axis=2) ** 2, axis=1
+        )
+    )
+    assert abs(np.median(fit) - np.median(true_fit)) < 0.2  # the estimate fits the markers as the truth does
+
+
+def _save(model, folder):
+    path = folder / "MODEL.json"
+    model.save(path)
+    return str(path)

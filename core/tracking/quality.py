@@ -1,0 +1,75 @@
+"""How well each frame's estimate fits its markers: ``fit_rms_mm`` and ``flags`` of interfaces.md.
+
+``fit_rms_mm`` is the RMS distance, over the markers seen in the frame, between each measured
+marker and where the estimated model puts it. ``flags`` names what was unusual: a digit
+re-initialised (``reinit:T``), a digit whose markers the model no longer fits (``misfit:M``:
+its RMS residual over ``MISFIT_FRAMES`` frames running above ``MISFIT_FACTOR`` times its
+calibrated level and at least ``MISFIT_MIN_MM`` above it), samples the gate rejected
+(``gated:I_TIP``). One object per trial, fed frame by frame by every frame loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.model.kinematics import HandKinematics
+from core.model.layout import DIGITS
+from core.model.params import HandModel
+
+MISFIT_FACTOR = 3.0
+MISFIT_MIN_MM = 3.0
+MISFIT_FRAMES = 3
+
+
+class FrameQuality:
+    """Per-frame fit error and flags for one model's marker set."""
+
+    def __init__(self, model: HandModel) -> None:
+        self.kin = HandKinematics(model)
+        ms = model.marker_set
+        self.labels = ms.labels
+        self.n = len(self.labels)
+        self.digit_rows = [np.array(ms.digit_rows(d)) for d in DIGITS]
+        fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
+        level = np.array([float(fit.get(lab, 0.0)) for lab in self.labels])  # calibrated RMS distance per marker
+        self.misfit_mm = [max(MISFIT_FACTOR * float(level[r].mean()), float(level[r].mean()) + MISFIT_MIN_MM)
+                          for r in self.digit_rows]  # fmt: skip
+        self._over = np.zeros(len(DIGITS), dtype=np.int64)
+
+    def frame(
+        self, x: np.ndarray | None, z: np.ndarray, gated: np.ndarray | None = None, events: list[str] | None = None
+    ) -> tuple[float, str]:
+        """(fit_rms_mm or NaN, flags) of one frame: state ``x`` (None before tracking), markers ``z`` (M, 3).
+
+        ``gated`` (M,) bool marks samples the gate rejected; ``events`` are the tracker's own flags
+        for the frame (``reinit:D``).
+        """
+        flags = list(events or [])
+        if x is None:
+            return float("nan"), ";".join(flags)
+        err = np.linalg.norm(self.kin.points(x)[: self.n] - z, axis=1)  # NaN where the marker is missing
+        seen = np.isfinite(err)
+        rms = float(np.sqrt(np.mean(err[seen] ** 2))) if seen.any() else float("nan")
+        for d, rows in enumerate(self.digit_rows):
+            e = err[rows][np.isfinite(err[rows])]
+            bad = len(e) >= 2 and float(np.sqrt(np.mean(e**2))) > self.misfit_mm[d]
+            self._over[d] = self._over[d] + 1 if bad else 0
+            if self._over[d] >= MISFIT_FRAMES:
+                flags.append(f"misfit:{DIGITS[d]}")
+        if gated is not None:
+            flags += [f"gated:{self.labels[r]}" for r in np.flatnonzero(gated)]
+        return rms, ";".join(flags)
+
+
+def trial_quality(
+    model: HandModel, states: np.ndarray, points: np.ndarray, gated: np.ndarray, events: list[list[str]]
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """``fit_rms_mm`` (T,) and ``flags`` (T,) of a tracked trial (states NaN where not tracked)."""
+    q = FrameQuality(model)
+    fit = np.full(len(states), np.nan)
+    flags = []
+    for t in range(len(states)):
+        x = states[t] if np.isfinite(states[t]).all() else None
+        fit[t], fl = q.frame(x, points[t], gated[t], events[t])
+        flags.append(fl)
+    return fit, tuple(flags)
