@@ -79,6 +79,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         names = "; ".join(c.item for c in result.report.failures())
         raise CommandError(f"calibration failed ({names}); {args.output} not written (--force writes it anyway)")
     model = result.model
+    if result.report.verdict == "fail":  # --force: the model records that it was forced
+        from dataclasses import replace
+
+        from core.calibration.quality import acceptance_line, accepted_despite_failure
+
+        model = replace(model, meta=accepted_despite_failure(model.meta, "forced (--force on the command line)", "cli"))
+        print(acceptance_line(model.meta))
     if args.labels:  # remembered so that `track` can say which map the trials need
         from dataclasses import replace
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ from PySide6.QtGui import QFont, QPageSize, QPainter, QPdfWriter
 from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
+    QInputDialog,
     QLabel,
     QMessageBox,
     QPushButton,
@@ -21,9 +23,11 @@ from PySide6.QtWidgets import (
 
 from app.views.dropout_view import DropoutRasterWidget
 from app.views.hand_view import HandViewWidget
+from app.views.report_cards import ReportCardsWidget
 from app.views.report_table import QualityTableWidget
 from app.workers import Job
 from core.calibration.calibrate import CalibrationResult, calibrate
+from core.calibration.quality import QualityReport, acceptance_line, accepted_despite_failure
 from core.io import read_trial
 from core.io.markerdata import MarkerData
 from core.model.kinematics import HandKinematics
@@ -61,7 +65,7 @@ class CalibrationPage(QWidget):
         self.run_button.clicked.connect(self.run)
         self.accept_button = QPushButton("Accept model")
         self.accept_button.setEnabled(False)
-        self.accept_button.clicked.connect(self.accept)
+        self.accept_button.clicked.connect(lambda: self.accept())  # not clicked(bool) as the reason
         self.report_button = QPushButton("Export report…")
         self.report_button.setEnabled(False)
         self.report_button.clicked.connect(self._choose_report)
@@ -79,8 +83,26 @@ class CalibrationPage(QWidget):
         self.raster = DropoutRasterWidget()
         split.addWidget(self.raster)
         lower = QSplitter(Qt.Orientation.Horizontal)
+        review = QWidget()
+        rv = QVBoxLayout(review)
+        rv.setContentsMargins(0, 0, 0, 0)
+        self.cards = ReportCardsWidget()
+        self.details_button = QPushButton("Details: every check…")
+        self.details_button.setCheckable(True)
         self.table = QualityTableWidget()
-        lower.addWidget(self.table)
+        self.table.setVisible(False)
+        self.details_button.toggled.connect(self.table.setVisible)
+        self.details_button.toggled.connect(self.cards.setHidden)
+        self.details_button.toggled.connect(
+            lambda on: self.details_button.setText("Summary per digit" if on else "Details: every check…")
+        )
+        self.forced_label = QLabel("")
+        self.forced_label.setWordWrap(True)
+        rv.addWidget(self.cards, 1)
+        rv.addWidget(self.table, 1)
+        rv.addWidget(self.forced_label)
+        rv.addWidget(self.details_button)
+        lower.addWidget(review)
         view_box = QWidget()
         vb = QVBoxLayout(view_box)
         vb.setContentsMargins(0, 0, 0, 0)
@@ -148,6 +170,8 @@ class CalibrationPage(QWidget):
             self.accept_button.setEnabled(False)
             self.report_button.setEnabled(False)
             self.table.setRowCount(0)
+            self.cards.set_report(QualityReport(()))
+            self.forced_label.setText("")
         notes = "".join(f"\nNote: {n.split(': ', 1)[-1]}" for n in trial.notices)  # e.g. a forearm marker not exported
         self.trial_label.setText(
             f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz{notes}"
@@ -174,10 +198,17 @@ class CalibrationPage(QWidget):
         self.result = result
         self.run_button.setEnabled(True)
         self.table.set_report(result.report)
+        self.cards.set_report(result.report)
+        self.forced_label.setText("")
         colour = {"pass": "#2e7d32", "warn": "#ef6c00", "fail": "#c62828"}[result.report.verdict]
         self.verdict_label.setText(f"Calibration quality: {result.report.verdict.upper()}")
         self.verdict_label.setStyleSheet(f"font-size: 14pt; font-weight: 600; color: {colour};")
-        self.accept_button.setEnabled(result.report.verdict != "fail")
+        failed = result.report.verdict == "fail"
+        self.accept_button.setText("Accept anyway…" if failed else "Accept model")
+        self.accept_button.setToolTip(
+            "The verdict is FAIL: accepting asks for a reason, kept in the model" if failed else ""
+        )
+        self.accept_button.setEnabled(True)
         self.report_button.setEnabled(True)
         self._show_frame(self.scrubber.value())
         self.calibrationFinished.emit(result)
@@ -242,7 +273,7 @@ class CalibrationPage(QWidget):
         painter.drawText(0, y, self.trial_label.text())
         y += 50
         painter.setFont(QFont("Monospace", 7))
-        for line in (self.result.report.text() if self.result else "no calibration yet").splitlines():
+        for line in self.report_lines():
             if y > writer.height() - 40:
                 writer.newPage()
                 y = 40
@@ -254,6 +285,34 @@ class CalibrationPage(QWidget):
         painter.end()
         return path
 
-    def accept(self) -> None:
-        if self.result is not None:
-            self.modelAccepted.emit(self.result.model)
+    def report_lines(self) -> list[str]:
+        """The exported report's text: the acceptance of a failing model (with its reason) first, then every check."""
+        if self.result is None:
+            return ["no calibration yet"]
+        forced = acceptance_line(self.result.model.meta)
+        return ([forced] if forced else []) + self.result.report.text().splitlines()
+
+    def accept(self, reason: str | None = None) -> bool:
+        """Accept the model; a failing one only with a reason (asked for here), which the model keeps."""
+        if self.result is None:
+            return False
+        model = self.result.model
+        if self.result.report.verdict == "fail":
+            if reason is None:
+                reason, ok = QInputDialog.getText(
+                    self,
+                    "Accept a failing calibration",
+                    "The calibration FAILED some checks. Why use it anyway? (kept in the model and the report)",
+                )
+                if not ok:
+                    return False
+            try:
+                meta = accepted_despite_failure(model.meta, reason, "app")
+            except ValueError as exc:
+                QMessageBox.information(self, "A reason is needed", str(exc))
+                return False
+            model = replace(model, meta=meta)
+            self.result = replace(self.result, model=model)
+            self.forced_label.setText(acceptance_line(meta))
+        self.modelAccepted.emit(model)
+        return True

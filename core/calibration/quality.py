@@ -87,3 +87,69 @@ class QualityReport:
             out += [c.line() for c in shown]
         out += [f"Note: {n}" for n in self.notes]
         return "\n".join(out)
+
+
+CARD_NAMES = ("root & wrist", "thumb", "index", "middle", "ring", "little")
+_LABEL_DIGIT = {"T": "thumb", "I": "index", "M": "middle", "R": "ring", "L": "little"}
+VERDICT_WORDS = {"pass": "good", "warn": "look at this", "fail": "redo"}
+
+
+@dataclass(frozen=True)
+class Card:
+    """One part of the hand in the review: a traffic light, the sentence that matters, what to do."""
+
+    name: str
+    verdict: str
+    sentence: str
+    todo: str
+    checks: tuple[Check, ...]
+
+
+def card_of(check: Check) -> str:
+    """Which card a check belongs to: a digit by its name or marker label, else root & wrist."""
+    item = check.item
+    for name in CARD_NAMES[1:]:
+        if item.startswith(name):
+            return name
+    head = item.split("_")[0].split(" ")[0]
+    return _LABEL_DIGIT.get(head, "root & wrist") if "_" in item or " " in item else "root & wrist"
+
+
+def report_cards(report: QualityReport) -> list[Card]:
+    """The report summarised per part of the hand, worst check first in each card's sentence."""
+    cards = []
+    for name in CARD_NAMES:
+        checks = tuple(c for c in report.checks if card_of(c) == name)
+        if not checks:
+            continue
+        worst = max(checks, key=lambda c: VERDICTS.index(c.verdict))
+        bad = [c for c in checks if c.verdict != "pass"]
+        if not bad:
+            sentence, todo = f"all {len(checks)} checks pass", "nothing to do"
+        else:
+            shown = f"{worst.item}: {worst.value:.1f} {worst.unit}".strip()
+            more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+            sentence = f"{shown}{more}"
+            todo = worst.hint or (
+                "record a trial that moves this part more" if worst.section == "motion" else "see details"
+            )
+        cards.append(Card(name, worst.verdict, sentence, todo, checks))
+    return cards
+
+
+def accepted_despite_failure(meta: dict, reason: str, via: str) -> dict:
+    """The model's meta with a record that a failing calibration was accepted, why, and how (app or --force)."""
+    import time
+
+    reason = " ".join(reason.split())
+    if not reason:
+        raise ValueError("a failing calibration is accepted only with a reason")
+    return meta | {"accepted_despite_fail": {"reason": reason, "via": via, "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}
+
+
+def acceptance_line(meta: dict) -> str | None:
+    """The line the reports print for a model accepted despite a failing verdict (None otherwise)."""
+    forced = meta.get("accepted_despite_fail") if isinstance(meta, dict) else None
+    if not forced:
+        return None
+    return f"Accepted despite FAIL ({forced.get('via', '?')}, {forced.get('at', '?')}): {forced.get('reason', '')}"

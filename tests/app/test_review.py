@@ -1,0 +1,78 @@
+"""The calibration review as an operator meets it: cards per digit first, details behind a toggle, and a
+failing calibration accepted only with a reason that the model and the report keep."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+from PySide6.QtCore import Qt
+
+from app.main_window import MainWindow
+from core.calibration.quality import report_cards
+from core.cli import main
+from core.io.c3d import write_c3d
+from core.model.layout import STATE_INDEX
+from tests.conftest import SAMPLE
+from tests.core.helpers import calibration_case
+
+LITTLE = [STATE_INDEX[f"L_{j}"] for j in ("MCP_flex", "MCP_abd", "PIP_flex", "DIP_flex")]
+
+
+def _frozen_little_session(tmp_path):
+    """A calibration trial in which the little finger never moves (a splint): its range of motion fails."""
+    subject, trial, _, _ = calibration_case(seed=61, freeze=tuple(LITTLE))
+    folder = tmp_path / "S02"
+    folder.mkdir()
+    write_c3d(trial, folder / "calibration.c3d")
+    subject.save(folder / "subject.json")
+    return folder
+
+
+def test_cards_summarise_and_a_failing_model_is_accepted_with_a_reason(qtbot, tmp_path, monkeypatch):
+    folder = _frozen_little_session(tmp_path)
+    window = MainWindow(folder)
+    qtbot.addWidget(window)
+    window.resize(1400, 900)
+    window.go_to("calibration")
+    cal = window.calibration_page
+    with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as done:
+        qtbot.mouseClick(cal.run_button, Qt.MouseButton.LeftButton)
+    report = done.args[0].report
+    assert report.verdict == "fail"
+    cards = {c.name: c for c in report_cards(report)}
+    assert cards["little"].verdict == "fail" and "little" in cards["little"].sentence
+    assert cards["index"].verdict == "pass" and cards["index"].sentence.startswith("all ")
+    shown = {w.title.text(): w for w in cal.cards.cards if not w.isHidden()}
+    assert len(shown) == 6 and any("Little" in t and "redo" in t for t in shown)
+    assert cal.table.isHidden()  # the full table is behind the details toggle
+    cal.details_button.click()
+    assert not cal.table.isHidden() and cal.table.rowCount() == len(report.checks) and cal.cards.isHidden()
+    assert cal.accept_button.text() == "Accept anyway…" and cal.accept_button.isEnabled()
+    # cancelling the reason dialog accepts nothing; an empty reason is refused
+    monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getText", lambda *a, **k: ("", False))
+    qtbot.mouseClick(cal.accept_button, Qt.MouseButton.LeftButton)
+    assert not (folder / "MODEL.json").exists()
+    monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getText", lambda *a, **k: ("little finger splinted", True))
+    qtbot.mouseClick(cal.accept_button, Qt.MouseButton.LeftButton)
+    meta = json.loads((folder / "MODEL.json").read_text())["meta"]
+    assert meta["accepted_despite_fail"]["reason"] == "little finger splinted"
+    assert meta["accepted_despite_fail"]["via"] == "app"
+    assert cal.report_lines()[0].startswith("Accepted despite FAIL (app, ")
+    assert cal.report_lines()[0].endswith("little finger splinted")
+    pdf = cal.export_report(tmp_path / "report.pdf")
+    assert pdf.stat().st_size > 1000
+    assert window.stack.currentWidget() is window.tracking_page
+
+
+def test_cli_force_records_that_the_model_was_forced(tmp_path, capsys):
+    folder = _frozen_little_session(tmp_path)
+    out = tmp_path / "MODEL.json"
+    args = ["calibrate", str(folder / "subject.json"), str(folder / "calibration.c3d"), "-o", str(out)]
+    assert main(args) == 2 and not out.exists()
+    assert main(args + ["--force"]) == 0
+    forced = json.loads(out.read_text())["meta"]["accepted_despite_fail"]
+    assert forced["via"] == "cli" and forced["reason"] == "forced (--force on the command line)"
+    assert "Accepted despite FAIL (cli, " in capsys.readouterr().out
+    shutil.rmtree(folder)
+    assert SAMPLE.exists()
