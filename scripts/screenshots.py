@@ -48,6 +48,13 @@ def main() -> None:
         app.primaryScreen().grabWindow(0).copy(0, 0, 1580, 990).save(str(out / name))
         print("wrote", out / name)
 
+    def shoot_widget(widget, name: str) -> None:
+        top_left = widget.mapTo(window, widget.rect().topLeft())
+        app.primaryScreen().grabWindow(0).copy(top_left.x(), top_left.y(), widget.width(), widget.height()).save(
+            str(out / name)
+        )
+        print("wrote", out / name)
+
     steps = []
 
     def later(ms, fn):
@@ -66,6 +73,15 @@ def main() -> None:
     later(300, lambda: window.tracking_page.run())
     later(12000, lambda: window.tracking_page.plots.set_cursor(12.0) or window.tracking_page._cursor(12.0))
     later(800, lambda: shoot("step4_tracking.png"))
+    for preset in ("dorsal", "radial", "palmar"):  # the 3-D hand from the three presets, the panel alone
+        later(
+            100,
+            lambda p=preset: (
+                window.tracking_page.view.labels.setChecked(p == "radial"),
+                window.tracking_page.view.view.set_preset(p),
+            ),
+        )
+        later(700, lambda p=preset: shoot_widget(window.tracking_page.view, f"step4_hand_{p}.png"))
     # live: the sample pinch trial replayed as an LSL stream stands in for the capture system
     stop = threading.Event()
     pinch = read_trial(session / "pinch.c3d")

@@ -22,7 +22,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.views.dropout_view import DropoutRasterWidget
-from app.views.hand_view import HandViewWidget
+from app.views.hand_view import HandViewPanel
 from app.views.report_cards import ReportCardsWidget
 from app.views.report_table import QualityTableWidget
 from app.workers import Job
@@ -106,7 +106,7 @@ class CalibrationPage(QWidget):
         view_box = QWidget()
         vb = QVBoxLayout(view_box)
         vb.setContentsMargins(0, 0, 0, 0)
-        self.view = HandViewWidget(view_box)
+        self.view = HandViewPanel(view_box)
         vb.addWidget(self.view, 1)
         play_row = QHBoxLayout()
         self.play_button = QPushButton("Play")
@@ -199,6 +199,7 @@ class CalibrationPage(QWidget):
         self.run_button.setEnabled(True)
         self.table.set_report(result.report)
         self.cards.set_report(result.report)
+        self.view.set_model(result.model, self.trial.labels if self.trial is not None else None)
         self.forced_label.setText("")
         colour = {"pass": "#2e7d32", "warn": "#ef6c00", "fail": "#c62828"}[result.report.verdict]
         self.verdict_label.setText(f"Calibration quality: {result.report.verdict.upper()}")
@@ -223,16 +224,17 @@ class CalibrationPage(QWidget):
     def _show_frame(self, frame: int) -> None:
         if self.trial is None:
             return
-        joints = None
+        joints = predicted = None
         if self.result is not None:
             fi = self.result.frame_index
             k = int(np.argmin(np.abs(fi - frame)))  # the nearest frame the model was fitted on
             kin = HandKinematics(self.result.model)
             q = root_from_markers(kin, np.nan_to_num(self.trial.points[fi[k]]), self.trial.visible()[fi[k]])
             q[6:] = self.result.angles_rad[k]
-            joints = kin.points(q)[kin.n_markers :]
+            pts = kin.points(q)
+            joints, predicted = pts[kin.n_markers :], pts[: kin.n_markers]
             frame = int(fi[k])
-        self.view.show_frame(self.trial.points[frame], joints)
+        self.view.show_frame(self.trial.points[frame], joints, predicted if joints is not None else None)
 
     def _play(self, on: bool) -> None:
         if on:

@@ -33,7 +33,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.views.dropout_view import DropoutRasterWidget
-from app.views.hand_view import HandViewWidget
+from app.views.hand_view import HandViewPanel
 from app.views.live_views import RollingAnglesWidget
 from app.views.stream_picker import StreamPickerWidget
 from core.io.markerdata import TrialFormatError
@@ -135,7 +135,7 @@ class LivePage(QWidget):
         self.plots = RollingAnglesWidget(WINDOW_S)
         split.addWidget(self.plots)
         right = QSplitter(Qt.Orientation.Vertical)
-        self.view = HandViewWidget()
+        self.view = HandViewPanel()
         right.addWidget(self.view)
         self.raster = DropoutRasterWidget()
         self.raster.setXRange(-WINDOW_S, 0, padding=0)
@@ -156,6 +156,7 @@ class LivePage(QWidget):
     def set_model(self, model) -> None:
         self.model = model
         self.kin = HandKinematics(model)
+        self.view.set_model(model)
         if self.state == "idle":
             self.status.setText(f"Model ready ({model.hand} hand): pick the stream and press Start live tracking.")
 
@@ -352,11 +353,12 @@ class LivePage(QWidget):
         if pts is None:
             return
         x = row[1 : 1 + N_STATES].copy()
-        joints = None
+        joints = predicted = None
         if np.isfinite(x).all():
             x[3:] = np.radians(x[3:])
-            joints = self.kin.points(x)[self.kin.n_markers :]
-        self.view.show_frame(pts[0], joints)
+            model_pts = self.kin.points(x)
+            joints, predicted = model_pts[self.kin.n_markers :], model_pts[: self.kin.n_markers]
+        self.view.show_frame(pts[0], joints, predicted)
 
     def shutdown(self) -> None:
         """Stop cleanly when the window closes (the engine finishes its files, nothing is dropped)."""

@@ -24,11 +24,12 @@ from PySide6.QtWidgets import (
 from app.views.angle_plots import AnglePlotsWidget
 from app.views.batch_summary import BatchSummaryWidget
 from app.views.dropout_view import DropoutRasterWidget
-from app.views.hand_view import HandViewWidget
+from app.views.hand_view import HandViewPanel
 from app.views.settings_panel import SettingsPanelWidget
 from app.workers import Job
 from core.io.mot import angles_csv_to_mot
 from core.io.results import write_angles_csv, write_positions_csv
+from core.model.kinematics import HandKinematics
 from core.tracking.api import TrackingResult
 from core.tracking.batch import track_batch, trial_files
 
@@ -44,6 +45,7 @@ class TrackingPage(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.model = None
+        self.kin: HandKinematics | None = None
         self.results: dict[str, TrackingResult] = {}
         self.label_map: dict[str, str] = {}
         self.trials: dict[str, object] = {}
@@ -89,20 +91,31 @@ class TrackingPage(QWidget):
         right = QSplitter(Qt.Orientation.Vertical)
         self.plots = AnglePlotsWidget()
         self.raster = DropoutRasterWidget()
-        self.view = HandViewWidget()
+        self.view = HandViewPanel()
         self.summary = BatchSummaryWidget()
         self.summary.trialChosen.connect(self._summary_clicked)
+        data = QSplitter(Qt.Orientation.Vertical)  # the angles over the dropout raster, on one time axis
+        data.addWidget(self.plots)
+        data.addWidget(self.raster)
+        data.setSizes([560, 150])
+        data.setMinimumWidth(420)
+        below = QSplitter(Qt.Orientation.Horizontal)  # the 3-D hand beside them, tall enough to fill
+        below.addWidget(data)
+        below.addWidget(self.view)
+        below.setStretchFactor(0, 3)
+        below.setStretchFactor(1, 2)
+        below.setSizes([600, 400])
         right.addWidget(self.summary)
-        right.addWidget(self.plots)
-        right.addWidget(self.raster)
-        right.addWidget(self.view)
-        right.setSizes([110, 480, 110, 220])
+        right.addWidget(below)
+        right.setSizes([120, 740])
         layout.addWidget(right, 1)
         self.files.currentTextChanged.connect(self.show_trial)
         self.plots.cursorMoved.connect(self._cursor)
 
     def set_model(self, model) -> None:
         self.model = model
+        self.kin = HandKinematics(model)
+        self.view.set_model(model)
 
     def add_trials(self, paths) -> None:
         """Add trial files; one file is listed once however its path is written (relative, absolute, a link)."""
@@ -233,8 +246,10 @@ class TrackingPage(QWidget):
         if result is None:
             return
         t = int(np.clip(round(seconds * result.rate_hz), 0, len(result.states) - 1))
-        joints = self.positions[path][t] if np.isfinite(result.states[t]).all() else None
-        self.view.show_frame(self.trials[path].points[t], joints)
+        tracked = np.isfinite(result.states[t]).all()
+        joints = self.positions[path][t] if tracked else None
+        predicted = self.kin.points(result.states[t])[: self.kin.n_markers] if tracked else None
+        self.view.show_frame(self.trials[path].points[t], joints, predicted)
         self.plots.set_cursor(t / result.rate_hz)
 
     def _choose_export(self) -> None:
