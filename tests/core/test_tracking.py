@@ -204,7 +204,9 @@ def test_cli_track_outputs(session, tmp_path, capsys):
     )
     assert code == 0
     lines = (tmp_path / "a.csv").read_text().splitlines()
-    assert lines[0] == ",".join(ANGLE_COLUMNS) and len(lines) == 1 + read_trial(out / "pinch.c3d").n_frames
+    # interfaces.md's columns, then the optional fit_rms_mm and flags it allows after n_missing
+    assert lines[0] == ",".join(ANGLE_COLUMNS + ("fit_rms_mm", "flags"))
+    assert len(lines) == 1 + read_trial(out / "pinch.c3d").n_frames
     assert (tmp_path / "p.csv").read_text().splitlines()[0] == ",".join(POSITION_COLUMNS)
     summary = capsys.readouterr().out
     assert "rejected samples" in summary and "us per frame" in summary
