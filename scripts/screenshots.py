@@ -65,6 +65,7 @@ def main() -> None:
     later(100, lambda: window.recovery_notice.close())
     later(600, lambda: shoot("step1_session.png"))
     later(100, lambda: window.go_to("subject"))
+    later(300, lambda: window.subject_page.fields["I_PIP"].setFocus())  # the field being edited, on the diagram
     later(600, lambda: shoot("step2_thicknesses.png"))
     later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
     later(9000, lambda: window.calibration_page.scrubber.setValue(1500))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from PySide6.QtCore import Signal
+from PySide6.QtCore import QEvent, Signal
 from PySide6.QtGui import QDoubleValidator
 from PySide6.QtWidgets import (
     QCheckBox,
@@ -18,12 +18,21 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app.views.hand_diagram import HandDiagramWidget
 from core.calibration.subject import Subject, SubjectError
 from core.calibration.thickness import estimated_labels, pending_estimate
 from core.model.layout import DIGIT_NAMES, DIGITS, THICKNESS_LABELS, digit_marker_labels
+from core.model.nominal import NOMINAL_THICKNESS_MM
 
 JOINT_NAMES = {"TM": "TM (base)", "MCP": "MCP", "PIP": "PIP", "DIP": "DIP", "IP": "IP", "TIP": "fingertip"}
 _INVALID = "QLineEdit { border: 2px solid #c62828; background: #ffebee; }"
+
+
+def typical_range_mm(label: str) -> tuple[float, float]:
+    """The range an adult's caliper reading usually falls in: the nominal hand's, from a small hand to a large
+    one (0.75-1.3 x; readings outside it are allowed, only values outside 3-60 mm are refused)."""
+    nominal = NOMINAL_THICKNESS_MM[label]
+    return 0.75 * nominal, 1.3 * nominal
 
 
 class ThicknessPage(QWidget):
@@ -62,12 +71,19 @@ class ThicknessPage(QWidget):
         )
         self.estimate_box.toggled.connect(self._estimate_toggled)
         outer.addWidget(self.estimate_box)
+        self.diagram = HandDiagramWidget()
+        outer.addWidget(self.diagram, 1)
         grid = QGridLayout()
         for col, d in enumerate(DIGITS):
             box = QGroupBox(DIGIT_NAMES[d].capitalize())
             form = QFormLayout(box)
             for lab in digit_marker_labels(d):
-                form.addRow(JOINT_NAMES[lab.split("_")[1]], self._field(lab))
+                edit = self._field(lab)
+                lo, hi = typical_range_mm(lab)
+                edit.setPlaceholderText(f"{lo:.0f}–{hi:.0f}")
+                edit.setToolTip(f"{lab}: caliper thickness, dorsal to palmar; typical adult {lo:.0f}–{hi:.0f} mm")
+                edit.installEventFilter(self)
+                form.addRow(f"{self.diagram.number(lab)}  {JOINT_NAMES[lab.split('_')[1]]}", edit)
             grid.addWidget(box, 0, col)
         outer.addLayout(grid)
         self.message = QLabel("")
@@ -81,8 +97,15 @@ class ThicknessPage(QWidget):
         self.save_button.clicked.connect(self.save)
         row.addWidget(self.save_button)
         outer.addLayout(row)
-        outer.addStretch(1)
         self.subject_edit.textChanged.connect(self.validate)
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 (Qt API)
+        """The field being edited is highlighted on the hand diagram."""
+        if event.type() == QEvent.Type.FocusIn:
+            key = obj.objectName().removeprefix("field_")
+            if key in THICKNESS_LABELS:
+                self.diagram.highlight(key)
+        return super().eventFilter(obj, event)
 
     def _field(self, key: str) -> QLineEdit:
         edit = QLineEdit()

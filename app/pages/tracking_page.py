@@ -236,21 +236,24 @@ class TrackingPage(QWidget):
         result = self.results.get(path)
         if result is None:
             return
-        self.plots.set_states(result.states, result.rate_hz)
-        self.raster.set_visibility(self.trials[path].visible(), result.rate_hz, labels=self.trials[path].labels)
-        self._cursor(0.0)
+        self.plots.set_states(result.states, result.rate_hz, result.first_frame, result.fit_rms_mm)
+        trial = self.trials[path]
+        self.raster.set_visibility(trial.visible(), result.rate_hz, labels=trial.labels, first_frame=result.first_frame)
+        flagged = [t for t, f in enumerate(result.flags) if "reinit:" in f or "misfit:" in f]
+        self.raster.set_flags((result.first_frame + np.array(flagged, dtype=float)) / result.rate_hz)
+        self._cursor(result.first_frame / result.rate_hz)
 
     def _cursor(self, seconds: float) -> None:
         path = self.files.currentItem().text() if self.files.currentItem() else None
         result = self.results.get(path)
         if result is None:
             return
-        t = int(np.clip(round(seconds * result.rate_hz), 0, len(result.states) - 1))
+        t = int(np.clip(round(seconds * result.rate_hz) - result.first_frame, 0, len(result.states) - 1))
         tracked = np.isfinite(result.states[t]).all()
         joints = self.positions[path][t] if tracked else None
         predicted = self.kin.points(result.states[t])[: self.kin.n_markers] if tracked else None
         self.view.show_frame(self.trials[path].points[t], joints, predicted)
-        self.plots.set_cursor(t / result.rate_hz)
+        self.plots.set_cursor((result.first_frame + t) / result.rate_hz)
 
     def _choose_export(self) -> None:
         folder = QFileDialog.getExistingDirectory(self, "Export to folder")

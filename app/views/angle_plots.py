@@ -16,9 +16,10 @@ PENS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00"]
 
 
 class AnglePlotsWidget(pg.GraphicsLayoutWidget):
-    """Emits ``cursorMoved(seconds)`` when the operator drags the time cursor.
+    """Emits ``cursorMoved(seconds)`` when the operator drags the time cursor or clicks a plot.
 
-    Clicking a channel's sample in a legend hides or shows that channel (pyqtgraph's legend).
+    Each digit's legend sits beside its plot, outside the data; clicking a channel's sample there
+    hides or shows that channel. The last plot is the per-frame fit error (``fit_rms_mm``).
     """
 
     cursorMoved = Signal(float)
@@ -28,38 +29,57 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
         self.setBackground("w")
         self.curves: dict[int, pg.PlotDataItem] = {}
         self.cursors: list[pg.InfiniteLine] = []
+        self.plots: list[pg.PlotItem] = []
         first = None
-        for row, (group, idx) in enumerate(GROUPS.items()):
+        rows = list(GROUPS.items()) + [("fit", [])]
+        for row, (group, idx) in enumerate(rows):
             plot = self.addPlot(row=row, col=0)
-            plot.setLabel("left", group, "deg")
-            plot.addLegend(offset=(5, 5), labelTextSize="7pt")
+            plot.setLabel("left", group, "mm" if group == "fit" else "deg")
+            plot.getAxis("bottom").enableAutoSIPrefix(False)  # seconds, never "ms" on an empty plot
             plot.setDownsampling(auto=True, mode="peak")
             plot.setClipToView(True)
+            legend = pg.LegendItem(labelTextSize="7pt", verSpacing=-6)
+            self.addItem(legend, row=row, col=1)  # beside the plot, not over its curves
             if first is None:
                 first = plot
             else:
                 plot.setXLink(first)
             for k, i in enumerate(idx):
-                curve = plot.plot(pen=pg.mkPen(PENS[k % len(PENS)], width=1), name=STATE_NAMES[i].split("_", 1)[1])
+                curve = plot.plot(pen=pg.mkPen(PENS[k % len(PENS)], width=1))
                 curve.setDownsampling(auto=True, method="peak")  # at most ~2 points per pixel column
                 curve.setClipToView(True)
                 # the curves are redrawn from a cached pixmap when only the time cursor moves
                 curve.curve.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
+                legend.addItem(curve, STATE_NAMES[i].split("_", 1)[1])
                 self.curves[i] = curve
+            if group == "fit":
+                self.fit_curve = plot.plot(pen=pg.mkPen("#555", width=1))
+                legend.addItem(self.fit_curve, "fit RMS")
             line = pg.InfiniteLine(angle=90, movable=True, pen=pg.mkPen("#444", width=1))
             line.sigPositionChanged.connect(self._cursor_dragged)
             plot.addItem(line)
             self.cursors.append(line)
-        first.setLabel("bottom", "time", "s")
+            self.plots.append(plot)
+        self.ci.layout.setColumnStretchFactor(0, 6)
+        self.ci.layout.setColumnStretchFactor(1, 1)
+        first.setXRange(0, 10, padding=0)  # before any trial: ten seconds, not -400..400 ms
+        self.plots[-1].setLabel("bottom", "time", "s")
+        self.scene().sigMouseClicked.connect(self._clicked)
 
-    def set_states(self, states_rad: np.ndarray, rate_hz: float) -> None:
-        t = np.arange(len(states_rad)) / rate_hz
+    def set_states(
+        self, states_rad: np.ndarray, rate_hz: float, first_frame: int = 0, fit_rms_mm: np.ndarray | None = None
+    ) -> None:
+        """Angles against the trial's own time (frame / rate from its first frame), and the fit error."""
+        t = (first_frame + np.arange(len(states_rad))) / rate_hz
         gaps = not np.isfinite(states_rad).all()
         for i, curve in self.curves.items():
             # NaN-aware paths are slow to draw: only when there are frames before initialisation
             curve.setData(
                 t, np.degrees(states_rad[:, i]), connect="finite" if gaps else "all", skipFiniteCheck=not gaps
             )
+        if fit_rms_mm is not None:
+            self.fit_curve.setData(t, fit_rms_mm, connect="finite")
+        self.plots[0].setXRange(t[0], t[-1], padding=0.01)
 
     def set_cursor(self, seconds: float) -> None:
         for line in self.cursors:
@@ -70,3 +90,12 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
     def _cursor_dragged(self, line) -> None:
         self.set_cursor(line.value())
         self.cursorMoved.emit(float(line.value()))
+
+    def _clicked(self, event) -> None:
+        """A click on any plot moves the time cursor (and the 3-D hand) there."""
+        for plot in self.plots:
+            if plot.vb.sceneBoundingRect().contains(event.scenePos()):
+                seconds = float(plot.vb.mapSceneToView(event.scenePos()).x())
+                self.set_cursor(seconds)
+                self.cursorMoved.emit(seconds)
+                return

@@ -17,6 +17,9 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.getPlotItem().setLabel("bottom", "time", "s")
         self.getPlotItem().invertY(True)
         self.labels: tuple[str, ...] = ()
+        self.flags = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush=pg.mkBrush("#c62828"))
+        self.flags.setToolTip("flagged frames: a digit re-initialised or no longer fitting its markers")
+        self.addItem(self.flags)
         self.set_labels(MARKER_LABELS)
         self.setMinimumHeight(140)
         self.setMouseEnabled(x=True, y=False)
@@ -34,12 +37,17 @@ class DropoutRasterWidget(pg.PlotWidget):
                 groups.append((ms.palm_rows[0], "palm"))
         except ValueError:
             groups = [(0, "")]
-        # major ticks name each group's first marker; every marker is a minor tick
-        major = [(i + 0.5, name) for i, name in groups]
+        # major ticks name each group's first marker; every marker is a minor tick; flags above row 0
+        major = [(-0.75, "flags")] + [(i + 0.5, name) for i, name in groups]
         self.getPlotItem().getAxis("left").setTicks([major, [(i + 0.5, "") for i in range(len(self.labels))]])
 
     def set_visibility(
-        self, visible: np.ndarray, rate_hz: float, ending_now: bool = False, labels: tuple[str, ...] | None = None
+        self,
+        visible: np.ndarray,
+        rate_hz: float,
+        ending_now: bool = False,
+        labels: tuple[str, ...] | None = None,
+        first_frame: int = 0,
     ) -> None:
         """``visible``: (frames, markers) bool. Long trials are reduced to at most 4000 columns (any dropout kept).
 
@@ -56,7 +64,13 @@ class DropoutRasterWidget(pg.PlotWidget):
         reduced = padded.reshape(cols, step, -1).all(axis=1)  # a column is dark if any frame in it is missing
         img = np.where(reduced.T, 235, 40).astype(np.uint8)
         self.image.setImage(img, levels=(0, 255))
-        self.image.setRect(-n / rate_hz if ending_now else 0, 0, n / rate_hz, visible.shape[1])
+        start = -n / rate_hz if ending_now else first_frame / rate_hz
+        self.image.setRect(start, 0, n / rate_hz, visible.shape[1])
         if ending_now:
             self.getPlotItem().setLabel("bottom", "seconds before now", "s")
-        self.getPlotItem().setYRange(0, visible.shape[1], padding=0)
+        self.getPlotItem().setYRange(-1.5, visible.shape[1], padding=0)
+
+    def set_flags(self, times_s: np.ndarray) -> None:
+        """Mark flagged frames (re-initialised or misfitting digits) in a row above the markers."""
+        times_s = np.asarray(times_s, dtype=float)
+        self.flags.setData(times_s, np.full(len(times_s), -0.75))

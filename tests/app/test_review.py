@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import numpy as np
 from PySide6.QtCore import Qt
 
 from app.main_window import MainWindow
@@ -76,3 +77,57 @@ def test_cli_force_records_that_the_model_was_forced(tmp_path, capsys):
     assert "Accepted despite FAIL (cli, " in capsys.readouterr().out
     shutil.rmtree(folder)
     assert SAMPLE.exists()
+
+
+def test_the_thickness_diagram_numbers_the_form_and_follows_the_field(qtbot):
+    from app.pages.thickness_page import ThicknessPage, typical_range_mm
+    from app.views.hand_diagram import ORDER
+    from core.model.nominal import NOMINAL_THICKNESS_MM
+
+    page = ThicknessPage()
+    qtbot.addWidget(page)
+    page.show()
+    page.activateWindow()
+    qtbot.waitActive(page)
+    assert ORDER[0] == "T_TM" and ORDER[4] == "I_MCP" and len(ORDER) == 20  # thumb first, proximal to distal
+    for k, lab in enumerate(ORDER, start=1):
+        assert page.diagram.number(lab) == k
+        lo, hi = typical_range_mm(lab)
+        assert lo < NOMINAL_THICKNESS_MM[lab] < hi and page.fields[lab].placeholderText() == f"{lo:.0f}–{hi:.0f}"
+    page.fields["R_DIP"].setFocus()
+    qtbot.waitUntil(lambda: page.diagram.current == "R_DIP", timeout=2000)
+    page.fields["T_TIP"].setFocus()
+    qtbot.waitUntil(lambda: page.diagram.current == "T_TIP", timeout=2000)
+    page.fields["marker_height"].setFocus()  # not a thickness: the highlight stays where it was
+    qtbot.wait(50)
+    assert page.diagram.current == "T_TIP"
+    assert not page.diagram.grab().isNull()
+
+
+def test_clicking_a_plot_moves_the_3d_hand_there(qtbot, tmp_path):
+    from PySide6.QtCore import QPointF
+
+    from app.pages.tracking_page import TrackingPage
+    from core.model.params import HandModel
+
+    page = TrackingPage()
+    qtbot.addWidget(page)
+    page.resize(1400, 900)
+    page.show()
+    page.set_model(HandModel.load(SAMPLE / "truth" / "model.json"))
+    page.add_trials([str(SAMPLE / "grasp.c3d")])
+    with qtbot.waitSignal(page.batchFinished, timeout=120_000):
+        page.run()
+    qtbot.wait(300)  # the plots laid out and drawn
+    plot = page.plots.plots[2]  # the index finger's angles
+    scene = plot.vb.mapViewToScene(QPointF(5.0, 20.0))
+    pos = page.plots.mapFromScene(scene)
+    with qtbot.waitSignal(page.plots.cursorMoved) as moved:
+        qtbot.mousePress(page.plots.viewport(), Qt.MouseButton.LeftButton, pos=pos)
+        qtbot.mouseRelease(page.plots.viewport(), Qt.MouseButton.LeftButton, pos=pos, delay=50)
+    assert abs(moved.args[0] - 5.0) < 0.05
+    result = page.results[str(SAMPLE / "grasp.c3d")]
+    frame = int(round(moved.args[0] * result.rate_hz))
+    shown_markers = page.view.view._last[0]
+    np.testing.assert_array_equal(shown_markers, page.trials[str(SAMPLE / "grasp.c3d")].points[frame])
+    assert all(abs(c.value() - frame / result.rate_hz) < 1e-9 for c in page.plots.cursors)
