@@ -27,6 +27,27 @@ from core.streaming.recorder import Recorder  # noqa: E402
 from core.streaming.replay import replay  # noqa: E402
 
 
+def _splinted_session(folder: Path) -> None:
+    """A simulated subject whose little finger is held still through the calibration trial."""
+    from core.io.c3d import write_c3d
+    from core.io.markerdata import MarkerData
+    from core.model.kinematics import HandKinematics
+    from core.model.layout import MARKER_LABELS, STATE_INDEX
+    from core.simulate.session import subject_of
+    from core.simulate.subject import make_subject
+    from core.simulate.trials import RATE_HZ, calibration_trajectory, observe
+
+    folder.mkdir(parents=True, exist_ok=True)
+    model = make_subject(61, "right")
+    rng = np.random.default_rng(61)
+    q = calibration_trajectory(rng, 30.0)
+    for j in ("MCP_flex", "MCP_abd", "PIP_flex", "DIP_flex"):
+        q[:, STATE_INDEX[f"L_{j}"]] = q[0, STATE_INDEX[f"L_{j}"]]
+    obs, _ = observe(HandKinematics(model), q, rng)
+    write_c3d(MarkerData(MARKER_LABELS, RATE_HZ, obs, "splint"), folder / "calibration.c3d")
+    subject_of(model).save(folder / "subject.json")
+
+
 def main() -> None:
     out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "resources" / "screenshots"
     out.mkdir(parents=True, exist_ok=True)
@@ -101,6 +122,12 @@ def main() -> None:
     later(3000, lambda: window.calibration_page.live_dialog.start_recording())
     later(5500, lambda: shoot("step3b_record_live.png"))
     later(100, lambda: (window.calibration_page.live_dialog.close(), stop.set()))
+    # a calibration whose little finger never moved (a splint): the review says so on its card
+    failing = tmp / "SPLINT"
+    later(500, lambda: _splinted_session(failing))
+    later(100, lambda: window.open_session(failing))
+    later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
+    later(9000, lambda: shoot("step3c_review_fail.png"))
     later(500, lambda: app.quit())
 
     def run(k=0):

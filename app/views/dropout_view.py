@@ -17,6 +17,7 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.getPlotItem().setLabel("bottom", "time", "s")
         self.getPlotItem().invertY(True)
         self.labels: tuple[str, ...] = ()
+        self.has_flags = False
         self.flags = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush=pg.mkBrush("#c62828"))
         self.flags.setToolTip("flagged frames: a digit re-initialised or no longer fitting its markers")
         self.addItem(self.flags)
@@ -38,7 +39,7 @@ class DropoutRasterWidget(pg.PlotWidget):
         except ValueError:
             groups = [(0, "")]
         # major ticks name each group's first marker; every marker is a minor tick; flags above row 0
-        major = [(-0.75, "flags")] + [(i + 0.5, name) for i, name in groups]
+        major = ([(-0.75, "flags")] if self.has_flags else []) + [(i + 0.5, name) for i, name in groups]
         self.getPlotItem().getAxis("left").setTicks([major, [(i + 0.5, "") for i in range(len(self.labels))]])
 
     def set_visibility(
@@ -74,3 +75,7 @@ class DropoutRasterWidget(pg.PlotWidget):
         """Mark flagged frames (re-initialised or misfitting digits) in a row above the markers."""
         times_s = np.asarray(times_s, dtype=float)
         self.flags.setData(times_s, np.full(len(times_s), -0.75))
+        if not self.has_flags:
+            self.has_flags = True
+            labels, self.labels = self.labels, ()
+            self.set_labels(labels)  # the "flags" row gets its name

@@ -46,7 +46,8 @@ class RollingAnglesWidget(pg.GraphicsLayoutWidget):
         for row, (title, names) in enumerate(ROLLING_GROUPS.items()):
             plot = self.addPlot(row=row, col=0)
             plot.setLabel("left", title, "deg")
-            plot.addLegend(offset=(5, 5), labelTextSize="7pt")
+            legend = pg.LegendItem(labelTextSize="7pt", verSpacing=-6)
+            self.addItem(legend, row=row, col=1)  # beside the plot, not over its curves
             plot.setXRange(-window_s, 0, padding=0)
             plot.setYRange(*Y_RANGES[title], padding=0)
             plot.enableAutoRange(enable=False)
@@ -58,8 +59,11 @@ class RollingAnglesWidget(pg.GraphicsLayoutWidget):
             for k, name in enumerate(names):
                 curve = pg.PlotCurveItem(pen=pg.mkPen(PENS[k % len(PENS)], width=1), name=_legend(name))
                 plot.addItem(curve)
+                legend.addItem(curve, _legend(name))
                 self.curves.append((STATE_INDEX[name], curve))
         plot.setLabel("bottom", "seconds before now", "s")
+        self.ci.layout.setColumnStretchFactor(0, 6)
+        self.ci.layout.setColumnStretchFactor(1, 1)
 
     def update_rows(self, rows: np.ndarray) -> None:
         """``rows``: (n, 1 + 29 + ...) time_s then states (deg) as the live tracker keeps them."""

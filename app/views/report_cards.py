@@ -45,6 +45,7 @@ class ReportCardsWidget(QWidget):
         super().__init__(parent)
         self.grid = QGridLayout(self)
         self.grid.setContentsMargins(0, 0, 0, 0)
+        self.grid.setRowStretch(2, 1)  # the cards keep their height; the space is left below them
         self.cards: list[CardWidget] = []
         self.shown: list = []
 
