@@ -15,6 +15,7 @@ from core.cli import main
 from core.io.mot import read_mot
 from core.io.results import read_angles_csv
 from core.model.layout import ANGLE_COLUMNS
+from core.model.params import HandModel
 from tests.conftest import SAMPLE
 
 
@@ -296,5 +297,9 @@ def test_real_qualisys_trial_with_forearm_markers_through_the_app(qtbot, tmp_pat
     assert rows["forearm markers rigid: " + str(REALDATA / "Middle_flexion_trial0.csv")].verdict == "pass"
     assert all(rows[f"{d} marker residual"].value < 2.5 for d in ("thumb", "index", "middle", "ring", "little"))
     assert result.model.marker_set.palm == ("CMC2", "CMC5")
-    # one trial moving one finger does not cover the other joints: the report says so and blocks accept
-    assert result.report.verdict == "fail" and not cal.accept_button.isEnabled()
+    # one trial moving one finger does not cover the other joints: the report says so, and the model is
+    # accepted only "anyway", with a reason (the middle finger is what this trial is for)
+    assert result.report.verdict == "fail" and cal.accept_button.text() == "Accept anyway…"
+    assert cal.accept(reason="middle-finger flexion study: the other digits rest")
+    model = HandModel.load(folder / "MODEL.json")
+    assert model.meta["accepted_despite_fail"]["reason"] == "middle-finger flexion study: the other digits rest"
