@@ -10,6 +10,7 @@ calibrated level and at least ``MISFIT_MIN_MM`` above it), samples the gate reje
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from core.model.kinematics import HandKinematics
@@ -29,11 +30,11 @@ class FrameQuality:
         ms = model.marker_set
         self.labels = ms.labels
         self.n = len(self.labels)
-        self.digit_rows = [np.array(ms.digit_rows(d)) for d in DIGITS]
+        self.digit_rows = np.array([ms.digit_rows(d) for d in DIGITS], dtype=np.int64)
         fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
         level = np.array([float(fit.get(lab, 0.0)) for lab in self.labels])  # calibrated RMS distance per marker
-        self.misfit_mm = [max(MISFIT_FACTOR * float(level[r].mean()), float(level[r].mean()) + MISFIT_MIN_MM)
-                          for r in self.digit_rows]  # fmt: skip
+        self.misfit_mm = np.array([max(MISFIT_FACTOR * float(level[r].mean()), float(level[r].mean()) + MISFIT_MIN_MM)
+                                   for r in self.digit_rows])  # fmt: skip
         self._over = np.zeros(len(DIGITS), dtype=np.int64)
 
     def frame(
@@ -44,21 +45,36 @@ class FrameQuality:
         ``gated`` (M,) bool marks samples the gate rejected; ``events`` are the tracker's own flags
         for the frame (``reinit:D``).
         """
-        flags = list(events or [])
         if x is None:
-            return float("nan"), ";".join(flags)
-        err = np.linalg.norm(self.kin.points(x)[: self.n] - z, axis=1)  # NaN where the marker is missing
-        seen = np.isfinite(err)
-        rms = float(np.sqrt(np.mean(err[seen] ** 2))) if seen.any() else float("nan")
-        for d, rows in enumerate(self.digit_rows):
-            e = err[rows][np.isfinite(err[rows])]
-            bad = len(e) >= 2 and float(np.sqrt(np.mean(e**2))) > self.misfit_mm[d]
-            self._over[d] = self._over[d] + 1 if bad else 0
-            if self._over[d] >= MISFIT_FRAMES:
-                flags.append(f"misfit:{DIGITS[d]}")
-        if gated is not None:
+            return float("nan"), ";".join(events or [])
+        rms = _frame_fit(self.kin.points(x), z, self.n, self.digit_rows, self.misfit_mm, self._over, MISFIT_FRAMES)
+        flags = list(events or [])
+        if (self._over >= MISFIT_FRAMES).any():
+            flags += [f"misfit:{DIGITS[d]}" for d in np.flatnonzero(self._over >= MISFIT_FRAMES)]
+        if gated is not None and gated.any():
             flags += [f"gated:{self.labels[r]}" for r in np.flatnonzero(gated)]
         return rms, ";".join(flags)
+
+
+@numba.njit(cache=True, nogil=True)
+def _frame_fit(points, z, n, digit_rows, misfit_mm, over, misfit_frames) -> float:
+    """RMS distance of the seen markers from the model's (NaN: none seen); updates each digit's misfit run."""
+    total, count = 0.0, 0
+    for d in range(digit_rows.shape[0]):
+        dsum, dn = 0.0, 0
+        for k in range(digit_rows.shape[1]):
+            r = digit_rows[d, k]
+            e2 = (points[r, 0] - z[r, 0]) ** 2 + (points[r, 1] - z[r, 1]) ** 2 + (points[r, 2] - z[r, 2]) ** 2
+            if e2 == e2:
+                dsum += e2
+                dn += 1
+        over[d] = over[d] + 1 if dn >= 2 and np.sqrt(dsum / dn) > misfit_mm[d] else 0
+    for r in range(n):
+        e2 = (points[r, 0] - z[r, 0]) ** 2 + (points[r, 1] - z[r, 1]) ** 2 + (points[r, 2] - z[r, 2]) ** 2
+        if e2 == e2:
+            total += e2
+            count += 1
+    return np.sqrt(total / count) if count else np.nan
 
 
 def trial_quality(
