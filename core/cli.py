@@ -27,8 +27,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         hand=args.hand,
         noise_mm=args.noise_mm,
         occlusion=args.occlusion,
-        offset_mm=args.offset_mm,
+        offset_mm=args.offset_mm if args.offset_mm is not None else (1.0 if args.population else 0.3),
         compact=args.compact,
+        population=args.population,
     )
     print(
         f"simulated subject seed {args.seed} ({args.hand} hand) in {Path(args.outdir)}: "
@@ -44,7 +45,14 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hand", choices=("right", "left"), default="right")
     p.add_argument("--noise-mm", type=float, default=0.4, help="marker noise SD per axis (mm)")
     p.add_argument("--occlusion", type=float, default=0.03, help="fraction of digit samples lost in bursts")
-    p.add_argument("--offset-mm", type=float, default=0.3, help="SD of each digit marker's fixed placement offset (mm)")
+    p.add_argument(
+        "--offset-mm", type=float, help="SD of each digit marker's fixed placement offset (mm; 0.3, population 1.0)"
+    )
+    p.add_argument(
+        "--population",
+        action="store_true",
+        help="a subject of the population simulator (wider variation, some wrists outside the model)",
+    )
     p.add_argument("--compact", action="store_true", help="gzip the angle truth and omit the positions truth")
     p.set_defaults(func=_cmd_simulate)
 

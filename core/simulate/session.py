@@ -13,6 +13,7 @@ from core.io.markerdata import MarkerData
 from core.io.results import write_angles_csv, write_positions_csv
 from core.model.kinematics import HandKinematics
 from core.model.layout import MARKER_LABELS, N_MARKERS
+from core.simulate.population import lateral_offsets, population_subject, true_points
 from core.simulate.subject import make_subject
 from core.simulate.trials import RATE_HZ, Contact, calibration_trajectory, grasp_trajectory, observe, pinch_trajectory
 
@@ -64,8 +65,12 @@ def simulate_session(
     calibration_s: float = 30.0,
     compact: bool = False,
     offset_mm: float = 0.3,
+    population: bool = False,
 ) -> dict[str, Path]:
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
+
+    ``population``: a subject of ``core.simulate.population`` (pass ``offset_mm`` = its 1 mm) instead
+    of the sample session's narrower simulator.
 
     ``truth/`` holds ``model.json`` (the true hand model) and, per trial, ``<trial>_angles.csv``,
     ``<trial>_positions.csv`` (interfaces.md columns) and ``<trial>_missing.csv``;
@@ -76,7 +81,11 @@ def simulate_session(
     out = Path(outdir)
     truth_dir = out / "truth"
     truth_dir.mkdir(parents=True, exist_ok=True)
-    model = make_subject(seed, hand)
+    dev_offset = 0.0
+    if population:  # core.simulate.population: wider variation, some hands outside the model family
+        model, dev_offset = population_subject(seed, hand)
+    else:
+        model = make_subject(seed, hand)
     kin = HandKinematics(model)
     rng = np.random.default_rng(seed + 1000)
     subject_of(model).save(out / "subject.json")
@@ -89,7 +98,12 @@ def simulate_session(
     }
     written = {"subject": out / "subject.json"}
     for name, q in trajectories.items():
-        obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion)
+        if population:  # placement errors across the digit, fixed on the skin; the hand may be outside the model
+            truth = true_points(kin, q, dev_offset)
+            obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=0.0, occlusion=occlusion, truth=truth)
+            obs += lateral_offsets(kin, truth, np.random.default_rng(seed + 77), offset_mm)
+        else:
+            obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion)
         n_missing = (~np.isfinite(obs).all(axis=2)).sum(axis=1)
         data = MarkerData(MARKER_LABELS, RATE_HZ, obs, str(out / f"{name}.c3d"))
         write_c3d(data, out / f"{name}.c3d")

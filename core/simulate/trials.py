@@ -261,6 +261,7 @@ def observe(
     offset_mm: float = 0.3,
     occlusion: float = 0.03,
     clear_start: int = 12,
+    truth: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What a camera system records: markers + fixed placement offsets + noise, with occlusion bursts.
 
@@ -269,7 +270,7 @@ def observe(
     digit (and palm) markers (``occlusion`` is the expected fraction of missing samples) and rarely
     on one root (bracelet) marker at a time; the first ``clear_start`` frames are kept complete.
     """
-    truth = kin.points_many(q)
+    truth = kin.points_many(q) if truth is None else truth  # or the points of a hand outside the model family
     n = len(q)
     n_markers, k = kin.n_markers, len(kin.marker_set.root)
     obs = truth[:, :n_markers].copy()

@@ -1,0 +1,125 @@
+"""Accuracy over a population of simulated subjects (core.simulate.population), both hands: the worst subject
+and the spread, never one seed.
+
+Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--workers K]   (default 20)
+Each subject (seeds 0..N-1, right and left) is calibrated by the library from its own 30 s trial, then its
+pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
+hand), then min / median / 90th percentile / max over subjects:
+
+- fingertip-centre RMSE per digit (the worst digit of each subject-trial), forward and smoothed;
+- PIP/DIP (thumb IP) flexion RMSE, worst joint;
+- pinch contact error |De - Da|, mean per finger, worst finger;
+- fingertip RMSE while some marker of that digit is hidden, worst digit; smoothed / forward of the same;
+- frames with a NaN state after tracking started.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+TIPS_NAMES = [f"{d}_tip" for d in "TIMRL"]
+FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
+
+
+def evaluate(seed: int, hand: str, limits: bool) -> dict:
+    from core.calibration.calibrate import calibrate
+    from core.calibration.subject import Subject
+    from core.io import read_trial
+    from core.io.results import read_angles_csv, read_positions_csv
+    from core.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels
+    from core.simulate.population import OFFSET_MM
+    from core.simulate.session import read_contacts, simulate_session
+    from core.tracking.api import track
+    from core.tracking.options import TrackerOptions
+
+    tips = [POSITION_POINTS.index(n) for n in TIPS_NAMES]
+    out_row: dict = {"seed": seed, "hand": hand}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True)
+        cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+        model, opts = cal.model, TrackerOptions(joint_limits=limits)
+        out_row["verdict"] = cal.report.verdict
+        for trial in ("pinch", "grasp"):
+            data = read_trial(out / f"{trial}.c3d").select()
+            pos = read_positions_csv(out / "truth" / f"{trial}_positions.csv")
+            ang = read_angles_csv(out / "truth" / f"{trial}_angles.csv")[:, 2:-1]
+            vis = data.visible()
+            for name, smooth in (("fwd", False), ("sm", True)):
+                res = track(model, data, opts, smooth=smooth)
+                started = np.arange(len(res.states)) >= res.init_frame
+                out_row[f"{trial}_{name}_nan_rows"] = int((~np.isfinite(res.states[started]).all(axis=1)).sum())
+                est = res.positions(model)
+                err = np.linalg.norm(est[:, tips] - pos[:, tips], axis=2)
+                out_row[f"{trial}_{name}_tip"] = np.sqrt(np.nanmean(err**2, axis=0))
+                flex = [np.sqrt(np.nanmean((np.degrees(res.states[:, STATE_INDEX[n]]) - ang[:, STATE_INDEX[n]]) ** 2))
+                        for n in FLEX]  # fmt: skip
+                out_row[f"{trial}_{name}_flex"] = np.array(flex)
+                hidden = []
+                for k, d in enumerate("TIMRL"):
+                    miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
+                    hidden.append(np.sqrt(np.nanmean(err[miss, k] ** 2)) if miss.any() else np.nan)
+                out_row[f"{trial}_{name}_hidden"] = np.array(hidden)
+                if trial == "pinch" and name == "fwd":
+                    contact = []
+                    for d in "IMRL":
+                        e = [np.nanmean(np.abs(np.linalg.norm(est[c.start_frame : c.end_frame, tips[0]]
+                                                              - est[c.start_frame : c.end_frame, tips["TIMRL".index(d)]],
+                                                              axis=1) - c.distance_mm))
+                             for c in read_contacts(out / "truth" / "pinch_contacts.csv") if c.digit == d]  # fmt: skip
+                        contact.append(np.mean(e))
+                    out_row["contact"] = np.array(contact)
+    return out_row
+
+
+def spread(values: list[float], rows: list[dict]) -> str:
+    v = np.array(values)
+    worst = int(np.nanargmax(v))
+    q = np.nanpercentile(v, [0, 50, 90, 100])
+    return (
+        f"worst {v[worst]:6.2f} (seed {rows[worst]['seed']} {rows[worst]['hand']:5s}) | "
+        f"min {q[0]:5.2f} median {q[1]:5.2f} p90 {q[2]:5.2f} max {q[3]:5.2f}"
+    )
+
+
+def main(n: int, limits: bool, workers: int) -> None:
+    jobs = [(s, h, limits) for s in range(n) for h in ("right", "left")]
+    with ProcessPoolExecutor(workers) as pool:
+        rows = list(pool.map(evaluate, *zip(*jobs)))
+    print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}")
+    verdicts = [r["verdict"] for r in rows]
+    print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
+    for trial in ("pinch", "grasp"):
+        for name, label in (("fwd", "forward"), ("sm", "smoothed")):
+            print(f"{trial} {label}:")
+            print(f"  fingertip RMSE mm, worst digit  {spread([r[f'{trial}_{name}_tip'].max() for r in rows], rows)}")
+            per_digit = np.array([r[f"{trial}_{name}_tip"] for r in rows])
+            print("  worst subject per digit T I M R L: " + " ".join(f"{v:5.2f}" for v in per_digit.max(axis=0)))
+            print(f"  PIP/DIP/IP RMSE deg, worst joint {spread([r[f'{trial}_{name}_flex'].max() for r in rows], rows)}")
+            print(
+                f"  hidden-tip RMSE mm, worst digit {spread([np.nanmax(r[f'{trial}_{name}_hidden']) for r in rows], rows)}"
+            )
+            print(f"  NaN rows after start: {sum(r[f'{trial}_{name}_nan_rows'] for r in rows)}")
+        ratio = [np.nanmax(r[f"{trial}_sm_hidden"] / r[f"{trial}_fwd_hidden"]) for r in rows]
+        print(f"{trial}: smoothed / forward hidden-tip RMSE, worst digit {spread(ratio, rows)}")
+    print(f"pinch contact |De - Da| mean mm, worst finger {spread([r['contact'].max() for r in rows], rows)}")
+    print(
+        "  worst subject per finger I M R L: "
+        + " ".join(f"{v:5.2f}" for v in np.array([r["contact"] for r in rows]).max(axis=0))
+    )
+
+
+if __name__ == "__main__":
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    k = sys.argv.index("--workers") + 1 if "--workers" in sys.argv else None
+    workers = int(sys.argv[k]) if k else (os.cpu_count() or 1)
+    n = int(next((a for a in args if not k or a != sys.argv[k]), 20))
+    main(n, "--no-limits" not in sys.argv, workers)

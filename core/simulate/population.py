@@ -1,0 +1,116 @@
+"""A population of simulated subjects, drawn wider than the sample session's and partly outside the model.
+
+Per subject (seeded, uniform ranges; the issue that asked for it lists them):
+
+- hand scale 0.90-1.10; every segment length and thickness a further 0.95-1.05;
+- MCP and TM centres +-0.7 mm per axis off the scaled nominal hand; digit rest frames +-2 deg per axis;
+- the thumb's own proportions (its three lengths a further 0.92-1.08) and TM axis orientation (+-6 deg);
+- markers placed off the digit's dorsal line: a fixed offset across the digit of 1 mm SD per marker, turning
+  with its segment (the sample session: 0.3 mm per axis, fixed in the lab);
+- the bracelet 20-25 mm dorsal and 3-7 mm proximal of the wrist centre, lateral +-2 mm;
+- in one subject of three, the wrist's deviation axis 4-6 mm distal of its flexion axis. The hand
+  model has one wrist centre, so such a hand is not in the model family: the tracker must cope.
+
+Right and left hands of one seed are mirror images of the same subject.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from core.model.kinematics import HandKinematics
+from core.model.layout import POSITION_POINTS, STATE_INDEX, THICKNESS_LABELS
+from core.model.nominal import NOMINAL_THICKNESS_MM
+from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
+from core.simulate.subject import _NOMINAL_DIGITS
+
+OFFSET_MM = 1.0  # marker placement off the dorsal line, SD per axis
+_WRIST, _M_MCP = POSITION_POINTS.index("wrist"), POSITION_POINTS.index("M_MCP")
+
+
+def population_subject(seed: int, hand: str = "right", marker_height_mm: float = 2.0) -> tuple[HandModel, float]:
+    """(true model, wrist deviation-axis offset in mm: 0 or 4-6) of population subject ``seed``."""
+    rng = np.random.default_rng(10_000 + seed)
+    size = float(rng.uniform(0.90, 1.10))
+    thickness = {lab: round(NOMINAL_THICKNESS_MM[lab] * size * rng.uniform(0.95, 1.05), 1) for lab in THICKNESS_LABELS}
+    digits = {}
+    for d, (base, eul, lengths) in _NOMINAL_DIGITS.items():
+        b = np.array(base) * size + rng.uniform(-0.7, 0.7, 3)
+        if d == "M":
+            b[0], b[2] = 0.0, 0.0  # the palm frame's y axis points at the middle MCP centre
+        e = np.array(eul) + rng.uniform(-2.0, 2.0, 3) + (rng.uniform(-6.0, 6.0, 3) if d == "T" else 0.0)
+        rot = Rotation.from_euler("ZXY", e, degrees=True).as_matrix()
+        if d != "T":  # zero-abduction convention of the model (params.finger_rest_rotation)
+            rot = finger_rest_rotation(b, rot[:, 2])
+        ln = np.array(lengths) * size * rng.uniform(0.95, 1.05, 3)
+        if d == "T":
+            ln = ln * rng.uniform(0.92, 1.08, 3)
+        digits[d] = DigitGeometry(tuple(b), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(ln))
+    bracelet = (float(rng.uniform(-2.0, 2.0)), float(-rng.uniform(3.0, 7.0)), float(rng.uniform(20.0, 25.0)))
+    dev_offset = float(rng.uniform(4.0, 6.0)) if rng.uniform() < 1 / 3 else 0.0
+    model = HandModel(
+        hand=hand,
+        bracelet_length_mm=60.0,
+        bracelet_width_mm=35.0,
+        bracelet_centre_mm=bracelet,
+        digits=digits,
+        thickness_mm=thickness,
+        marker_height_mm=marker_height_mm,
+        subject=f"POP{seed:03d}",
+        meta={"source": "population simulator", "seed": seed, "wrist_deviation_axis_offset_mm": dev_offset},
+    )
+    return model, dev_offset
+
+
+def true_points(kin: HandKinematics, q: np.ndarray, dev_offset_mm: float) -> np.ndarray:
+    """(T, M + 21, 3) the hand's points, with the wrist deviating about an axis ``dev_offset_mm`` distal of the
+    flexion axis (0: the model's single wrist centre).
+
+    With the deviation axis at ``d`` (palm frame, towards the middle MCP) instead of the wrist centre,
+    every point distal to the wrist moves by ``R (d - R_dev d)``, ``R`` the root-to-flexed-palm rotation:
+    the model's own placement of the palm point ``d`` with and without the deviation angle.
+    """
+    pts = kin.points_many(q)
+    if dev_offset_mm == 0.0:
+        return pts
+    q0 = q.copy()
+    q0[:, STATE_INDEX["wrist_dev"]] = 0.0
+    ref0 = kin.points_many(q0)
+    n = kin.n_markers
+
+    def d_of(p):  # the palm point at dev_offset_mm towards the middle MCP, relative to the wrist centre
+        axis = p[:, n + _M_MCP] - p[:, n + _WRIST]
+        return axis * (dev_offset_mm / np.linalg.norm(axis, axis=1, keepdims=True))
+
+    shift = d_of(ref0) - d_of(pts)
+    distal = np.ones(pts.shape[1], dtype=bool)
+    distal[: len(kin.marker_set.root)] = False  # the bracelet stays on the forearm
+    distal[n + _WRIST] = False
+    out = pts.copy()
+    out[:, distal] += shift[:, None]
+    return out
+
+
+def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Generator, sd_mm: float) -> np.ndarray:
+    """(T, M, 3) fixed placement errors of the digit markers across the digit (off its dorsal line), in the lab.
+
+    Each digit marker gets one offset ``c ~ N(0, sd_mm)`` along the digit's lateral direction
+    (perpendicular to its segment and to the marker's dorsal direction), which turns with the
+    segment: a marker stuck 1 mm to the side of the line stays 1 mm to the side whatever the pose.
+    """
+    n = kin.n_markers
+    ms = kin.marker_set
+    out = np.zeros((truth.shape[0], n, 3))
+    for d in "TIMRL":
+        rows = ms.digit_rows(d)
+        joints = [n + POSITION_POINTS.index(f"{d}_{j}") for j in (("TM", "MCP", "IP", "tip") if d == "T"
+                  else ("MCP", "PIP", "DIP", "tip"))]  # fmt: skip
+        for k, r in enumerate(rows):
+            a, b = (joints[k], joints[k + 1]) if k < 3 else (joints[2], joints[3])
+            seg = truth[:, b] - truth[:, a]
+            dorsal = truth[:, r] - truth[:, joints[k]]
+            lateral = np.cross(seg, dorsal)
+            lateral /= np.linalg.norm(lateral, axis=1, keepdims=True)
+            out[:, r] = rng.normal(0.0, sd_mm) * lateral
+    return out

@@ -1,0 +1,64 @@
+"""The population simulator: the variation it promises, and its truth for hands outside the model family."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.model.kinematics import HandKinematics
+from core.model.layout import POSITION_POINTS, STATE_INDEX
+from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
+from core.simulate.population import lateral_offsets, population_subject, true_points
+from core.simulate.trials import calibration_trajectory
+
+SEEDS = range(40)
+
+
+def test_subjects_vary_as_promised():
+    subjects = [population_subject(s)[0] for s in SEEDS]
+    dev = np.array([population_subject(s)[1] for s in SEEDS])
+    middle = np.array([m.digits["M"].lengths_mm[0] / NOMINAL_FINGER_LENGTHS_MM["M"][0] for m in subjects])
+    assert 0.85 <= middle.min() and middle.max() <= 1.16 and np.ptp(middle) > 0.12  # scale 0.9-1.1 x 0.95-1.05
+    thick = np.array([m.thickness_mm["I_PIP"] / NOMINAL_THICKNESS_MM["I_PIP"] for m in subjects])
+    assert 0.85 <= thick.min() and thick.max() <= 1.16
+    bracelet = np.array([m.bracelet_centre_mm for m in subjects])
+    assert (bracelet[:, 2] >= 20).all() and (bracelet[:, 2] <= 25).all()
+    assert (-bracelet[:, 1] >= 3).all() and (-bracelet[:, 1] <= 7).all()
+    assert ((dev == 0) | ((dev >= 4) & (dev <= 6))).all() and 5 <= (dev > 0).sum() <= 25  # about one in three
+    left, _ = population_subject(3, "left")
+    assert left.digits == subjects[3].digits and left.hand == "left"  # the same subject, mirrored
+
+
+def test_a_wrist_outside_the_model_deviates_about_its_own_axis():
+    """With the deviation axis 5 mm distal, the palm point on that axis stays put while the wrist deviates."""
+    model, _ = population_subject(5)
+    kin = HandKinematics(model)
+    q = np.zeros((50, 29))
+    q[:, STATE_INDEX["wrist_dev"]] = np.radians(np.linspace(-20, 20, 50))
+    n, w, m = kin.n_markers, POSITION_POINTS.index("wrist"), POSITION_POINTS.index("M_MCP")
+    same = true_points(kin, q, 0.0)
+    np.testing.assert_array_equal(same, kin.points_many(q))
+    pts = true_points(kin, q, 5.0)
+    # the axis: 5 mm from the wrist centre towards the middle MCP of the undeviated hand (fixed here)
+    undeviated = kin.points_many(np.zeros((1, 29)))[0, n + m] - same[0, n + w]
+    pivot = same[0, n + w] + 5.0 * undeviated / np.linalg.norm(undeviated)
+    tips = [n + POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
+    about_pivot = np.linalg.norm(pts[:, tips] - pivot, axis=2)
+    about_centre = np.linalg.norm(pts[:, tips] - pts[:, [n + w]], axis=2)
+    assert np.ptp(about_pivot, axis=0).max() < 1e-6  # the hand turns rigidly about the distal axis ...
+    assert np.ptp(about_centre, axis=0).max() > 1.0  # ... not about the model's wrist centre
+    np.testing.assert_allclose(pts[:, :4], same[:, :4])  # the bracelet stays on the forearm
+
+
+def test_placement_errors_lie_across_the_digit_and_stay_on_the_skin():
+    model, _ = population_subject(7)
+    kin = HandKinematics(model)
+    q = calibration_trajectory(np.random.default_rng(7), 5.0)
+    truth = kin.points_many(q)
+    off = lateral_offsets(kin, truth, np.random.default_rng(1), 1.0)
+    assert np.abs(off[:, :4]).max() == 0.0  # no bracelet error
+    size = np.linalg.norm(off[:, 4:], axis=2)
+    assert np.ptp(size, axis=0).max() < 1e-9 and 0.3 < size[0].std() < 2.0  # one offset per marker, ~1 mm SD
+    n, i_pip, i_dip = kin.n_markers, POSITION_POINTS.index("I_PIP"), POSITION_POINTS.index("I_DIP")
+    seg = truth[:, n + i_dip] - truth[:, n + i_pip]
+    r = kin.marker_set.index["I_PIP"]
+    assert np.abs(np.einsum("ij,ij->i", off[:, r], seg)).max() < 1e-9  # across the segment, not along it
