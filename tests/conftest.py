@@ -42,3 +42,17 @@ def small_disk(tmp_path):
         yield mnt
     finally:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+@pytest.fixture(scope="session")
+def looping_head(tmp_path_factory):
+    """The first 4 s of the sample pinch trial, and that as a C3D (what the kill tests' looping stream sends)."""
+    from core.io import read_trial
+    from core.io.c3d import write_c3d
+    from core.io.markerdata import MarkerData
+
+    data = read_trial(SAMPLE / "pinch.c3d")
+    head = MarkerData(data.labels, data.rate_hz, data.points[:480], "pinch-head")
+    path = tmp_path_factory.mktemp("head") / "head.c3d"
+    write_c3d(head, path)
+    return head, path

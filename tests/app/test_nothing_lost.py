@@ -22,7 +22,6 @@ from app.pages.live_page import LivePage
 from app.pages.live_record_dialog import LiveRecordDialog
 from core.calibration.subject import Subject
 from core.io import read_trial
-from core.io.markerdata import MarkerData
 from core.io.unfinished import is_recovered
 from core.model.params import HandModel
 from core.session import SessionFolder, SessionState
@@ -39,17 +38,6 @@ def server():
     srv = ForkServer(["tests.kill_targets:warm_app"])
     yield srv
     srv.close()
-
-
-@pytest.fixture(scope="module")
-def head(tmp_path_factory):
-    from core.io.c3d import write_c3d
-
-    data = read_trial(SAMPLE / "pinch.c3d")
-    head = MarkerData(data.labels, data.rate_hz, data.points[:480], "pinch-head")
-    path = tmp_path_factory.mktemp("head") / "head.c3d"
-    write_c3d(head, path)
-    return head, path
 
 
 def _time_to(server, call, args, log, word, limit_s=30.0) -> float:
@@ -92,8 +80,8 @@ def test_autosave_killed_at_random_moments(server, tmp_path):
     assert [p.name for p in folder.iterdir() if ".part-" in p.name] == []
 
 
-def test_live_recording_dialog_killed_at_random_moments(server, head, tmp_path):
-    data, trial = head
+def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tmp_path):
+    data, trial = looping_head
     name = f"ht-dlg-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     settings = str(tmp_path / "settings")
@@ -140,8 +128,8 @@ def _replaying(data, rate_scale=4.0):
     return found[0], stop_ev
 
 
-def test_record_dialog_on_a_full_disk_says_where_the_samples_are(qtbot, head, small_disk):
-    data, _ = head
+def test_record_dialog_on_a_full_disk_says_where_the_samples_are(qtbot, looping_head, small_disk):
+    data, _ = looping_head
     summary, stop_ev = _replaying(data)
     dialog = LiveRecordDialog(small_disk)
     qtbot.addWidget(dialog)
@@ -169,8 +157,8 @@ def test_record_dialog_on_a_full_disk_says_where_the_samples_are(qtbot, head, sm
     assert rec[0] in SessionFolder.open(small_disk).recovered  # the session page lists it
 
 
-def test_live_page_on_a_full_disk_shows_the_engine_reason(qtbot, head, small_disk):
-    data, _ = head
+def test_live_page_on_a_full_disk_shows_the_engine_reason(qtbot, looping_head, small_disk):
+    data, _ = looping_head
     model = HandModel.load(SAMPLE / "truth" / "model.json")
     summary, stop_ev = _replaying(data)
     page = LivePage()

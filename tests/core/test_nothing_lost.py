@@ -22,8 +22,6 @@ import numpy as np
 import pytest
 
 from core.io import read_trial
-from core.io.c3d import write_c3d
-from core.io.markerdata import MarkerData
 from core.io.results import read_angles_csv, read_positions_csv
 from core.model.params import HandModel
 from core.streaming.headless import recover_before_run
@@ -41,16 +39,6 @@ def server():
     srv = ForkServer(["tests.kill_targets:warm_core"])
     yield srv
     srv.close()
-
-
-@pytest.fixture(scope="module")
-def head(tmp_path_factory):
-    """The first 4 s of the pinch trial as a C3D (what the looping test stream sends)."""
-    data = read_trial(SAMPLE / "pinch.c3d")
-    head = MarkerData(data.labels, data.rate_hz, data.points[:480], "pinch-head")
-    path = tmp_path_factory.mktemp("head") / "head.c3d"
-    write_c3d(head, path)
-    return head, path
 
 
 def moments(seed: int, span_s: float, n: int = MOMENTS) -> np.ndarray:
@@ -87,8 +75,8 @@ def no_temporary_left(folder: Path) -> list[Path]:
 
 
 # -- the issue's scenario, with the real command -----------------------------------------------------
-def test_second_run_never_overwrites_a_recovered_recording(head, tmp_path):
-    data, trial = head
+def test_second_run_never_overwrites_a_recovered_recording(looping_head, tmp_path):
+    data, trial = looping_head
     name = f"ht-lost-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     a, raw = tmp_path / "a.csv", tmp_path / "raw.c3d"
@@ -174,8 +162,8 @@ def test_calibrate_killed_at_random_moments(server, tmp_path):
     assert no_temporary_left(tmp_path) == []
 
 
-def test_live_record_killed_at_random_moments(server, head, tmp_path):
-    data, trial = head
+def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
+    data, trial = looping_head
     name = f"ht-kill-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     recorded = 0
@@ -210,8 +198,8 @@ def test_live_record_killed_at_random_moments(server, head, tmp_path):
 
 
 # -- a disk that fills up ----------------------------------------------------------------------------
-def test_live_record_onto_a_full_disk_stops_cleanly_and_keeps_every_sample(head, small_disk, tmp_path):
-    data, trial = head
+def test_live_record_onto_a_full_disk_stops_cleanly_and_keeps_every_sample(looping_head, small_disk, tmp_path):
+    data, trial = looping_head
     name = f"ht-full-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     a, raw = small_disk / "a.csv", small_disk / "raw.c3d"
