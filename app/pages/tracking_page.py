@@ -46,6 +46,8 @@ class TrackingPage(QWidget):
         super().__init__(parent)
         self.model = None
         self.kin: HandKinematics | None = None
+        self.batch_paths: list[str] = []  # the trials of the last batch, in the summary table's order
+        self.batch_fraction: dict[int, float] = {}
         self.results: dict[str, TrackingResult] = {}
         self.label_map: dict[str, str] = {}
         self.trials: dict[str, object] = {}
