@@ -50,6 +50,7 @@ class MainWindow(QMainWindow):
         self.steps = QListWidget()
         self.steps.addItems([STEP_TITLES[s] for s in STEPS])
         self.steps.setMaximumWidth(200)
+        self.steps.setMinimumWidth(180)  # the step names stay readable whatever the page beside them needs
         self.steps.setStyleSheet("QListWidget { font-size: 12pt; } QListWidget::item { padding: 8px; }")
         self.stack = QStackedWidget()
         self.session_page = SessionPage()
