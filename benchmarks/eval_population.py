@@ -26,6 +26,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 TIPS_NAMES = [f"{d}_tip" for d in "TIMRL"]
+COVERAGE_GROUPS = {
+    "finger MCP": [f"{d}_MCP_flex" for d in "IMRL"],
+    "finger PIP": [f"{d}_PIP_flex" for d in "IMRL"],
+    "finger DIP": [f"{d}_DIP_flex" for d in "IMRL"],
+    "thumb MCP": ["T_MCP_flex"],
+    "thumb IP": ["T_IP_flex"],
+}
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
@@ -68,6 +75,24 @@ def evaluate(seed: int, hand: str, limits: bool) -> dict:
                     miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
                     hidden.append(np.sqrt(np.nanmean(err[miss, k] ** 2)) if miss.any() else np.nan)
                 out_row[f"{trial}_{name}_hidden"] = np.array(hidden)
+                for group, joints in COVERAGE_GROUPS.items():  # how honest the SD is: truth within +-1.96 SD
+                    inside, inside_hidden, sd_seen, sd_hidden = [], [], [], []
+                    for j in joints:
+                        i, d = STATE_INDEX[j], j[0]
+                        miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
+                        ok = np.isfinite(res.states[:, i]) & np.isfinite(res.sd[:, i])
+                        err = np.abs(np.degrees(res.states[:, i]) - ang[:, i])
+                        sd = np.degrees(res.sd[:, i])
+                        inside.append((err <= 1.96 * sd)[ok])
+                        inside_hidden.append((err <= 1.96 * sd)[ok & miss])
+                        sd_seen.append(sd[ok & ~miss])
+                        sd_hidden.append(sd[ok & miss])
+                    out_row[f"{trial}_{name}_cov_{group}"] = (
+                        np.concatenate(inside),
+                        np.concatenate(inside_hidden),
+                        np.concatenate(sd_seen),
+                        np.concatenate(sd_hidden),
+                    )
                 if trial == "pinch" and name == "fwd":
                     contact = []
                     for d in "IMRL":
@@ -110,6 +135,21 @@ def main(n: int, limits: bool, workers: int) -> None:
             print(f"  NaN rows after start: {sum(r[f'{trial}_{name}_nan_rows'] for r in rows)}")
         ratio = [np.nanmax(r[f"{trial}_sm_hidden"] / r[f"{trial}_fwd_hidden"]) for r in rows]
         print(f"{trial}: smoothed / forward hidden-tip RMSE, worst digit {spread(ratio, rows)}")
+    print(
+        "+-1.96 SD coverage of the true angle (all frames / frames the digit has a marker hidden); mean SD seen / hidden:"
+    )
+    for name, label in (("fwd", "forward"), ("sm", "smoothed")):
+        for group in COVERAGE_GROUPS:
+            parts = [r[f"{t}_{name}_cov_{group}"] for r in rows for t in ("pinch", "grasp")]
+            inside = np.concatenate([q[0] for q in parts])
+            hidden = np.concatenate([q[1] for q in parts])
+            sd_seen = np.concatenate([q[2] for q in parts])
+            sd_hidden = np.concatenate([q[3] for q in parts])
+            per_subject = [q[0].mean() for q in parts]
+            print(
+                f"  {label:8s} {group:10s} {100 * inside.mean():5.1f} % / {100 * hidden.mean():5.1f} % "
+                f"(worst subject-trial {100 * min(per_subject):5.1f} %); SD {sd_seen.mean():4.2f} / {sd_hidden.mean():4.2f} deg"
+            )
     print(f"pinch contact |De - Da| mean mm, worst finger {spread([r['contact'].max() for r in rows], rows)}")
     print(
         "  worst subject per finger I M R L: "

@@ -143,13 +143,15 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
     from core.io import read_trial
-    from core.io.results import write_angles_csv, write_positions_csv
+    from core.io.results import write_angles_csv, write_positions_csv, write_sd_csv
     from core.tracking.api import track
     from core.tracking.stream import track_file
 
     options = _tracker_options(args)
     if not args.smooth:  # forward only: stream frames and rows (bounded memory for any length)
-        summary = track_file(model, args.trial, args.output, args.positions, options, mapping, args.rate)
+        summary = track_file(
+            model, args.trial, args.output, args.positions, options, mapping, args.rate, sd_csv=args.sd
+        )
         for note in summary.notices:
             print(f"notice: {note}")
         _write_mot(args)
@@ -170,6 +172,8 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
     )
     if args.positions:
         write_positions_csv(args.positions, result.positions(model), result.rate_hz, result.first_frame)
+    if args.sd:  # the smoother's SDs
+        write_sd_csv(args.sd, result.sd, result.rate_hz, result.first_frame)
     _write_mot(args)
     print(result.summary())
     return 0
@@ -195,6 +199,7 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="ANGLES.csv")
     p.add_argument("--positions", metavar="POSITIONS.csv")
     p.add_argument("--mot", metavar="MOTION.mot", help="also write the angles as an OpenSim motion file (degrees)")
+    p.add_argument("--sd", metavar="SD.csv", help="also write the standard deviation of every angle, frame by frame")
     p.add_argument("--smooth", action="store_true", help="add a Rauch-Tung-Striebel backward pass (offline)")
     p.add_argument("--labels", metavar="MAP.json")
     p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")
@@ -274,6 +279,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         args.wait,
         status,
         overwrite=args.overwrite,
+        sd_csv=args.sd,
     )
     if status is not None:
         status({"event": "summary", "samples": summary.samples, "tracked": summary.tracked} | summary.latency)
@@ -287,6 +293,7 @@ def _add_live(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="ANGLES.csv")
     p.add_argument("--positions", metavar="POSITIONS.csv")
     p.add_argument("--stream", metavar="NAME", help="stream name (default: the first stream of type MoCap)")
+    p.add_argument("--sd", metavar="SD.csv", help="also write the standard deviation of every angle, row by row")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long (default: stream end)")
     p.add_argument("--labels", metavar="MAP.json")
     p.add_argument("--record", metavar="RECORDING.c3d", help="also record the raw stream (recovered after a crash)")

@@ -14,6 +14,7 @@ from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS
 
 _N_TRANSLATION = 3  # root_tx..tz are mm; every other state is an angle
 QUALITY_COLUMNS = ("fit_rms_mm", "flags")  # after n_missing (interfaces.md)
+SD_COLUMNS = ANGLE_COLUMNS[:-1]  # the SD CSV: frame, time_s and the angle columns (interfaces.md --sd)
 
 
 def states_to_angle_table(
@@ -52,6 +53,21 @@ def write_angles_csv(
 def quality_cells(fit_rms_mm: float, flags: str) -> str:
     """The ``fit_rms_mm,flags`` cells of one row (empty fit where no marker was seen)."""
     return (f"{fit_rms_mm:.3f}" if fit_rms_mm == fit_rms_mm else "") + "," + flags
+
+
+def write_sd_csv(path: str | Path, sd: np.ndarray, rate_hz: float, first_frame: int = 0) -> None:
+    """The SD of every angle (T, 29; mm, rad in -> mm, deg out) with the joint-angle CSV's frames and columns."""
+    n = sd.shape[0]
+    vals = sd.copy()
+    vals[:, _N_TRANSLATION:] = np.degrees(vals[:, _N_TRANSLATION:])
+    frames = np.arange(n) + first_frame
+    table = np.column_stack([frames, frames / rate_hz, vals])
+    write_table(path, list(SD_COLUMNS), table, ["%d", "%.6f"] + ["%.4f"] * sd.shape[1])
+
+
+def read_sd_csv(path: str | Path) -> np.ndarray:
+    """The SD CSV as a (T, 31) array (frame, time_s, 29 SDs in mm / deg)."""
+    return _read(Path(path), SD_COLUMNS)
 
 
 def write_positions_csv(

@@ -93,6 +93,7 @@ def run_live(
     status: Callable[[dict], None] | None = None,
     status_every_s: float = 1.0,
     overwrite: bool = False,
+    sd_csv: str | Path | None = None,
 ) -> LiveSummary:
     """Track a live stream until ``duration_s`` has passed or it has ended; Ctrl-C also stops cleanly.
 
@@ -109,7 +110,7 @@ def run_live(
     """
     if hasattr(os, "SCHED_BATCH") and os.sched_getscheduler(0) == os.SCHED_BATCH:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    outputs = [Path(p) for p in (angles_csv, positions_csv, record) if p is not None]
+    outputs = [Path(p) for p in (angles_csv, positions_csv, sd_csv, record) if p is not None]
     for line in recover_before_run(outputs, record):
         say(line)
     refuse_existing(outputs, overwrite)
@@ -127,6 +128,7 @@ def run_live(
         positions_csv,
         publish,
         source=f"LSL stream {summary.name!r}",
+        sd_csv=sd_csv,
     )
     recorder = None
     if record is not None:
@@ -201,7 +203,7 @@ def _kept(live: LiveTracker, recorder: Recorder | None) -> str:
     where = []
     if recorder is not None and recorder.samples:
         where.append(f"{recorder.samples} recorded samples in {recorder.dir}")
-    rows = [w for w in (live.angles, live.positions) if w is not None and w.rows]
+    rows = [w for w in (live.angles, live.positions, live.sd) if w is not None and w.rows]
     where += [f"{w.rows} rows in {w.partial}" for w in rows]
     if not where:
         return "nothing had been written yet"
@@ -224,7 +226,7 @@ def _close_outputs(live: LiveTracker, recorder: Recorder | None, ok: bool, faile
         return None
     live.close(complete=ok)
     if not ok:  # tracking never started: the rows hold nothing but empty fields
-        for w in (live.angles, live.positions):
+        for w in (live.angles, live.positions, live.sd):
             if w is not None and w.partial.exists():
                 w.partial.unlink()
     if recorder is None:

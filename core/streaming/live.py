@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.results import QUALITY_COLUMNS, quality_cells
+from core.io.results import QUALITY_COLUMNS, SD_COLUMNS, quality_cells
 from core.io.unfinished import PARTIAL
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
@@ -122,6 +122,7 @@ class LiveTracker:
         publish: str | None = None,
         display_s: float = 20.0,
         source: str = "stream",
+        sd_csv: str | Path | None = None,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError(f"{source}: the stream has no nominal rate; the filter needs one")
@@ -133,6 +134,7 @@ class LiveTracker:
         self.kin = HandKinematics(model) if positions_csv else None
         self.angles = RowWriter(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS, N_STATES, 1, True) if angles_csv else None
         self.quality = FrameQuality(model)
+        self.sd = RowWriter(sd_csv, SD_COLUMNS, N_STATES) if sd_csv else None
         self.positions = RowWriter(positions_csv, POSITION_COLUMNS, 63) if positions_csv else None
         self.outlet = angles_outlet(publish, ANGLE_COLUMNS[2:], rate_hz) if publish else None
         # display rows: time_s, 29 states (deg/mm), then one visibility flag per marker (24 for the protocol)
@@ -187,6 +189,12 @@ class LiveTracker:
                 self.positions.write(
                     frame, time_s, None if x is None else self.kin.points(x)[self.kin.n_markers :].reshape(-1)
                 )
+            if self.sd is not None:
+                sd = None
+                if x is not None:
+                    sd = self.tracker.state_sd()
+                    sd[_N_LINEAR:] = np.degrees(sd[_N_LINEAR:])
+                self.sd.write(frame, time_s, sd)
             disp[i, 0] = time_s
             if out is not None:
                 disp[i, 1 : 1 + N_STATES] = out
@@ -195,10 +203,9 @@ class LiveTracker:
         self.display.extend(disp)
         self.latency_ms.extend(lat[:, None])
         self.step_us.extend(us[:, None])
-        if self.angles is not None:
-            self.angles.flush()
-        if self.positions is not None:
-            self.positions.flush()
+        for w in (self.angles, self.positions, self.sd):
+            if w is not None:
+                w.flush()
 
     def latency_summary(self) -> dict[str, float]:
         lat, _ = self.latency_ms.latest()
@@ -214,7 +221,7 @@ class LiveTracker:
         }
 
     def close(self, complete: bool = True) -> None:
-        for w in (self.angles, self.positions):
+        for w in (self.angles, self.positions, self.sd):
             if w is not None:
                 w.close(complete)
         self.outlet = None

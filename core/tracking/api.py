@@ -35,6 +35,7 @@ class TrackingResult:
     first_frame: int = 0
     fit_rms_mm: np.ndarray | None = None  # (T,) RMS distance of the seen markers from the model (NaN: none seen)
     flags: tuple[str, ...] = ()  # (T,) "reinit:T;misfit:M;gated:I_TIP" (interfaces.md)
+    sd: np.ndarray | None = None  # (T, 29) SD of every state (mm, rad): the filter's, or the smoother's
 
     @property
     def median_us(self) -> float:
@@ -128,6 +129,7 @@ def track(
     rejected = np.zeros(n, dtype=np.int64)
     step_us = np.zeros(n)
     gated = np.zeros((n, tracker.n_markers), dtype=bool)
+    sd = np.full((n, N_STATES), np.nan)
     events: list[list[str]] = [[] for _ in range(n)]
     pts = data.points
     for t in range(n):
@@ -141,6 +143,7 @@ def track(
             rejected[t] = tracker.last_rejected
             gated[t] = tracker.gated()
             events[t] = tracker.events
+            sd[t] = tracker.state_sd()
         if on_frame is not None and not smooth:
             on_frame(t, x)
     if tracker.init_frame < 0:
@@ -149,7 +152,7 @@ def track(
             "(3 root markers and 3 of every digit's 4)"
         )
     if smooth:
-        states, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options, keep_history=True), pts)
+        states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options, keep_history=True), pts)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)
@@ -167,4 +170,5 @@ def track(
         data.first_frame,
         fit,
         flags,
+        sd,
     )

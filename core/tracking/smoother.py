@@ -19,12 +19,14 @@ import numpy as np
 from core.model.layout import N_STATES
 
 
-def rts_smooth(tracker, states: np.ndarray) -> np.ndarray:
-    """Smoothed copy of ``states`` (T, 29) from ``tracker.history`` (same length)."""
+def rts_smooth(tracker, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed copy of ``states`` (T, 29) from ``tracker.history`` (same length), and the smoothed SD of
+    every state (T, 29; NaN where not tracked)."""
     hist = tracker.history
     if hist is None or len(hist) != len(states):
         raise ValueError("the tracker kept no history for these frames (create it with keep_history=True)")
     out = states.copy()
+    sd = np.full(states.shape, np.nan)
     cv = tracker.cv
     dt = tracker.dt
     for k, f in enumerate(tracker.filters):
@@ -53,19 +55,21 @@ def rts_smooth(tracker, states: np.ndarray) -> np.ndarray:
                 xs = xf + gain @ (xs - xp)
                 ps = pf + gain @ (ps - pp) @ gain.T
             out[t, f.idx] = xs[:n]
+            sd[t, f.idx] = np.sqrt(np.diag(ps)[:n])
     assert out.shape[1] == N_STATES
-    return out
+    return out, sd
 
 
-def smooth_trial(make_tracker, points: np.ndarray) -> tuple[np.ndarray, object]:
+def smooth_trial(make_tracker, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, object]:
     """Forward pass(es) and RTS smoothing of a whole trial (points (T, 24, 3)).
 
-    ``make_tracker()`` returns a fresh tracker keeping history. Returns the smoothed states and
-    the first forward tracker (for its bookkeeping).
+    ``make_tracker()`` returns a fresh tracker keeping history. Returns the smoothed states, their
+    SDs (each group's from the pass that smoothed it) and the first forward tracker.
     """
     n = len(points)
     held = np.full((n, N_STATES), np.nan)
     smoothed = np.full((n, N_STATES), np.nan)
+    smoothed_sd = np.full((n, N_STATES), np.nan)
     first = None
     groups: list[list[int]] | None = None
     stage = 0
@@ -81,11 +85,12 @@ def smooth_trial(make_tracker, points: np.ndarray) -> tuple[np.ndarray, object]:
             # filters grouped by the stage whose evaluation they use: 0 root, 1 wrist, 2 palm
             stages = sorted({f.stage for f in tracker.filters})
             groups = [[k for k, f in enumerate(tracker.filters) if f.stage == s] for s in stages]
-        result = rts_smooth(tracker, states)
+        result, sd = rts_smooth(tracker, states)
         for k in groups[stage]:
             idx = tracker.filters[k].idx
             smoothed[:, idx] = result[:, idx]
+            smoothed_sd[:, idx] = sd[:, idx]
             held[:, idx] = result[:, idx]
         stage += 1
         if stage == len(groups):
-            return smoothed, first
+            return smoothed, smoothed_sd, first

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from core.io import read_trial
 from core.io.atomic import atomic_path
 from core.io.c3d_stream import iter_chunks, layout
 from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.results import QUALITY_COLUMNS, quality_cells
+from core.io.results import QUALITY_COLUMNS, SD_COLUMNS, quality_cells
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
 from core.model.params import HandModel
@@ -89,6 +90,48 @@ def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk:
     return lay.rate_hz, lay.first_frame, lay.n_frames, chunks, notices
 
 
+class _Rows:
+    """The output rows of one trial, as they come: angles (with fit_rms_mm, flags), positions and SDs."""
+
+    def __init__(self, stack: ExitStack, model: HandModel, angles_csv, positions_csv=None, sd_csv=None) -> None:
+        def open_atomic(path, columns):
+            fh = stack.enter_context(stack.enter_context(atomic_path(path)).open("w"))
+            fh.write(",".join(columns) + "\n")
+            return fh
+
+        self.angles = open_atomic(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS)
+        self.positions = open_atomic(positions_csv, POSITION_COLUMNS) if positions_csv else None
+        self.sd = open_atomic(sd_csv, SD_COLUMNS) if sd_csv else None
+        self.kin = HandKinematics(model) if positions_csv else None
+        self.quality = FrameQuality(model)
+        self.angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + ",%s\n"
+        self.empty_angles = "%d,%.6f" + "," * 29 + ",%d,%s\n"
+        self.pos_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 63) + "\n"
+        self.empty_pos = "%d,%.6f" + "," * 63 + "\n"
+        self.sd_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29) + "\n"
+        self.empty_sd = "%d,%.6f" + "," * 29 + "\n"
+
+    def write(self, frame: int, time_s: float, x, z: np.ndarray, missing: int, tracker: Tracker) -> None:
+        if x is None:
+            cells = quality_cells(*self.quality.frame(None, z))
+            self.angles.write(self.empty_angles % (frame, time_s, missing, cells))
+            if self.positions:
+                self.positions.write(self.empty_pos % (frame, time_s))
+            if self.sd:
+                self.sd.write(self.empty_sd % (frame, time_s))
+            return
+        vals = x.copy()
+        vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
+        cells = quality_cells(*self.quality.frame(x, z, tracker.gated(), tracker.events))
+        self.angles.write(self.angle_fmt % (frame, time_s, *vals, missing, cells))
+        if self.positions:
+            self.positions.write(self.pos_fmt % (frame, time_s, *self.kin.points(x)[self.kin.n_markers :].reshape(-1)))
+        if self.sd:
+            sd = tracker.state_sd()
+            sd[_DEG_COLS] = np.degrees(sd[_DEG_COLS])
+            self.sd.write(self.sd_fmt % (frame, time_s, *sd))
+
+
 def track_file(
     model: HandModel,
     path: str | Path,
@@ -98,68 +141,34 @@ def track_file(
     label_map: dict[str, str] | None = None,
     rate_hz: float | None = None,
     chunk: int = 4096,
+    sd_csv: str | Path | None = None,
 ) -> StreamSummary:
-    """Track ``path`` frame by frame and write the CSVs of interfaces.md as rows arrive (atomically)."""
+    """Track ``path`` frame by frame and write the CSVs of interfaces.md as rows arrive (atomically: on any
+    error no output file is left under its name). ``sd_csv``: the SD of every angle, same rows."""
     path = Path(path)
     labels = model.marker_set.labels
     rate, first, n_frames, chunks, notices = _source(path, rate_hz, label_map or {}, chunk, labels)
     head = next(iter(chunks()))[: int(20 * rate)]
     check_model_fits_trial(model, MarkerData(labels, rate, head, str(path)))
     tracker = Tracker(model, rate, options)
-    kin = HandKinematics(model) if positions_csv else None
     step_us = np.empty(n_frames, dtype=np.float32)
-    quality = FrameQuality(model)
-    angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + ",%s\n"
-    pos_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 63) + "\n"
-    empty_angles = "%d,%.6f" + "," * 29 + ",%d,%s\n"
-    empty_pos = "%d,%.6f" + "," * 63 + "\n"
-    t = 0
-    tracked = 0
-    with atomic_path(angles_csv) as a_tmp, a_tmp.open("w") as fa:
-        fa.write(",".join(ANGLE_COLUMNS + QUALITY_COLUMNS) + "\n")
-        pos_ctx = atomic_path(positions_csv) if positions_csv else None
-        p_tmp = pos_ctx.__enter__() if pos_ctx else None
-        fp = p_tmp.open("w") if p_tmp else None
-        try:
-            if fp:
-                fp.write(",".join(POSITION_COLUMNS) + "\n")
-            for block in chunks():
-                missing = (~np.isfinite(block).all(axis=2)).sum(axis=1)
-                for k in range(len(block)):
-                    t0 = time.perf_counter()
-                    x = tracker.step(block[k])
-                    step_us[t] = (time.perf_counter() - t0) * 1e6
-                    frame = first + t
-                    time_s = frame / rate
-                    if x is None:
-                        fa.write(
-                            empty_angles % (frame, time_s, missing[k], quality_cells(*quality.frame(None, block[k])))
-                        )
-                        if fp:
-                            fp.write(empty_pos % (frame, time_s))
-                    else:
-                        tracked += 1
-                        vals = x.copy()
-                        vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
-                        cells = quality_cells(*quality.frame(x, block[k], tracker.gated(), tracker.events))
-                        fa.write(angle_fmt % (frame, time_s, *vals, missing[k], cells))
-                        if fp:
-                            fp.write(pos_fmt % (frame, time_s, *kin.points(x)[kin.n_markers :].reshape(-1)))
-                    t += 1
-            if tracker.init_frame < 0:
-                raise TrialFormatError(
-                    f"{path}: no frame has the markers needed to start tracking "
-                    "(3 root markers and 3 of every digit's 4)"
-                )
-        except BaseException as exc:
-            if fp:
-                fp.close()
-            if pos_ctx:
-                pos_ctx.__exit__(type(exc), exc, exc.__traceback__)
-            raise
-        if fp:
-            fp.close()
-            pos_ctx.__exit__(None, None, None)
+    t = tracked = 0
+    with ExitStack() as stack:
+        rows = _Rows(stack, model, angles_csv, positions_csv, sd_csv)
+        for block in chunks():
+            missing = (~np.isfinite(block).all(axis=2)).sum(axis=1)
+            for k in range(len(block)):
+                t0 = time.perf_counter()
+                x = tracker.step(block[k])
+                step_us[t] = (time.perf_counter() - t0) * 1e6
+                frame = first + t
+                rows.write(frame, frame / rate, x, block[k], missing[k], tracker)
+                tracked += x is not None
+                t += 1
+        if tracker.init_frame < 0:
+            raise TrialFormatError(
+                f"{path}: no frame has the markers needed to start tracking (3 root markers and 3 of every digit's 4)"
+            )
     after_init = step_us[tracker.init_frame + 1 : t] if tracker.init_frame >= 0 else step_us[:t]
     return StreamSummary(
         t,

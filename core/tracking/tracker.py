@@ -199,6 +199,12 @@ class Tracker:
             self._qd3[k, : len(f.idx)] = f.q_diag
             f.p = self._p3[k, : sizes[k], : sizes[k]]
         self._idx_flat = np.concatenate([f.idx for f in self.filters])
+        # for each model state: the filter that owns it and its row in that filter's covariance
+        self._sd_filter = np.zeros(N_STATES, dtype=np.int64)
+        self._sd_row = np.zeros(N_STATES, dtype=np.int64)
+        for k, f in enumerate(self.filters):
+            self._sd_filter[f.idx] = k
+            self._sd_row[f.idx] = np.arange(len(f.idx))
         self._idx_off = np.cumsum([0] + [len(f.idx) for f in self.filters]).astype(np.int64)
         self._rows_flat = np.concatenate([f.rows for f in self.filters])
         self._rows_off = np.cumsum([0] + [len(f.rows) for f in self.filters]).astype(np.int64)
@@ -453,6 +459,10 @@ class Tracker:
         )
         self._finish(rejected)
         self._record(priors)
+
+    def state_sd(self) -> np.ndarray:
+        """(29,) the filter's standard deviation of every state after the last frame (mm, rad)."""
+        return np.sqrt(self._p3[self._sd_filter, self._sd_row, self._sd_row])
 
     def gated(self) -> np.ndarray:
         """(M,) the samples of the last frame that the innovation gate rejected."""

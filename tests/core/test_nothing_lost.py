@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from core.io import read_trial
-from core.io.results import read_angles_csv, read_positions_csv
+from core.io.results import read_angles_csv, read_positions_csv, read_sd_csv
 from core.model.params import HandModel
 from core.streaming.headless import recover_before_run
 from core.streaming.recorder import partial_dir
@@ -81,7 +81,7 @@ def test_second_run_never_overwrites_a_recovered_recording(looping_head, tmp_pat
     stream = spawn_stream(trial, name)
     a, raw = tmp_path / "a.csv", tmp_path / "raw.c3d"
     live = [sys.executable, "-m", "core", "live", str(MODEL), "-o", str(a), "--stream", name, "--record", str(raw)]
-    live += ["--no-publish", "--status-json"]
+    live += ["--no-publish", "--status-json", "--sd", str(tmp_path / "sd.csv")]
     try:
         first = subprocess.Popen(live, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         while '"event": "status"' not in first.stdout.readline():  # recording and tracking
@@ -111,6 +111,9 @@ def test_second_run_never_overwrites_a_recovered_recording(looping_head, tmp_pat
     assert len(rows) == 1 and f"recovered {killed_rows} rows of an unfinished run into {rows[0].name}" in second.stderr
     assert read_angles_csv(rows[0]).shape[0] == killed_rows
     assert read_angles_csv(a).shape[0] >= new.n_frames - 1
+    sd = read_sd_csv(tmp_path / "sd.csv")  # the live SDs: the angle CSV's rows, frame for frame
+    np.testing.assert_array_equal(sd[:, :2], read_angles_csv(a)[:, :2])
+    assert len(list(tmp_path.glob("sd.recovered-*.csv"))) == 1
     # a third run to the same paths refuses rather than replace what the second one wrote
     third = subprocess.run(live + ["--duration", "1", "--wait", "1"], cwd=ROOT, capture_output=True, text=True)
     assert third.returncode == 2

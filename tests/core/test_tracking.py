@@ -319,3 +319,26 @@ def _save(model, folder):
     path = folder / "MODEL.json"
     model.save(path)
     return str(path)
+
+
+def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, tmp_path):
+    """--sd: the same rows and angle columns as the joint-angle CSV, never NaN where the angle is not, and a
+    digit's SD is larger while one of its markers is hidden than while all are seen (forward and smoothed)."""
+    from core.io.results import SD_COLUMNS, read_sd_csv
+
+    out, model = session
+    path = _save(model, tmp_path)
+    data = read_trial(out / "grasp.c3d").select()
+    for extra in ([], ["--smooth"]):
+        a, sd = tmp_path / "a.csv", tmp_path / "sd.csv"
+        assert main(["track", path, str(out / "grasp.c3d"), "-o", str(a), "--sd", str(sd), *extra]) == 0
+        angles, sds = read_angles_csv(a), read_sd_csv(sd)
+        assert sd.read_text().splitlines()[0] == ",".join(SD_COLUMNS) and SD_COLUMNS == ANGLE_COLUMNS[:-1]
+        np.testing.assert_array_equal(sds[:, :2], angles[:, :2])  # exactly the rows of the angle CSV
+        assert not (np.isnan(sds[:, 2:]) & np.isfinite(angles[:, 2:31])).any()
+        assert (sds[:, 2:] > 0).all()
+        for d in "IMRL":
+            rows = [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]
+            hidden = ~data.visible()[:, rows].all(axis=1)
+            col = 2 + STATE_INDEX[f"{d}_DIP_flex"]
+            assert sds[hidden, col].mean() > sds[~hidden, col].mean(), (extra, d)
