@@ -238,7 +238,7 @@ class TrackingPage(QWidget):
         result = self.results.get(path)
         if result is None:
             return
-        self.plots.set_states(result.states, result.rate_hz, result.first_frame, result.fit_rms_mm)
+        self.plots.set_states(result.states, result.rate_hz, result.first_frame, result.fit_rms_mm, result.sd)
         trial = self.trials[path]
         self.raster.set_visibility(trial.visible(), result.rate_hz, labels=trial.labels, first_frame=result.first_frame)
         flagged = [t for t, f in enumerate(result.flags) if "reinit:" in f or "misfit:" in f]

@@ -28,6 +28,7 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
         super().__init__(parent)
         self.setBackground("w")
         self.curves: dict[int, pg.PlotDataItem] = {}
+        self.bands: dict[int, tuple] = {}  # channel -> (lower, upper, fill) of its +-1.96 SD band
         self.cursors: list[pg.InfiniteLine] = []
         self.plots: list[pg.PlotItem] = []
         first = None
@@ -67,19 +68,46 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
         self.scene().sigMouseClicked.connect(self._clicked)
 
     def set_states(
-        self, states_rad: np.ndarray, rate_hz: float, first_frame: int = 0, fit_rms_mm: np.ndarray | None = None
+        self,
+        states_rad: np.ndarray,
+        rate_hz: float,
+        first_frame: int = 0,
+        fit_rms_mm: np.ndarray | None = None,
+        sd_rad: np.ndarray | None = None,
     ) -> None:
-        """Angles against the trial's own time (frame / rate from its first frame), and the fit error."""
+        """Angles against the trial's own time (frame / rate from its first frame), each with its +-1.96 SD band
+        when ``sd_rad`` is given (a stretch where a joint was guessed is visibly wide), and the fit error."""
         t = (first_frame + np.arange(len(states_rad))) / rate_hz
         gaps = not np.isfinite(states_rad).all()
         for i, curve in self.curves.items():
             # NaN-aware paths are slow to draw: only when there are frames before initialisation
-            curve.setData(
-                t, np.degrees(states_rad[:, i]), connect="finite" if gaps else "all", skipFiniteCheck=not gaps
-            )
+            y = np.degrees(states_rad[:, i])
+            curve.setData(t, y, connect="finite" if gaps else "all", skipFiniteCheck=not gaps)
+            if sd_rad is not None:
+                half = 1.96 * np.degrees(sd_rad[:, i])
+                low, high, _ = self._band(i, curve)
+                low.setData(t, y - half, connect="finite")
+                high.setData(t, y + half, connect="finite")
         if fit_rms_mm is not None:
             self.fit_curve.setData(t, fit_rms_mm, connect="finite")
         self.plots[0].setXRange(t[0], t[-1], padding=0.01)
+
+    def _band(self, i: int, curve: pg.PlotDataItem):
+        """The (lower, upper, fill) items of channel ``i``'s band, made on first use; hidden with its curve."""
+        if i not in self.bands:
+            colour = curve.opts["pen"].color()
+            low, high = (pg.PlotDataItem(pen=None) for _ in range(2))
+            for item in (low, high):
+                item.setDownsampling(auto=True, method="peak")
+                item.setClipToView(True)
+            colour.setAlpha(70)
+            fill = pg.FillBetweenItem(low, high, brush=pg.mkBrush(colour))
+            plot = next(p for p in self.plots if curve in p.listDataItems())
+            for item in (low, high, fill):
+                plot.addItem(item)
+            curve.visibleChanged.connect(lambda c=curve, f=fill: f.setVisible(c.isVisible()))
+            self.bands[i] = (low, high, fill)
+        return self.bands[i]
 
     def set_cursor(self, seconds: float) -> None:
         for line in self.cursors:

@@ -9,7 +9,7 @@ from PySide6.QtCore import Signal
 from PySide6.QtGui import QBrush, QColor
 from PySide6.QtWidgets import QAbstractItemView, QHeaderView, QTableWidget, QTableWidgetItem
 
-COLUMNS = ("Trial", "Status", "Frames", "Missing %", "Rejected", "Median fit (mm)", "Flagged frames")
+COLUMNS = ("Trial", "Status", "Frames", "Missing %", "Rejected", "Median fit (mm)", "Flagged frames", "SD > 5° %")
 LOOK_FIT_MM = 2.0  # a median fit error above this, or any flagged frame, colours the row amber
 
 
@@ -29,7 +29,8 @@ class BatchSummaryWidget(QTableWidget):
         self.cellClicked.connect(lambda row, _col: self.trialChosen.emit(row))
         self.setToolTip(
             f"Fit: RMS distance of the seen markers from the model. Flagged: frames with a re-initialised digit "
-            f"or one the model no longer fits. Amber: median fit over {LOOK_FIT_MM:g} mm or flagged frames."
+            f"or one the model no longer fits. SD > 5°: share of frames where some hinge's uncertainty exceeds 5°. "
+            f"Amber: median fit over {LOOK_FIT_MM:g} mm or flagged frames."
         )
 
     def set_trials(self, paths: list[str]) -> None:
@@ -57,6 +58,7 @@ class BatchSummaryWidget(QTableWidget):
             f"{s.rejected}",
             f"{s.median_fit_mm:.2f}",
             f"{s.flagged_frames}",
+            f"{s.wide_sd_pct:.1f}",
         )
         for c, text in enumerate(cells, start=1):
             self.item(row, c).setText(text)

@@ -75,7 +75,7 @@ class DropoutRasterWidget(pg.PlotWidget):
         """Mark flagged frames (re-initialised or misfitting digits) in a row above the markers."""
         times_s = np.asarray(times_s, dtype=float)
         self.flags.setData(times_s, np.full(len(times_s), -0.75))
-        if not self.has_flags:
+        if len(times_s) and not self.has_flags:
             self.has_flags = True
             labels, self.labels = self.labels, ()
             self.set_labels(labels)  # the "flags" row gets its name

@@ -37,6 +37,7 @@ class TrialSummary:
     median_fit_mm: float  # median over frames of fit_rms_mm
     flagged_frames: int  # frames with a reinit or misfit flag
     seconds: float
+    wide_sd_pct: float = float("nan")  # share of tracked frames where any hinge's SD exceeds WIDE_SD_DEG, %
 
     @classmethod
     def of(cls, path: str, data: MarkerData, result: TrackingResult, seconds: float) -> TrialSummary:
@@ -51,7 +52,25 @@ class TrialSummary:
             float(np.nanmedian(fit)) if np.isfinite(fit).any() else float("nan"),
             flagged,
             seconds,
+            wide_share_pct(result),
         )
+
+
+WIDE_SD_DEG = 5.0
+HINGES = tuple(f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")) + ("T_MCP_flex", "T_IP_flex")
+
+
+def wide_share_pct(result: TrackingResult) -> float:
+    """% of tracked frames in which some hinge (PIP, DIP, thumb MCP and IP) has an SD over ``WIDE_SD_DEG``."""
+    if result.sd is None:
+        return float("nan")
+    from core.model.layout import STATE_INDEX
+
+    tracked = np.isfinite(result.states).all(axis=1)
+    if not tracked.any():
+        return float("nan")
+    sd = np.degrees(result.sd[tracked][:, [STATE_INDEX[h] for h in HINGES]])
+    return 100.0 * float((sd > WIDE_SD_DEG).any(axis=1).mean())
 
 
 _progress: queue.Queue | None = None

@@ -131,3 +131,15 @@ def test_clicking_a_plot_moves_the_3d_hand_there(qtbot, tmp_path):
     shown_markers = page.view.view._last[0]
     np.testing.assert_array_equal(shown_markers, page.trials[str(SAMPLE / "grasp.c3d")].points[frame])
     assert all(abs(c.value() - frame / result.rate_hz) < 1e-9 for c in page.plots.cursors)
+    # every angle is drawn with its +-1.96 SD band, which hides with its channel
+    from core.model.layout import STATE_INDEX
+
+    i = STATE_INDEX["I_DIP_flex"]
+    low, high, fill = page.plots.bands[i]
+    y = np.degrees(result.states[frame, i])
+    half = 1.96 * np.degrees(result.sd[frame, i])
+    assert abs(low.yData[frame] - (y - half)) < 1e-9 and abs(high.yData[frame] - (y + half)) < 1e-9
+    page.plots.curves[i].setVisible(False)
+    assert not fill.isVisible()
+    rows = page.summary.row_texts(0)
+    assert rows[1] == "done" and 0.0 <= float(rows[7]) <= 100.0  # the share of frames with a hinge SD over 5 deg
