@@ -132,11 +132,48 @@ def calibrate_group(trials: list, group: list[int], hand: str = "right"):
     return calibrate(with_estimated_thicknesses({"subject": "ganguly2021", "hand": hand}, cal_trials), cal_trials)
 
 
+MORE = ROOT.parent / "shared" / "realdata" / "qualisys-hand-flexion-more"
+
+
+def summary_of_all(hand: str) -> int:
+    """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each
+    calibrated on itself with estimated thicknesses, against the generalisation issue's real-data criteria."""
+    mapping = load_label_map(LABEL_MAP)
+    files = sorted(DATA.glob("*_trial0.csv")) + sorted(MORE.glob("*.csv"))
+    refused, lost, over_3mm, weak_corr, corr_n, rest_bad, rest_n = [], 0, [], [], 0, [], 0
+    for f in files:
+        task = f.stem.rsplit("_trial", 1)[0]
+        try:
+            data = read_trial(f).select(label_map=mapping)
+            model = calibrate_group([data], [0], hand).model
+        except ValueError as exc:
+            refused.append(f"{f.name}: {exc}")
+            continue
+        r = evaluate(model, data, task, hand)
+        lost += r["frames"] - r["tracked"]
+        over_3mm += [f"{f.stem} {d} {v:.1f}" for d, v in r["rms"].items() if v > 3.0]
+        corr_n += len(r["corr"])
+        weak_corr += [f"{f.stem} {s} {v:.2f}" for s, v in r["corr"].items() if v < 0.9]
+        rest_n += len(r["rest_sd"])
+        rest_bad += [f"{f.stem} {d} {s} {v:.1f} vs {2 * g:.1f}" for d, (s, v, g) in r["rest_sd"].items() if v > 2 * g]
+        print(f"{f.stem}: RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
+              + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-"), flush=True)  # fmt: skip
+    print(f"\n{len(files)} trials; refused {len(refused)}: {refused or ''}; frames lost {lost}")
+    print(f"digits with predicted-marker RMS over 3 mm: {len(over_3mm)}: {', '.join(over_3mm)}")
+    print(f"moving hinges (>= {CORR_MIN_RANGE_DEG:g} deg) correlating below 0.9 with the marker-line angle: "
+          f"{len(weak_corr)} of {corr_n}: {', '.join(weak_corr)}")  # fmt: skip
+    print(f"resting digits moving more than 2x their marker lines: {len(rest_bad)} of {rest_n}: {', '.join(rest_bad)}")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--together", action="store_true", help="one model from all six trials")
+    ap.add_argument("--all", action="store_true", help="all 18 trials, each calibrated on itself: the summary")
     ap.add_argument("--hand", default="right")
     args = ap.parse_args()
+    if args.all:
+        return summary_of_all(args.hand)
     files, trials = load_trials()
     groups = placement_groups_of(trials, args.together)
     print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))
