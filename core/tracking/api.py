@@ -18,6 +18,7 @@ from core.tracking.options import TrackerOptions
 from core.tracking.quality import trial_quality
 from core.tracking.smoother import smooth_trial
 from core.tracking.tracker import Tracker
+from core.tracking.uncertainty import calibrated_sd
 
 
 @dataclass(frozen=True)
@@ -153,6 +154,8 @@ def track(
         )
     if smooth:
         states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options, keep_history=True), pts)
+        if tracker.options.sd_calibration:
+            sd = calibrated_sd(sd, smoothed=True)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)

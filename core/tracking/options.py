@@ -68,6 +68,8 @@ class TrackerOptions:
     joint_limits: bool = _opt(True, "Physiological limits", "keep joint angles within physiological ranges",
                               flag="--no-limits", basic=True)  # fmt: skip
     reinit_after_s: float = _opt(0.25, "Re-solve after", "a chain hidden this long is re-solved when it returns", "s")
+    sd_calibration: bool = _opt(True, "Calibrated SDs", "report each angle's SD calibrated per joint group "
+                                "(core/tracking/uncertainty.py), not the filter's own", flag="--raw-sd")  # fmt: skip
     root_translation_velocity_sd: float = _opt(150.0, "Forearm speed", "random walk: forearm translation", "mm/s")
     root_rotation_velocity_sd: float = _opt(90.0, "Forearm turning", "random walk: forearm rotation", "deg/s")
     wrist_velocity_sd: float = _opt(120.0, "Wrist speed", "random walk: wrist angles", "deg/s")

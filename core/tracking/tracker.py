@@ -33,6 +33,7 @@ from core.model.params import HandModel
 from core.tracking import kernels
 from core.tracking.baseline import FramewiseSolver
 from core.tracking.options import TrackerOptions
+from core.tracking.uncertainty import calibrated_sd
 
 _DEG = np.pi / 180.0
 _STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
@@ -460,9 +461,11 @@ class Tracker:
         self._finish(rejected)
         self._record(priors)
 
-    def state_sd(self) -> np.ndarray:
-        """(29,) the filter's standard deviation of every state after the last frame (mm, rad)."""
-        return np.sqrt(self._p3[self._sd_filter, self._sd_row, self._sd_row])
+    def state_sd(self, raw: bool = False) -> np.ndarray:
+        """(29,) the standard deviation of every state after the last frame (mm, rad): calibrated per joint group
+        (``core.tracking.uncertainty``) unless ``raw`` or the options turn that off."""
+        sd = np.sqrt(self._p3[self._sd_filter, self._sd_row, self._sd_row])
+        return sd if raw or not self.options.sd_calibration else calibrated_sd(sd)
 
     def gated(self) -> np.ndarray:
         """(M,) the samples of the last frame that the innovation gate rejected."""

@@ -1,0 +1,70 @@
+"""From the filter's covariance to an SD that means what it says: calibrated per joint group.
+
+The EKF's covariance is only as honest as its noise model. Two things it leaves out or overstates:
+the calibration's own error of the geometry (an MCP centre a millimetre off biases the MCP flexion
+for the whole trial, and no measurement noise model covers a constant bias), and the skin-slide
+noise, which is set wide on purpose so that a hidden tip does not pin the last joint on sub-mm
+slides (so the PIP/DIP SD is larger than their actual error). Reported per joint group ``g``:
+
+    sd = sqrt((k_g * sd_filter)^2 + c_g^2)
+
+``c_g`` (deg) stands for the calibration error, constant over a trial; ``k_g`` rescales the
+filter's own part. Both are fitted, forward and smoothed apart, on a *training* population of
+simulated subjects (``benchmarks/fit_uncertainty.py``: seeds 100-119, both hands) so that the true
+angle lies within +-1.96 SD on 95 % of all frames and of the frames the digit has a marker hidden;
+the acceptance figures are measured on other subjects (``benchmarks/eval_population.py``: seeds
+0-19). Joints outside these groups keep the filter's SD (k = 1, c = 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.model.layout import N_STATES, STATE_INDEX
+
+GROUPS: dict[str, tuple[str, ...]] = {
+    "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
+    "finger PIP": tuple(f"{d}_PIP_flex" for d in "IMRL"),
+    "finger DIP": tuple(f"{d}_DIP_flex" for d in "IMRL"),
+    "thumb MCP": ("T_MCP_flex",),
+    "thumb IP": ("T_IP_flex",),
+}
+
+# (k, c_deg) per group, forward and smoothed: printed by benchmarks/fit_uncertainty.py
+# fitted on seeds 100-119, both hands, pinch and grasp (40 subject-hands); raw coverage was 80 % (MCP) and
+# 99-99.9 % (PIP, DIP, thumb): the MCP error is mostly a per-trial bias, the others' SDs carry the wide skin slide
+CALIBRATION: dict[str, dict[str, tuple[float, float]]] = {
+    "forward": {
+        "finger MCP": (0.45, 1.5),
+        "finger PIP": (0.55, 0.3),
+        "finger DIP": (0.6, 0.4),
+        "thumb MCP": (0.7, 0.3),
+        "thumb IP": (0.7, 0.4),
+    },
+    "smoothed": {
+        "finger MCP": (0.3, 1.5),
+        "finger PIP": (0.5, 0.3),
+        "finger DIP": (0.45, 0.8),
+        "thumb MCP": (0.75, 0.0),
+        "thumb IP": (0.75, 0.4),
+    },
+}
+
+
+def _factors(smoothed: bool) -> tuple[np.ndarray, np.ndarray]:
+    k = np.ones(N_STATES)
+    c = np.zeros(N_STATES)
+    for g, (kg, cg) in CALIBRATION["smoothed" if smoothed else "forward"].items():
+        for name in GROUPS[g]:
+            k[STATE_INDEX[name]] = kg
+            c[STATE_INDEX[name]] = np.radians(cg)
+    return k, c
+
+
+_FACTORS = {False: _factors(False), True: _factors(True)}
+
+
+def calibrated_sd(sd_rad: np.ndarray, smoothed: bool = False) -> np.ndarray:
+    """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29))."""
+    k, c = _FACTORS[smoothed]
+    return np.sqrt((k * sd_rad) ** 2 + c**2)
