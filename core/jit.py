@@ -28,12 +28,13 @@ from core.model.limits import state_bounds
 from core.simulate.session import subject_of
 from core.simulate.subject import make_subject
 from core.simulate.trials import RATE_HZ, calibration_trajectory, grasp_trajectory, observe
-from core.tracking import baseline, kernels
+from core.tracking import baseline, kernels, quality, uncertainty
 from core.tracking.api import track
 from core.tracking.baseline import FramewiseSolver
 from core.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
+from core.tracking.tracker import Tracker
 
-KERNEL_MODULES = (kinematics, kernels, baseline)
+KERNEL_MODULES = (kinematics, kernels, baseline, quality, uncertainty)
 
 
 def dispatchers() -> dict[str, object]:
@@ -70,6 +71,10 @@ def warm_up(seed: int = 0) -> None:
                 track(fitted, data, TrackerOptions(scheme=scheme, process=process, missing=missing))
     result = track(fitted, data, smooth=True)
     result.positions(fitted)
+    tracker = Tracker(fitted, RATE_HZ)
+    for frame in data.points[:3]:
+        tracker.step(frame)
+    tracker.sd_row(2, 2 / RATE_HZ)  # the SD CSV's compiled row writer (track --sd)
     vis = data.visible()
     FramewiseSolver(kin, *state_bounds()).solve(result.states[0], np.where(vis[0, :, None], obs[0], 0.0), vis[0])
 

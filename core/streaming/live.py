@@ -192,8 +192,7 @@ class LiveTracker:
             if self.sd is not None:
                 sd = None
                 if x is not None:
-                    sd = self.tracker.state_sd()
-                    sd[_N_LINEAR:] = np.degrees(sd[_N_LINEAR:])
+                    sd = self.tracker.state_sd(degrees=True)
                 self.sd.write(frame, time_s, sd)
             disp[i, 0] = time_s
             if out is not None:

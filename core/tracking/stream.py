@@ -94,21 +94,21 @@ class _Rows:
     """The output rows of one trial, as they come: angles (with fit_rms_mm, flags), positions and SDs."""
 
     def __init__(self, stack: ExitStack, model: HandModel, angles_csv, positions_csv=None, sd_csv=None) -> None:
-        def open_atomic(path, columns):
-            fh = stack.enter_context(stack.enter_context(atomic_path(path)).open("w"))
-            fh.write(",".join(columns) + "\n")
+        def open_atomic(path, columns, mode="w"):
+            fh = stack.enter_context(stack.enter_context(atomic_path(path)).open(mode))
+            header = ",".join(columns) + "\n"
+            fh.write(header.encode() if "b" in mode else header)
             return fh
 
         self.angles = open_atomic(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS)
         self.positions = open_atomic(positions_csv, POSITION_COLUMNS) if positions_csv else None
-        self.sd = open_atomic(sd_csv, SD_COLUMNS) if sd_csv else None
+        self.sd = open_atomic(sd_csv, SD_COLUMNS, "wb") if sd_csv else None  # rows formatted in compiled code
         self.kin = HandKinematics(model) if positions_csv else None
         self.quality = FrameQuality(model)
         self.angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + ",%s\n"
         self.empty_angles = "%d,%.6f" + "," * 29 + ",%d,%s\n"
         self.pos_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 63) + "\n"
         self.empty_pos = "%d,%.6f" + "," * 63 + "\n"
-        self.sd_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29) + "\n"
         self.empty_sd = "%d,%.6f" + "," * 29 + "\n"
 
     def write(self, frame: int, time_s: float, x, z: np.ndarray, missing: int, tracker: Tracker) -> None:
@@ -118,7 +118,7 @@ class _Rows:
             if self.positions:
                 self.positions.write(self.empty_pos % (frame, time_s))
             if self.sd:
-                self.sd.write(self.empty_sd % (frame, time_s))
+                self.sd.write((self.empty_sd % (frame, time_s)).encode())
             return
         vals = x.copy()
         vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
@@ -127,9 +127,7 @@ class _Rows:
         if self.positions:
             self.positions.write(self.pos_fmt % (frame, time_s, *self.kin.points(x)[self.kin.n_markers :].reshape(-1)))
         if self.sd:
-            sd = tracker.state_sd()
-            sd[_DEG_COLS] = np.degrees(sd[_DEG_COLS])
-            self.sd.write(self.sd_fmt % (frame, time_s, *sd))
+            self.sd.write(tracker.sd_row(frame, time_s))
 
 
 def track_file(

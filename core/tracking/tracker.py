@@ -33,7 +33,7 @@ from core.model.params import HandModel
 from core.tracking import kernels
 from core.tracking.baseline import FramewiseSolver
 from core.tracking.options import TrackerOptions
-from core.tracking.uncertainty import calibrated_sd
+from core.tracking.uncertainty import factors, sd_from_covariance, sd_row_bytes
 
 _DEG = np.pi / 180.0
 _STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
@@ -201,6 +201,8 @@ class Tracker:
             f.p = self._p3[k, : sizes[k], : sizes[k]]
         self._idx_flat = np.concatenate([f.idx for f in self.filters])
         # for each model state: the filter that owns it and its row in that filter's covariance
+        self._sd_factors = factors(calibrated=self.options.sd_calibration)
+        self._sd_buf = np.empty(64 + 24 * N_STATES, dtype=np.uint8)
         self._sd_filter = np.zeros(N_STATES, dtype=np.int64)
         self._sd_row = np.zeros(N_STATES, dtype=np.int64)
         for k, f in enumerate(self.filters):
@@ -461,11 +463,20 @@ class Tracker:
         self._finish(rejected)
         self._record(priors)
 
-    def state_sd(self, raw: bool = False) -> np.ndarray:
-        """(29,) the standard deviation of every state after the last frame (mm, rad): calibrated per joint group
-        (``core.tracking.uncertainty``) unless ``raw`` or the options turn that off."""
-        sd = np.sqrt(self._p3[self._sd_filter, self._sd_row, self._sd_row])
-        return sd if raw or not self.options.sd_calibration else calibrated_sd(sd)
+    def state_sd(self, raw: bool = False, degrees: bool = False) -> np.ndarray:
+        """(29,) the standard deviation of every state after the last frame (mm, rad; with ``degrees`` the
+        angles in degrees, as the CSVs): calibrated per joint group (``core.tracking.uncertainty``) unless
+        ``raw`` or the options turn that off."""
+        k, c = self._sd_factors if not raw else factors(calibrated=False)
+        out = np.empty(N_STATES)
+        sd_from_covariance(self._p3, self._sd_filter, self._sd_row, k, c, 3 if degrees else N_STATES, out)
+        return out
+
+    def sd_row(self, frame: int, time_s: float) -> bytes:
+        """The SD CSV's row for the last frame (frame, time_s, 29 SDs in mm / deg), formatted in compiled code."""
+        k, c = self._sd_factors
+        n = sd_row_bytes(self._p3, self._sd_filter, self._sd_row, k, c, frame, time_s, self._sd_buf)
+        return self._sd_buf[:n].tobytes()
 
     def gated(self) -> np.ndarray:
         """(M,) the samples of the last frame that the innovation gate rejected."""

@@ -18,6 +18,7 @@ the acceptance figures are measured on other subjects (``benchmarks/eval_populat
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from core.model.layout import N_STATES, STATE_INDEX
@@ -68,3 +69,81 @@ def calibrated_sd(sd_rad: np.ndarray, smoothed: bool = False) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29))."""
     k, c = _FACTORS[smoothed]
     return np.sqrt((k * sd_rad) ** 2 + c**2)
+
+
+def factors(smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(k, c in internal units) per state; the identity when not ``calibrated``."""
+    if not calibrated:
+        return np.ones(N_STATES), np.zeros(N_STATES)
+    return _FACTORS[smoothed]
+
+
+@numba.njit(cache=True, nogil=True)
+def sd_from_covariance(p3, sd_filter, sd_row, k, c, degrees_from, out) -> None:
+    """``out`` (29,) = sqrt((k sqrt(P_ii))^2 + c^2) per state from the filters' covariances; states from
+    ``degrees_from`` on are converted to degrees (the CSVs' units; a value past the end converts none)."""
+    for s in range(out.shape[0]):
+        v = p3[sd_filter[s], sd_row[s], sd_row[s]]
+        x = np.sqrt(k[s] * k[s] * v + c[s] * c[s])
+        out[s] = x * 57.29577951308232 if s >= degrees_from else x
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _put_fixed(buf, at, value, decimals):
+    """Write non-negative ``value`` with ``decimals`` digits after the point into ``buf`` from ``at``; new end."""
+    scale = 10**decimals
+    n = np.int64(value * scale + 0.5)
+    whole, frac = n // scale, n % scale
+    digits = np.empty(20, dtype=np.uint8)
+    k = 0
+    while True:
+        digits[k] = 48 + whole % 10
+        whole //= 10
+        k += 1
+        if whole == 0:
+            break
+    for j in range(k - 1, -1, -1):
+        buf[at] = digits[j]
+        at += 1
+    buf[at] = 46  # "."
+    at += 1
+    for j in range(decimals - 1, -1, -1):
+        buf[at + j] = 48 + frac % 10
+        frac //= 10
+    return at + decimals
+
+
+@numba.njit(cache=True, nogil=True)
+def sd_row_bytes(p3, sd_filter, sd_row, k, c, frame, time_s, buf) -> int:
+    """One row of the SD CSV (frame, time_s, then every state's SD: mm, then degrees) as ASCII in ``buf``.
+
+    The same numbers as ``"%d,%.6f" + ",%.4f" * 29`` would print, written without Python's formatting
+    (the row costs about a microsecond instead of four). Returns its length (newline included).
+    """
+    at = 0
+    f = frame
+    digits = np.empty(20, dtype=np.uint8)
+    n = 0
+    while True:
+        digits[n] = 48 + f % 10
+        f //= 10
+        n += 1
+        if f == 0:
+            break
+    for j in range(n - 1, -1, -1):
+        buf[at] = digits[j]
+        at += 1
+    buf[at] = 44
+    at = _put_fixed(buf, at + 1, time_s, 6)
+    for s in range(sd_filter.shape[0]):
+        v = p3[sd_filter[s], sd_row[s], sd_row[s]]
+        x = np.sqrt(k[s] * k[s] * v + c[s] * c[s])
+        if s >= 3:
+            x *= 57.29577951308232
+        buf[at] = 44
+        if x == x and x < 1e12:  # NaN (never expected) or absurd: an empty field, not garbage digits
+            at = _put_fixed(buf, at + 1, x, 4)
+        else:
+            at += 1
+    buf[at] = 10
+    return at + 1

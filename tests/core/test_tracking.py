@@ -358,3 +358,19 @@ def test_reported_sd_is_the_calibrated_filter_sd(session):
     np.testing.assert_allclose(cal.sd[:, i], np.sqrt((k * raw.sd[:, i]) ** 2 + np.radians(c) ** 2), rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
+
+
+def test_the_compiled_sd_row_prints_what_python_would(session):
+    """The SD CSV's rows come from compiled code: byte for byte the "%d,%.6f" + ",%.4f" * 29 text."""
+    out, model = session
+    data = read_trial(out / "grasp.c3d").select()
+    tracker = Tracker(model, data.rate_hz)
+    fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29) + "\n"
+    rows = 0
+    for t in range(400):
+        if tracker.step(data.points[t]) is None:
+            continue
+        time_s = (t + 0.123456789) / data.rate_hz
+        assert tracker.sd_row(t, time_s).decode() == fmt % (t, time_s, *tracker.state_sd(degrees=True).tolist())
+        rows += 1
+    assert rows > 350
