@@ -374,3 +374,24 @@ def test_the_compiled_sd_row_prints_what_python_would(session):
         assert tracker.sd_row(t, time_s).decode() == fmt % (t, time_s, *tracker.state_sd(degrees=True).tolist())
         rows += 1
     assert rows > 350
+
+
+def test_a_hidden_digit_grows_wide_and_is_not_falsely_tight_when_it_returns(session):
+    """2 s without any ring-finger marker: the SD grows while hidden; on return the digit is re-solved (its
+    covariance restarts from the initial, wide one before the frame's update) and the truth stays inside +-1.96 SD."""
+    out, model = session
+    data = read_trial(out / "grasp.c3d").select()
+    _, truth = _truth(out, "grasp")
+    pts = data.points.copy()
+    ring = [MARKER_INDEX[lab] for lab in digit_marker_labels("R")]
+    start, stop = 600, 600 + int(2 * data.rate_hz)
+    pts[start:stop, ring] = np.nan
+    result = track(model, MarkerData(data.labels, data.rate_hz, pts, "burst"))
+    assert any("reinit:R" in f for f in result.flags[stop : stop + 3])
+    i = STATE_INDEX["R_PIP_flex"]
+    sd = np.degrees(result.sd[:, i])
+    typical = np.median(sd[:start])
+    assert sd[stop - 1] > 5 * typical  # nothing seen for 2 s: wide
+    assert sd[stop] >= 0.9 * typical  # back, but never tighter than a digit tracked all along
+    err = np.abs(np.degrees(result.states[:, i]) - truth[:, i])
+    assert (err[stop : stop + 60] <= 1.96 * sd[stop : stop + 60]).mean() >= 0.9
