@@ -131,6 +131,22 @@ class ForkServer:
         code, sig = self.wait(pid)
         return code, sig, time.monotonic() - t0
 
+    def time_to(self, call: str, args: list, log: Path, word: str, limit_s: float = 30.0) -> float:
+        """Seconds from fork until the child prints ``word`` (it is then killed): how long a run's start-up
+        takes on this machine, so that kill moments can be drawn over the part of the run that matters."""
+        t0 = time.monotonic()
+        pid = self.run(call, args, log)
+        while not (log.exists() and word in log.read_text(errors="replace")):
+            if time.monotonic() - t0 > limit_s:
+                os.kill(pid, 9)
+                self.wait(pid)
+                raise TimeoutError(f"{call} did not print {word!r} within {limit_s:g} s: {log.read_text()}")
+            time.sleep(0.01)
+        took = time.monotonic() - t0
+        os.kill(pid, 9)
+        self.wait(pid)
+        return took
+
     def close(self) -> None:
         self.proc.stdin.close()
         self.proc.wait(10)

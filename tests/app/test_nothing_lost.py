@@ -12,7 +12,6 @@ import shutil
 import signal
 import subprocess
 import threading
-import time
 import uuid
 
 import numpy as np
@@ -40,25 +39,12 @@ def server():
     srv.close()
 
 
-def _time_to(server, call, args, log, word, limit_s=30.0) -> float:
-    """Seconds from fork until the child prints ``word`` (it is then killed)."""
-    t0 = time.monotonic()
-    pid = server.run(call, args, log)
-    while not (log.exists() and word in log.read_text(errors="replace")):
-        assert time.monotonic() - t0 < limit_s, log.read_text() if log.exists() else "no log"
-        time.sleep(0.01)
-    took = time.monotonic() - t0
-    subprocess.run(["kill", "-9", str(pid)], check=False)
-    server.wait(pid)
-    return took
-
-
 def test_autosave_killed_at_random_moments(server, tmp_path):
     folder = tmp_path / "S01"
     folder.mkdir()
     shutil.copy(SAMPLE / "subject.json", folder)
     settings = str(tmp_path / "settings")
-    ready = _time_to(server, "tests.kill_targets:autosave", [str(folder), settings], tmp_path / "r.log", "saved notes")
+    ready = server.time_to("tests.kill_targets:autosave", [str(folder), settings], tmp_path / "r.log", "saved notes")
     saves = 0
     for k, t in enumerate(moments(1804, ready + 1.0)):
         log = tmp_path / f"{k}.log"
@@ -87,8 +73,7 @@ def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tm
     settings = str(tmp_path / "settings")
     recorded = 0
     try:
-        ready = _time_to(
-            server,
+        ready = server.time_to(
             "tests.kill_targets:record_dialog",
             [str(tmp_path / "r"), name, settings],
             tmp_path / "r.log",

@@ -170,8 +170,12 @@ def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
     name = f"ht-kill-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     recorded = 0
-    try:
-        for k, t in enumerate(moments(1803, 2.5)):
+    (tmp_path / "r").mkdir()
+    try:  # moments over start-up and 1.5 s of recording, however long start-up takes on this machine
+        ready = server.time_to(
+            "tests.kill_targets:live_record", [str(tmp_path / "r"), name], tmp_path / "r.log", "samples"
+        )
+        for k, t in enumerate(moments(1803, ready + 1.5)):
             d = tmp_path / f"run{k}"
             d.mkdir()
             log = tmp_path / f"{k}.log"
@@ -197,7 +201,7 @@ def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
                         np.testing.assert_array_equal(rows[:, 0], np.arange(len(rows)))
     finally:
         stop(stream)
-    assert recorded >= MOMENTS // 2  # most moments fell while recording
+    assert recorded >= MOMENTS // 3  # a good share of the moments fell while recording
 
 
 # -- a disk that fills up ----------------------------------------------------------------------------
