@@ -10,6 +10,7 @@ any, dropped. The operator is told each new name.
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import time
 from pathlib import Path
@@ -104,4 +105,24 @@ def is_disk_full(exc: BaseException) -> bool:
         if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
             return True
         exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def hold(fh) -> None:
+    """Mark an open file as being written (an advisory lock the OS drops when the writer dies)."""
+    fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def in_use(path: str | Path) -> bool:
+    """True while a live writer (this process or another) holds ``path``: recovery leaves it alone."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # closing drops the probe's own lock
     return False

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from core.io.results import QUALITY_COLUMNS, SD_COLUMNS, quality_cells
-from core.io.unfinished import PARTIAL
+from core.io.unfinished import PARTIAL, hold
 from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
 from core.model.params import HandModel
@@ -55,6 +55,7 @@ class RowWriter:
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + PARTIAL)
         self._fh = self.partial.open("x")  # exclusive: FileExistsError rather than truncating a killed run's rows
+        hold(self._fh)  # while this run writes it, no recovery (another window on the session) moves it away
         self._fh.write(",".join(columns) + "\n")
         tail = ",%d" * n_tail + (",%s" if text_tail else "")
         self._fmt = "%d,%.6f" + ",%.4f" * n_values + tail + "\n"

@@ -27,7 +27,7 @@ import numpy as np
 from core.io.atomic import atomic_path
 from core.io.c3d import write_c3d
 from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.unfinished import PARTIAL, recover_partial_rows, recovered_name
+from core.io.unfinished import PARTIAL, hold, in_use, recover_partial_rows, recovered_name
 
 FORMAT = "handtrack.recording/1"
 _FSYNC_EVERY_S = 1.0
@@ -82,6 +82,7 @@ class Recorder:
         with atomic_path(self.dir / "header.json") as tmp:
             tmp.write_text(json.dumps(header, indent=2))
         self._fh = open(self.dir / "samples.bin", "ab", buffering=0)  # noqa: SIM115 (kept open while recording)
+        hold(self._fh)  # a recording in progress is never "recovered" by another window on the session
         self._last_sync = time.monotonic()
         self.width = 1 + 3 * len(self.labels)
 
@@ -260,9 +261,13 @@ def recover_rows(partial: str | Path) -> str:
 
 
 def recover_unfinished(folder: str | Path) -> list[str]:
-    """Recover every cut-short recording and row file in ``folder`` (and its ``live/``); a line for each."""
-    return [recover_recording(p) for p in unfinished_recordings(folder)] + [
-        recover_rows(p) for p in unfinished_rows(folder)
+    """Recover every cut-short recording and row file in ``folder`` (and its ``live/``); a line for each.
+
+    Files that a running recorder or tracker still holds (a live run of this or another window) are left
+    alone: they are not unfinished, only not finished yet.
+    """
+    return [recover_recording(p) for p in unfinished_recordings(folder) if not in_use(p / "samples.bin")] + [
+        recover_rows(p) for p in unfinished_rows(folder) if not in_use(p)
     ]
 
 

@@ -130,3 +130,22 @@ def test_empty_recording_leaves_nothing(tmp_path):
     rec = Recorder(tmp_path / "x.c3d", ("A",), 100.0)
     assert rec.finish() is None
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_recording_in_progress_is_not_recovered_from_under_its_writer(tmp_path):
+    """Opening the session in a second window while it records must not move the live files away."""
+    from core.streaming.live import RowWriter
+    from core.streaming.recorder import recover_unfinished
+
+    rec = Recorder(tmp_path / "live_1.c3d", ("A",), 100.0, {"name": "s"})
+    rec.append(np.arange(5) / 100.0, np.zeros((5, 1, 3)))
+    (tmp_path / "live").mkdir()
+    rows = RowWriter(tmp_path / "live" / "a.csv", ("frame",), 0)
+    rows.write(0, 0.0, [])
+    rows.flush(0.0)
+    assert recover_unfinished(tmp_path) == []  # both still being written
+    assert partial_dir(tmp_path / "live_1.c3d").exists() and rows.partial.exists()
+    rec.abandon()  # the writer dies (its lock goes with it) ...
+    rows._fh.close()
+    lines = recover_unfinished(tmp_path)  # ... and then they are recovered
+    assert lines[0].startswith("recovered 5 samples") and lines[1].startswith("recovered 1 rows")
