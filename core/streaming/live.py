@@ -132,7 +132,6 @@ class LiveTracker:
         self.index = protocol_index(tuple(stream_labels), self.labels, label_map or {}, source)
         self.rate_hz = float(rate_hz)
         self.tracker = Tracker(model, rate_hz, options)
-        self.kin = HandKinematics(model) if positions_csv else None
         self.angles = RowWriter(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS, N_STATES, 1, True) if angles_csv else None
         self.quality = FrameQuality(model)
         self.sd = RowWriter(sd_csv, SD_COLUMNS, N_STATES) if sd_csv else None
@@ -183,13 +182,14 @@ class LiveTracker:
                 if self.outlet is not None:
                     self.outlet.push_sample(np.r_[out, n_missing].astype(np.float32), ts)
             lat[i] = (local_clock() - ts) * 1e3
+            model_pts = None if x is None else self.quality.kin.points(x)  # once, for the fit and the positions
             if self.angles is not None:
-                fit = self.quality.frame(x, z, None if x is None else self.tracker.gated(), self.tracker.events)
+                gated = None if x is None else self.tracker.gated()
+                fit = self.quality.frame(x, z, gated, self.tracker.events, model_pts)
                 self.angles.write(frame, time_s, out, (n_missing, quality_cells(*fit)))
             if self.positions is not None:
-                self.positions.write(
-                    frame, time_s, None if x is None else self.kin.points(x)[self.kin.n_markers :].reshape(-1)
-                )
+                n = self.quality.kin.n_markers
+                self.positions.write(frame, time_s, None if x is None else model_pts[n:].reshape(-1))
             if self.sd is not None:
                 sd = None
                 if x is not None:

@@ -38,16 +38,22 @@ class FrameQuality:
         self._over = np.zeros(len(DIGITS), dtype=np.int64)
 
     def frame(
-        self, x: np.ndarray | None, z: np.ndarray, gated: np.ndarray | None = None, events: list[str] | None = None
+        self,
+        x: np.ndarray | None,
+        z: np.ndarray,
+        gated: np.ndarray | None = None,
+        events: list[str] | None = None,
+        points: np.ndarray | None = None,
     ) -> tuple[float, str]:
         """(fit_rms_mm or NaN, flags) of one frame: state ``x`` (None before tracking), markers ``z`` (M, 3).
 
         ``gated`` (M,) bool marks samples the gate rejected; ``events`` are the tracker's own flags
-        for the frame (``reinit:D``).
+        for the frame (``reinit:D``); ``points``, the model's points at ``x`` if the caller has them already.
         """
         if x is None:
             return float("nan"), ";".join(events or [])
-        rms = _frame_fit(self.kin.points(x), z, self.n, self.digit_rows, self.misfit_mm, self._over, MISFIT_FRAMES)
+        pts = self.kin.points(x) if points is None else points
+        rms = _frame_fit(pts, z, self.n, self.digit_rows, self.misfit_mm, self._over)
         flags = list(events or [])
         if (self._over >= MISFIT_FRAMES).any():
             flags += [f"misfit:{DIGITS[d]}" for d in np.flatnonzero(self._over >= MISFIT_FRAMES)]
@@ -57,7 +63,7 @@ class FrameQuality:
 
 
 @numba.njit(cache=True, nogil=True)
-def _frame_fit(points, z, n, digit_rows, misfit_mm, over, misfit_frames) -> float:
+def _frame_fit(points, z, n, digit_rows, misfit_mm, over) -> float:
     """RMS distance of the seen markers from the model's (NaN: none seen); updates each digit's misfit run."""
     total, count = 0.0, 0
     for d in range(digit_rows.shape[0]):
@@ -82,10 +88,14 @@ def trial_quality(
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """``fit_rms_mm`` (T,) and ``flags`` (T,) of a tracked trial (states NaN where not tracked)."""
     q = FrameQuality(model)
+    tracked = np.isfinite(states).all(axis=1)
+    model_points = np.full((len(states), len(q.kin.point_names), 3), np.nan)
+    if tracked.any():
+        model_points[tracked] = q.kin.points_many(states[tracked])  # one compiled pass, not one call a frame
     fit = np.full(len(states), np.nan)
     flags = []
     for t in range(len(states)):
-        x = states[t] if np.isfinite(states[t]).all() else None
-        fit[t], fl = q.frame(x, points[t], gated[t], events[t])
+        x = states[t] if tracked[t] else None
+        fit[t], fl = q.frame(x, points[t], gated[t], events[t], model_points[t])
         flags.append(fl)
     return fit, tuple(flags)

@@ -20,7 +20,6 @@ from core.io.atomic import atomic_path
 from core.io.c3d_stream import iter_chunks, layout
 from core.io.markerdata import MarkerData, TrialFormatError
 from core.io.results import QUALITY_COLUMNS, SD_COLUMNS, quality_cells
-from core.model.kinematics import HandKinematics
 from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
 from core.model.params import HandModel
 from core.tracking.api import check_model_fits_trial, summary_line
@@ -103,7 +102,6 @@ class _Rows:
         self.angles = open_atomic(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS)
         self.positions = open_atomic(positions_csv, POSITION_COLUMNS) if positions_csv else None
         self.sd = open_atomic(sd_csv, SD_COLUMNS, "wb") if sd_csv else None  # rows formatted in compiled code
-        self.kin = HandKinematics(model) if positions_csv else None
         self.quality = FrameQuality(model)
         self.angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + ",%s\n"
         self.empty_angles = "%d,%.6f" + "," * 29 + ",%d,%s\n"
@@ -122,10 +120,12 @@ class _Rows:
             return
         vals = x.copy()
         vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
-        cells = quality_cells(*self.quality.frame(x, z, tracker.gated(), tracker.events))
+        pts = self.quality.kin.points(x)  # once: the fit of the markers and the positions both need it
+        cells = quality_cells(*self.quality.frame(x, z, tracker.gated(), tracker.events, pts))
         self.angles.write(self.angle_fmt % (frame, time_s, *vals, missing, cells))
         if self.positions:
-            self.positions.write(self.pos_fmt % (frame, time_s, *self.kin.points(x)[self.kin.n_markers :].reshape(-1)))
+            n = self.quality.kin.n_markers
+            self.positions.write(self.pos_fmt % (frame, time_s, *pts[n:].reshape(-1)))
         if self.sd:
             self.sd.write(tracker.sd_row(frame, time_s))
 

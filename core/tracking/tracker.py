@@ -203,6 +203,7 @@ class Tracker:
         # for each model state: the filter that owns it and its row in that filter's covariance
         self._sd_factors = factors(calibrated=self.options.sd_calibration)
         self._sd_buf = np.empty(64 + 24 * N_STATES, dtype=np.uint8)
+        self._sd_scratch = np.empty(N_STATES)
         self._sd_filter = np.zeros(N_STATES, dtype=np.int64)
         self._sd_row = np.zeros(N_STATES, dtype=np.int64)
         for k, f in enumerate(self.filters):
@@ -475,7 +476,7 @@ class Tracker:
     def sd_row(self, frame: int, time_s: float) -> bytes:
         """The SD CSV's row for the last frame (frame, time_s, 29 SDs in mm / deg), formatted in compiled code."""
         k, c = self._sd_factors
-        n = sd_row_bytes(self._p3, self._sd_filter, self._sd_row, k, c, frame, time_s, self._sd_buf)
+        n = sd_row_bytes(self._p3, self._sd_filter, self._sd_row, k, c, frame, time_s, self._sd_scratch, self._sd_buf)
         return self._sd_buf[:n].tobytes()
 
     def gated(self) -> np.ndarray:

@@ -89,57 +89,50 @@ def sd_from_covariance(p3, sd_filter, sd_row, k, c, degrees_from, out) -> None:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _put_fixed(buf, at, value, decimals):
-    """Write non-negative ``value`` with ``decimals`` digits after the point into ``buf`` from ``at``; new end."""
-    scale = 10**decimals
-    n = np.int64(value * scale + 0.5)
-    whole, frac = n // scale, n % scale
+def _put_int(buf, at, n):
+    """Write the non-negative integer ``n`` in decimal into ``buf`` from ``at``; returns the new end."""
     digits = np.empty(20, dtype=np.uint8)
     k = 0
     while True:
-        digits[k] = 48 + whole % 10
-        whole //= 10
+        digits[k] = 48 + n % 10
+        n //= 10
         k += 1
-        if whole == 0:
+        if n == 0:
             break
     for j in range(k - 1, -1, -1):
         buf[at] = digits[j]
         at += 1
+    return at
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _put_fixed(buf, at, value, decimals):
+    """Write non-negative ``value`` with ``decimals`` digits after the point into ``buf`` from ``at``; new end."""
+    scale = 10**decimals
+    n = np.int64(value * scale + 0.5)
+    at = _put_int(buf, at, n // scale)
     buf[at] = 46  # "."
-    at += 1
-    for j in range(decimals - 1, -1, -1):
+    frac = n % scale
+    for j in range(decimals, 0, -1):
         buf[at + j] = 48 + frac % 10
         frac //= 10
-    return at + decimals
+    return at + 1 + decimals
 
 
 @numba.njit(cache=True, nogil=True)
-def sd_row_bytes(p3, sd_filter, sd_row, k, c, frame, time_s, buf) -> int:
+def sd_row_bytes(p3, sd_filter, sd_row, k, c, frame, time_s, scratch, buf) -> int:
     """One row of the SD CSV (frame, time_s, then every state's SD: mm, then degrees) as ASCII in ``buf``.
 
-    The same numbers as ``"%d,%.6f" + ",%.4f" * 29`` would print, written without Python's formatting
-    (the row costs about a microsecond instead of four). Returns its length (newline included).
+    The same numbers as ``"%d,%.6f" + ",%.4f" * 29`` would print (``sd_from_covariance`` into ``scratch``),
+    written without Python's formatting (the row costs about a microsecond instead of four). Returns its
+    length (newline included).
     """
-    at = 0
-    f = frame
-    digits = np.empty(20, dtype=np.uint8)
-    n = 0
-    while True:
-        digits[n] = 48 + f % 10
-        f //= 10
-        n += 1
-        if f == 0:
-            break
-    for j in range(n - 1, -1, -1):
-        buf[at] = digits[j]
-        at += 1
+    sd_from_covariance(p3, sd_filter, sd_row, k, c, 3, scratch)
+    at = _put_int(buf, 0, frame)
     buf[at] = 44
     at = _put_fixed(buf, at + 1, time_s, 6)
-    for s in range(sd_filter.shape[0]):
-        v = p3[sd_filter[s], sd_row[s], sd_row[s]]
-        x = np.sqrt(k[s] * k[s] * v + c[s] * c[s])
-        if s >= 3:
-            x *= 57.29577951308232
+    for s in range(scratch.shape[0]):
+        x = scratch[s]
         buf[at] = 44
         if x == x and x < 1e12:  # NaN (never expected) or absurd: an empty field, not garbage digits
             at = _put_fixed(buf, at + 1, x, 4)
