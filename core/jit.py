@@ -21,20 +21,20 @@ import numpy as np
 
 from core.calibration.calibrate import calibrate
 from core.io.markerdata import MarkerData
-from core.model import kinematics
+from core.model import fk
 from core.model.kinematics import HandKinematics
 from core.model.layout import MARKER_INDEX, MARKER_LABELS, digit_marker_labels
 from core.model.limits import state_bounds
 from core.simulate.session import subject_of
 from core.simulate.subject import make_subject
 from core.simulate.trials import RATE_HZ, calibration_trajectory, grasp_trajectory, observe
-from core.tracking import baseline, kernels, quality, uncertainty
+from core.tracking import baseline, coupling, ekf, kernels, quality, uncertainty
 from core.tracking.api import track
 from core.tracking.baseline import FramewiseSolver
 from core.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
 from core.tracking.tracker import Tracker
 
-KERNEL_MODULES = (kinematics, kernels, baseline, quality, uncertainty)
+KERNEL_MODULES = (fk, ekf, coupling, kernels, baseline, quality, uncertainty)
 
 
 def dispatchers() -> dict[str, object]:

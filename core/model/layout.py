@@ -149,7 +149,7 @@ class MarkerSet:
     def subchains(self) -> tuple[SubChain, ...]:
         """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist).
 
-        Markers are listed in the order the filters take them in (see ``kernels.update``): palm
+        Markers are listed in the order the filters take them in (see ``core.tracking.ekf.update``): palm
         markers before the fingers, each digit proximal to distal.
         """
         return (

@@ -12,13 +12,15 @@ from core.calibration.errors import CalibrationError, check_handedness
 from core.calibration.rootframe import root_frames
 from core.io.markerdata import MarkerData, TrialFormatError
 from core.model.kinematics import HandKinematics
-from core.model.layout import N_STATES, PROTOCOL_MARKER_SET
+from core.model.layout import PROTOCOL_MARKER_SET
 from core.model.params import HandModel
 from core.tracking.options import TrackerOptions
 from core.tracking.quality import trial_quality
 from core.tracking.smoother import smooth_trial
 from core.tracking.tracker import Tracker
 from core.tracking.uncertainty import calibrated_sd
+
+CHUNK = 256  # frames per call of the compiled loop: cancel and row-writing granularity
 
 
 @dataclass(frozen=True)
@@ -121,51 +123,45 @@ def track(
     """Track ``data`` (label-mapped to the protocol) with ``model``.
 
     ``on_frame(t, state)`` is called for every frame (state None before initialisation), e.g. to
-    write rows as they come; ``should_stop()`` is polled every 256 frames to cancel.
+    write rows as they come, after each stretch of ``CHUNK`` frames; ``should_stop()`` is polled
+    before each stretch to cancel. ``step_us`` is each stretch's time per frame.
     """
     check_model_fits_trial(model, data)
     tracker = Tracker(model, data.rate_hz, options)
-    n = data.n_frames
-    states = np.full((n, N_STATES), np.nan)
-    rejected = np.zeros(n, dtype=np.int64)
+    n, pts = data.n_frames, data.points
+    log = tracker.log(n)
     step_us = np.zeros(n)
-    gated = np.zeros((n, tracker.n_markers), dtype=bool)
-    sd = np.full((n, N_STATES), np.nan)
-    events: list[list[str]] = [[] for _ in range(n)]
-    pts = data.points
-    for t in range(n):
-        if should_stop is not None and t % 256 == 0 and should_stop():
-            raise InterruptedError(f"tracking cancelled at frame {t}")
+    for start in range(0, n, CHUNK):
+        if should_stop is not None and should_stop():
+            raise InterruptedError(f"tracking cancelled at frame {start}")
+        stop = min(start + CHUNK, n)
         t0 = time.perf_counter()
-        x = tracker.step(pts[t])
-        step_us[t] = (time.perf_counter() - t0) * 1e6
-        if x is not None:
-            states[t] = x
-            rejected[t] = tracker.last_rejected
-            gated[t] = tracker.gated()
-            events[t] = tracker.events
-            sd[t] = tracker.state_sd()
+        tracker.run(pts, log, start, stop)
+        step_us[start:stop] = (time.perf_counter() - t0) * 1e6 / (stop - start)
         if on_frame is not None and not smooth:
-            on_frame(t, x)
+            for t in range(start, stop):
+                on_frame(t, log.states[t] if t >= tracker.init_frame >= 0 else None)
     if tracker.init_frame < 0:
         raise TrialFormatError(
             f"{data.source}: no frame has the markers needed to start tracking "
             "(3 root markers and 3 of every digit's 4)"
         )
+    states, sd = log.states, log.sd
     if smooth:
-        states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options, keep_history=True), pts)
+        states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options), pts)
         if tracker.options.sd_calibration:
             sd = calibrated_sd(sd, smoothed=True)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)
+    events = [tracker.frame_events.get(t, []) for t in range(n)]
     n_missing = (~np.isfinite(pts).all(axis=2)).sum(axis=1)
-    fit, flags = trial_quality(model, states, pts, gated, events)
+    fit, flags = trial_quality(model, states, pts, log.gated, events)
     return TrackingResult(
         states,
         data.rate_hz,
         n_missing,
-        rejected,
+        log.rejected,
         tracker.init_frame,
         tracker.reinit_count,
         step_us,

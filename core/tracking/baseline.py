@@ -10,38 +10,19 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.model.kinematics import HandKinematics, _fk_jac
+from core.model.fk import points_jacobian
+from core.model.kinematics import HandKinematics
 from core.model.layout import N_STATES
 
 
 @numba.njit(cache=True, nogil=True)
-def lsq_frame(
-    q0,
-    z,
-    valid,
-    states,
-    rows,
-    lo,
-    hi,
-    iterations,
-    tol,
-    parent,
-    rot0,
-    trans0,
-    axis,
-    state,
-    scale,
-    det0,
-    point_frame,
-    point_local,
-    ancestors,
-):
+def lsq_frame(q0, z, valid, states, rows, lo, hi, iterations, tol, tree):
     """Minimise the squared marker residuals over ``states`` (others fixed) from ``q0``.
 
     Returns the solution (29,) and the RMS residual (mm) of the markers in ``rows`` that are valid.
     """
     n = states.shape[0]
-    pts = np.empty((point_frame.shape[0], 3))
+    pts = np.empty((tree.point_frame.shape[0], 3))
     n_jac = 0  # Jacobian rows up to the last marker used (the markers come first among the points)
     for k in range(rows.shape[0]):
         n_jac = max(n_jac, rows[k] + 1)
@@ -49,9 +30,7 @@ def lsq_frame(
     q = q0.copy()
     trial = q0.copy()
     lam = 1e-3
-    cost = _cost(
-        q, z, valid, rows, pts, jac, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors
-    )
+    cost = _cost(q, z, valid, rows, pts, jac, tree)
     for _ in range(iterations):
         # normal equations at q (pts/jac hold the linearisation at q)
         jtj = np.zeros((n, n))
@@ -79,24 +58,7 @@ def lsq_frame(
             for i in range(n):
                 s = states[i]
                 trial[s] = min(max(q[s] + step[i], lo[s]), hi[s])
-            c_new = _cost(
-                trial,
-                z,
-                valid,
-                rows,
-                pts,
-                jac,
-                parent,
-                rot0,
-                trans0,
-                axis,
-                state,
-                scale,
-                det0,
-                point_frame,
-                point_local,
-                ancestors,
-            )
+            c_new = _cost(trial, z, valid, rows, pts, jac, tree)
             if c_new < cost:
                 q[:] = trial
                 cost = c_new
@@ -109,9 +71,7 @@ def lsq_frame(
         if np.abs(step).max() < tol:
             break
     # leave pts/jac at the solution and report its RMS
-    cost = _cost(
-        q, z, valid, rows, pts, jac, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors
-    )
+    cost = _cost(q, z, valid, rows, pts, jac, tree)
     nv = 0
     for k in range(rows.shape[0]):
         if valid[rows[k]]:
@@ -120,12 +80,8 @@ def lsq_frame(
 
 
 @numba.njit(cache=True, nogil=True)
-def _cost(
-    q, z, valid, rows, pts, jac, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors
-):
-    _fk_jac(
-        q, parent, rot0, trans0, axis, state, scale, det0, point_frame, point_local, ancestors, jac.shape[0], pts, jac
-    )
+def _cost(q, z, valid, rows, pts, jac, tree):
+    points_jacobian(q, tree, jac.shape[0], pts, jac)
     c = 0.0
     for k in range(rows.shape[0]):
         r = rows[k]
@@ -167,5 +123,5 @@ class FramewiseSolver:
             self.hi,
             self.iterations if iterations is None else iterations,
             self.tol,
-            *self.kin._args,
+            self.kin.arrays,
         )

@@ -15,7 +15,7 @@ from core.calibration.calibrate import calibrate
 from core.calibration.subject import Subject
 from core.io.labels import load_label_map
 from core.io.markerdata import MarkerData, TrialFormatError
-from core.model import kinematics
+from core.model import tree
 from core.model.kinematics import HandKinematics
 from core.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, MarkerSet, marker_set_from_map
 from core.simulate.session import subject_of
@@ -145,9 +145,9 @@ def test_topology_cache_tells_marker_sets_apart():
     """Models with the same frames but other marker points must not share cached point frames."""
     base = make_subject(3)
     palm = replace(base, palm_markers_mm=PALM)
-    kinematics._TOPOLOGY.clear()
+    tree._TOPOLOGY.clear()
     fresh = HandKinematics(palm).points(np.zeros(29))
-    kinematics._TOPOLOGY.clear()
+    tree._TOPOLOGY.clear()
     HandKinematics(base).points(np.zeros(29))  # the protocol model first fills the cache
     after = HandKinematics(palm).points(np.zeros(29))
     np.testing.assert_array_equal(fresh, after)

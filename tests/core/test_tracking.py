@@ -252,17 +252,21 @@ def test_no_usable_frame_is_an_error(session):
         track(model, MarkerData(data.labels, data.rate_hz, pts, "dead"))
 
 
-def test_compiled_and_python_paths_agree(session):
-    """The one-call compiled frame and the Python path (used with history) give the same states."""
+def test_one_step_path_whether_stepped_run_or_smoothed(session):
+    """Frame by frame (live), a whole-trial run (track) and the smoother's history-keeping forward pass
+    are one compiled step: the same states to the bit, and the same coupling statistics."""
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
+    pts = data.points[:1500]
     for options in (TrackerOptions(), TrackerOptions(scheme="full", process="constant_velocity")):
-        fast = Tracker(model, data.rate_hz, options)
-        slow = Tracker(model, data.rate_hz, options, keep_history=True)
-        a = np.array([fast.step(z) for z in data.points[:1500]])
-        b = np.array([slow.step(z) for z in data.points[:1500]])
-        np.testing.assert_array_equal(a, b)
-        np.testing.assert_array_equal(fast._cp_stats, slow._cp_stats)
+        live = Tracker(model, data.rate_hz, options)
+        a = np.array([live.step(z) for z in pts])
+        whole = Tracker(model, data.rate_hz, options)
+        log = whole.log(len(pts), history=True)
+        whole.run(pts, log)
+        np.testing.assert_array_equal(a, log.states)
+        np.testing.assert_array_equal(log.hist_x[1:, 1], log.states[1:])  # the history's posteriors
+        np.testing.assert_array_equal(live.coupling.stats, whole.coupling.stats)
 
 
 def test_a_label_swap_is_flagged_and_forgotten_within_10_frames(session):

@@ -1,0 +1,202 @@
+"""The hand as a tree of frames: the builder and the flat arrays the compiled kinematics read.
+
+Each frame has a parent, a constant offset (rotation ``R0``, translation ``t0`` in the parent
+frame) and optionally one revolute joint about a fixed local axis, driven by ``scale * q[state]``.
+The skin-stretch marker model (alpha = theta / 2) is a frame of its own per joint marker: it
+shares the joint's state with ``scale = 0.5``. Points (markers, joint centres, fingertip
+centres) are fixed in a frame. A left hand is the mirror image of a right hand: a reflection
+``diag(-1, 1, 1)`` sits between the root frame and the wrist (``det0`` is -1 below it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from core.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, digit_marker_labels
+from core.model.params import HandModel
+
+_X, _Y, _Z = np.eye(3)
+MIRROR = np.diag([-1.0, 1.0, 1.0])
+
+
+class TreeArrays(NamedTuple):
+    """The arrays of a :class:`KinematicTree` that compiled code reads (numba takes named tuples)."""
+
+    parent: np.ndarray  # (F,) int64, -1 for the root
+    rot0: np.ndarray  # (F, 3, 3)
+    trans0: np.ndarray  # (F, 3)
+    axis: np.ndarray  # (F, 3) local unit axis (zeros: no joint)
+    state: np.ndarray  # (F,) int64 state index, -1 for no joint
+    scale: np.ndarray  # (F,)
+    det0: np.ndarray  # (F,) determinant of rot0 (-1 for the left-hand mirror)
+    point_frame: np.ndarray  # (P,) int64
+    point_local: np.ndarray  # (P, 3)
+    ancestors: np.ndarray  # (F, D) int64 joint frames on the path root->frame (incl.), -1 padded
+
+
+@dataclass(frozen=True)
+class KinematicTree:
+    """Flat arrays describing the hand as a frame tree (see module docstring)."""
+
+    parent: np.ndarray  # (F,) int64, -1 for the root
+    rot0: np.ndarray  # (F, 3, 3)
+    trans0: np.ndarray  # (F, 3)
+    axis: np.ndarray  # (F, 3) local unit axis (zeros: no joint)
+    state: np.ndarray  # (F,) int64 state index, -1 for no joint
+    scale: np.ndarray  # (F,)
+    det0: np.ndarray  # (F,) determinant of rot0 (-1 for the left-hand mirror)
+    point_frame: np.ndarray  # (P,) int64
+    point_local: np.ndarray  # (P, 3)
+    ancestors: np.ndarray  # (F, D) int64 joint frames on the path root->frame (incl.), -1 padded
+    frame_names: tuple[str, ...]
+    point_names: tuple[str, ...]
+
+    @property
+    def arrays(self) -> TreeArrays:
+        """The numeric arrays, as the compiled kinematics take them."""
+        return TreeArrays(*(getattr(self, name) for name in TreeArrays._fields))
+
+
+class _TreeBuilder:
+    def __init__(self) -> None:
+        self.frames: list[tuple[str, int, np.ndarray, np.ndarray, np.ndarray, int, float]] = []
+        self.points: list[tuple[str, int, np.ndarray]] = []
+        self.index: dict[str, int] = {}
+
+    def frame(self, name, parent, rot0=None, trans0=(0, 0, 0), axis=None, state=None, scale=1.0) -> str:
+        p = -1 if parent is None else self.index[parent]
+        r = np.eye(3) if rot0 is None else np.asarray(rot0, float)
+        ax = np.zeros(3) if axis is None else np.asarray(axis, float)
+        s = -1 if state is None else STATE_INDEX[state]
+        self.index[name] = len(self.frames)
+        self.frames.append((name, p, r, np.asarray(trans0, float), ax, s, float(scale)))
+        return name
+
+    def point(self, name, frame, local=(0, 0, 0)) -> None:
+        self.points.append((name, self.index[frame], np.asarray(local, float)))
+
+    def build(self) -> KinematicTree:
+        """Assemble the arrays; the topology (same for every model of one hand) is cached."""
+        # the key holds the points too: marker sets differ in their points, not their frames
+        key = (tuple((f[0], f[1], f[5]) for f in self.frames), tuple((q[0], q[1]) for q in self.points))
+        topo = _TOPOLOGY.get(key)
+        if topo is None:
+            topo = _TOPOLOGY[key] = self._topology()
+        parent, state, axis, scale, anc, point_frame = topo
+        rot0 = np.array([f[2] for f in self.frames])
+        return KinematicTree(
+            parent=parent,
+            rot0=rot0,
+            trans0=np.array([f[3] for f in self.frames]),
+            axis=axis,
+            state=state,
+            scale=scale,
+            det0=np.sign(np.linalg.det(rot0)),  # geometry, not topology: -1 below a left hand's mirror
+            point_frame=point_frame,
+            point_local=np.array([p[2] for p in self.points]),
+            ancestors=anc,
+            frame_names=tuple(f[0] for f in self.frames),
+            point_names=tuple(p[0] for p in self.points),
+        )
+
+    def _topology(self):
+        n = len(self.frames)
+        parent = np.array([f[1] for f in self.frames], np.int64)
+        state = np.array([f[5] for f in self.frames], np.int64)
+        chains = []
+        for k in range(n):
+            path, j = [], k
+            while j >= 0:
+                if state[j] >= 0:
+                    path.append(j)
+                j = parent[j]
+            chains.append(path[::-1])
+        depth = max(len(c) for c in chains)
+        anc = -np.ones((n, depth), np.int64)
+        for k, c in enumerate(chains):
+            anc[k, : len(c)] = c
+        axis = np.array([f[4] for f in self.frames])
+        scale = np.array([f[6] for f in self.frames])
+        point_frame = np.array([p[1] for p in self.points], np.int64)
+        return parent, state, axis, scale, anc, point_frame
+
+
+_TOPOLOGY: dict[tuple, tuple] = {}
+
+
+def rotvec_matrix(rotvec) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues); cheaper than scipy for one vector."""
+    v = np.asarray(rotvec, float)
+    angle = float(np.sqrt(v @ v))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = v / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
+
+
+def build_tree(model: HandModel) -> KinematicTree:
+    """Lay the model out as a frame tree; points: the model's markers, then :data:`POSITION_POINTS`."""
+    b = _TreeBuilder()
+    b.frame("root_t", None)  # origin = root translation state (handled in the kernel)
+    b.frame("root_rx", "root_t", axis=_X, state="root_rx")
+    b.frame("root_ry", "root_rx", axis=_Y, state="root_ry")
+    b.frame("root", "root_ry", axis=_Z, state="root_rz")
+    b.frame("hand", "root", rot0=np.eye(3) if model.hand == "right" else MIRROR)
+    b.frame("wrist_flex", "hand", axis=-_X, state="wrist_flex")
+    b.frame("palm", "wrist_flex", axis=_Z, state="wrist_dev")
+    marker_frames: dict[str, tuple[str, tuple[float, float, float]]] = {}
+    joint_frames: dict[str, str] = {}
+    for d in DIGITS:
+        g = model.digits[d]
+        r0 = rotvec_matrix(g.base_rotvec)
+        l1, l2, l3 = g.lengths_mm
+        labels = digit_marker_labels(d)
+        rad = [model.marker_radius_mm(lab) for lab in labels[:3]]
+        rad_tip = model.marker_radius_mm(labels[3])
+        if d == "T":
+            b.frame("T_abd", "palm", rot0=r0, trans0=g.base_mm, axis=_Z, state="T_TM_abd")
+            b.frame("T_rot", "T_abd", axis=_Y, state="T_TM_rot")
+            b.frame("T_TM", "T_rot", axis=-_X, state="T_TM_flex")
+            b.frame("T_MCP", "T_TM", trans0=(0, l1, 0), axis=-_X, state="T_MCP_flex")
+            b.frame("T_IP", "T_MCP", trans0=(0, l2, 0), axis=-_X, state="T_IP_flex")
+            b.frame("T_tip", "T_IP", trans0=(0, l3, 0))
+            specs = [
+                ("T_rot", (0, 0, 0), "T_TM_flex"),
+                ("T_TM", (0, l1, 0), "T_MCP_flex"),
+                ("T_MCP", (0, l2, 0), "T_IP_flex"),
+            ]
+            joint_frames.update({"T_TM": "T_abd", "T_MCP": "T_MCP", "T_IP": "T_IP", "T_tip": "T_tip"})
+        else:
+            b.frame(f"{d}_abd", "palm", rot0=r0, trans0=g.base_mm, axis=_Z, state=f"{d}_MCP_abd")
+            b.frame(f"{d}_MCP", f"{d}_abd", axis=-_X, state=f"{d}_MCP_flex")
+            b.frame(f"{d}_PIP", f"{d}_MCP", trans0=(0, l1, 0), axis=-_X, state=f"{d}_PIP_flex")
+            b.frame(f"{d}_DIP", f"{d}_PIP", trans0=(0, l2, 0), axis=-_X, state=f"{d}_DIP_flex")
+            b.frame(f"{d}_tip", f"{d}_DIP", trans0=(0, l3, 0))
+            specs = [
+                (f"{d}_abd", (0, 0, 0), f"{d}_MCP_flex"),
+                (f"{d}_MCP", (0, l1, 0), f"{d}_PIP_flex"),
+                (f"{d}_PIP", (0, l2, 0), f"{d}_DIP_flex"),
+            ]
+            joint_frames.update(
+                {f"{d}_MCP": f"{d}_abd", f"{d}_PIP": f"{d}_PIP", f"{d}_DIP": f"{d}_DIP", f"{d}_tip": f"{d}_tip"}
+            )
+        for lab, (parent, offset, st), r in zip(labels[:3], specs, rad):
+            # skin-stretch marker: turns about the joint by half the joint's flexion
+            b.frame(f"mk_{lab}", parent, trans0=offset, axis=-_X, state=st, scale=0.5)
+            marker_frames[lab] = (f"mk_{lab}", (0.0, 0.0, r))
+        marker_frames[labels[3]] = (f"{d}_tip", (0.0, 0.0, rad_tip))
+    ms = model.marker_set
+    for lab, corner in zip(ms.root, model.root_template_mm()):
+        marker_frames[lab] = ("hand", tuple(corner))
+    for lab in ms.palm:
+        marker_frames[lab] = ("palm", tuple(model.palm_markers_mm[lab]))
+    for lab in ms.labels:
+        b.point(lab, *marker_frames[lab])
+    b.point("wrist", "palm")
+    for name in POSITION_POINTS[1:]:
+        b.point(name, joint_frames[name])
+    return b.build()

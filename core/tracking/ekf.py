@@ -1,0 +1,176 @@
+"""Compiled EKF building blocks (numba): one filter's prediction and measurement update.
+
+A filter owns a subset ``idx`` of the 29 model states. Its own state vector is
+``[x[idx]]`` (random walk) or ``[x[idx], v[idx]]`` (constant velocity), with covariance ``P``
+(the top-left ``m x m`` block of the array passed in).
+
+The measurement update works on lab-frame marker residuals with the upstream states held at
+their current estimates. With isotropic marker noise this equals the paper's formulation on
+markers transformed into the root or palm frame (a rotation leaves the weighted least squares
+unchanged), without transforming covariances. The markers are taken one after another, each a
+3-row Kalman update ``K = P H^T S^-1``, ``P -= K H P`` (symmetrised) with ``S = H P H^T + R``
+inverted in closed form (3 x 3). Each marker's innovation is gated first: a sample whose
+Mahalanobis distance ``nu^T S^-1 nu`` exceeds ``gate`` is rejected (mislabelled or ghost marker).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def predict(p: np.ndarray, n: int, cv: bool, dt: float, q_diag: np.ndarray) -> None:
+    """Covariance prediction in place. ``q_diag`` (n,): random walk: velocity SD^2 * dt^2 per state;
+    constant velocity: acceleration spectral density per state (white-noise acceleration model)."""
+    if not cv:
+        for i in range(n):
+            p[i, i] += q_diag[i]
+        return
+    # P <- F P F^T with F = [[I, dt I], [0, I]]
+    m = 2 * n
+    for i in range(n):  # rows: P[x] += dt * P[v]
+        for j in range(m):
+            p[i, j] += dt * p[n + i, j]
+    for j in range(n):  # columns
+        for i in range(m):
+            p[i, j] += dt * p[i, n + j]
+    for i in range(n):
+        q = q_diag[i]
+        p[i, i] += q * dt**3 / 3.0
+        p[i, n + i] += q * dt**2 / 2.0
+        p[n + i, i] += q * dt**2 / 2.0
+        p[n + i, n + i] += q * dt
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _inv3(a: np.ndarray, out: np.ndarray) -> None:
+    """Inverse of a symmetric positive definite 3x3 matrix (adjugate / determinant)."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _innovation(r, idx, z, pts, jac, dx, h, nu) -> None:
+    """Marker ``r``'s Jacobian block ``h`` (3, n) and innovation ``nu``, corrected linearly for the
+    state change ``dx`` of the markers before it this frame."""
+    for i in range(3):
+        acc = z[r, i] - pts[r, i]
+        for j in range(idx.shape[0]):
+            h[i, j] = jac[r, i, idx[j]]
+            acc -= h[i, j] * dx[j]
+        nu[i] = acc
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _innovation_cov(p, m, n, h, r_var, slide, tan, pht, s) -> None:
+    """``pht = P H^T`` (m, 3) and ``S = H P H^T + r I + slide t t^T`` (3, 3)."""
+    for i in range(m):
+        for c in range(3):
+            acc = 0.0
+            for j in range(n):
+                acc += p[i, j] * h[c, j]
+            pht[i, c] = acc
+    for c1 in range(3):
+        for c2 in range(3):
+            acc = 0.0
+            for j in range(n):
+                acc += h[c1, j] * pht[j, c2]
+            s[c1, c2] = acc + (r_var if c1 == c2 else 0.0) + slide * tan[c1] * tan[c2]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _correct(p, m, pht, sinv, nu, k, dx) -> None:
+    """``K = P H^T S^-1``; ``dx += K nu``; ``P -= K (P H^T)^T``, symmetrised."""
+    for i in range(m):
+        for c in range(3):
+            k[i, c] = pht[i, 0] * sinv[0, c] + pht[i, 1] * sinv[1, c] + pht[i, 2] * sinv[2, c]
+    for i in range(m):
+        dx[i] += k[i, 0] * nu[0] + k[i, 1] * nu[1] + k[i, 2] * nu[2]
+    for i in range(m):
+        for j in range(i, m):
+            d_ij = k[i, 0] * pht[j, 0] + k[i, 1] * pht[j, 1] + k[i, 2] * pht[j, 2]
+            d_ji = k[j, 0] * pht[i, 0] + k[j, 1] * pht[i, 1] + k[j, 2] * pht[i, 2]
+            val = 0.5 * ((p[i, j] - d_ij) + (p[j, i] - d_ji))
+            p[i, j] = val
+            p[j, i] = val
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _slide_tangent(r, jac, slide_state, slide_var, tan) -> float:
+    """A skin-stretch joint marker is less certain along its arc (alpha = theta / 2 is only an
+    approximation of skin stretch): the arc's unit tangent into ``tan``, and the extra variance."""
+    ss = slide_state[r]
+    if ss < 0 or slide_var <= 0.0:
+        return 0.0
+    norm = np.sqrt(jac[r, 0, ss] ** 2 + jac[r, 1, ss] ** 2 + jac[r, 2, ss] ** 2)
+    if norm <= 1e-9:
+        return 0.0
+    for i in range(3):
+        tan[i] = jac[r, i, ss] / norm
+    return slide_var
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var) -> int:
+    """One EKF measurement update of the filter owning ``idx`` (states) and ``rows`` (markers).
+
+    ``x``/``v`` are the 29-vectors of positions/velocities (updated in place at ``idx``); the model's
+    marker positions and Jacobian at the current state are ``book.pts``/``book.jac``; ``book.zc`` and
+    ``book.valid`` hold the frame; ``book.accepted`` is set per marker. Returns how many samples
+    were gated out.
+
+    The markers are taken in ``rows`` order (proximal to distal within a digit), each gated against
+    the covariance already conditioned on the markers before it: a fingertip's uncertainty then no
+    longer carries the whole finger's prediction error, so a ghost or mislabelled tip sample is told
+    from a fast movement. With nothing gated out this equals the batch update.
+    """
+    zc, valid, accepted, pts, jac = book.zc, book.valid, book.accepted, book.pts, book.jac
+    r_var, slide_state = bank.r_var, bank.slide_state
+    n = idx.shape[0]
+    m = 2 * n if cv else n
+    dx = np.zeros(m)
+    h = np.empty((3, n))
+    pht = np.empty((m, 3))
+    s = np.empty((3, 3))
+    sinv = np.empty((3, 3))
+    k = np.empty((m, 3))
+    nu = np.empty(3)
+    tan = np.zeros(3)
+    rejected = 0
+    for q in range(rows.shape[0]):
+        r = rows[q]
+        accepted[r] = False
+        if not valid[r]:
+            continue
+        _innovation(r, idx, zc, pts, jac, dx, h, nu)
+        slide = _slide_tangent(r, jac, slide_state, slide_var, tan)
+        _innovation_cov(p, m, n, h, r_var[r], slide, tan, pht, s)
+        _inv3(s, sinv)
+        if gate > 0.0:
+            d2 = 0.0
+            for c1 in range(3):
+                for c2 in range(3):
+                    d2 += nu[c1] * sinv[c1, c2] * nu[c2]
+            if d2 > gate:
+                rejected += 1
+                continue
+        accepted[r] = True
+        _correct(p, m, pht, sinv, nu, k, dx)
+    for i in range(n):
+        x[idx[i]] += dx[i]
+        if cv:
+            v[idx[i]] += dx[n + i]
+    return rejected

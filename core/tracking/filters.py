@@ -1,0 +1,138 @@
+"""The filter bank of a tracker: which states and markers each filter owns, its noise and limits.
+
+Cascade (the paper): root -> index-middle-wrist -> thumb, ring-little, each on its own markers;
+full: one 29-state filter on every marker. Built once per tracker into a
+:class:`~core.tracking.bundles.FilterBank` that the compiled step reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.model.layout import DIGITS, N_STATES, STATE_INDEX, MarkerSet, digit_marker_labels
+from core.model.params import HandModel
+from core.tracking.bundles import FilterBank
+from core.tracking.options import TrackerOptions
+from core.tracking.uncertainty import factors
+
+DEG = np.pi / 180.0
+_STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
+
+
+@dataclass(frozen=True)
+class FilterSpec:
+    """One filter of the bank: its states, its markers, the model evaluation (stage) it uses."""
+
+    name: str
+    idx: np.ndarray  # model states it owns
+    rows: np.ndarray  # markers it observes, in update order
+    stage: int  # 0: at the prediction, 1: after the root's update, 2: after the wrist's
+    size: int  # covariance size (n, or 2n with velocities)
+
+
+def state_sd(opts: TrackerOptions, accel: bool) -> np.ndarray:
+    """Per-state SD in internal units (mm, rad) for velocity (random walk) or acceleration."""
+    suffix = "accel_sd" if accel else "velocity_sd"
+    g = {k: getattr(opts, f"{k}_{suffix}") for k in ("root_translation", "root_rotation", "wrist", "finger", "thumb")}
+    sd = np.empty(N_STATES)
+    sd[0:3] = g["root_translation"]
+    sd[3:6] = g["root_rotation"] * DEG
+    sd[6:8] = g["wrist"] * DEG
+    sd[8:24] = g["finger"] * DEG
+    sd[24:29] = g["thumb"] * DEG
+    return sd
+
+
+def skin_slide_states(ms: MarkerSet) -> np.ndarray:
+    """(M,) for each marker the flexion state whose half-angle slides it along its joint (-1: none)."""
+    out = -np.ones(ms.n, dtype=np.int64)
+    index = ms.index
+    for d in DIGITS:
+        flex = (
+            ["T_TM_flex", "T_MCP_flex", "T_IP_flex"]
+            if d == "T"
+            else [f"{d}_MCP_flex", f"{d}_PIP_flex", f"{d}_DIP_flex"]
+        )
+        for lab, st in zip(digit_marker_labels(d)[:3], flex):
+            out[index[lab]] = STATE_INDEX[st]
+    return out
+
+
+def marker_variances(model: HandModel, marker_sd_mm: float) -> np.ndarray:
+    """Measurement variance per marker (M,): the marker SD, or the calibration's fit residual if larger.
+
+    The residual (RMS per axis of the calibrated model against that marker over the calibration
+    frames, stored in the model's meta) is what the model cannot explain: real skin markers over
+    a real thumb miss a 5-DoF chain by millimetres. Taking it as noise keeps the innovation gate
+    from rejecting good samples of a digit the model only roughly fits.
+    """
+    labels = model.marker_set.labels
+    fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
+    sd = np.array([max(marker_sd_mm, float(fit.get(lab, 0.0)) / np.sqrt(3.0)) for lab in labels])
+    return sd**2
+
+
+def filter_specs(ms: MarkerSet, scheme: str, cv: bool) -> list[FilterSpec]:
+    if scheme == "cascade":
+        parts = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in ms.subchains()]
+    else:  # root, palm, then the digits proximal to distal (the update's order)
+        parts = [("full", tuple(range(N_STATES)), ms.root_rows + ms.palm_rows + ms.digit_rows(*DIGITS), 0)]
+    return [
+        FilterSpec(name, np.array(s, dtype=np.int64), np.array(r, dtype=np.int64), st, len(s) * (2 if cv else 1))
+        for name, s, r, st in parts
+    ]
+
+
+def _noise(spec: FilterSpec, sd: np.ndarray, cv: bool, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Initial covariance and process noise of one filter."""
+    idx = spec.idx
+    init_sd = np.where(idx < 3, 5.0, 5.0 * DEG)
+    if cv:  # rates start near zero; q is the acceleration spectral density
+        return np.diag(np.r_[init_sd**2, (sd[idx] * 0.05) ** 2]), sd[idx] ** 2
+    return np.diag(init_sd**2), (sd[idx] * dt) ** 2  # random walk: velocity SD x dt per step
+
+
+def build_bank(
+    model: HandModel, opts: TrackerOptions, specs: list[FilterSpec], dt: float, bounds: tuple[np.ndarray, np.ndarray]
+) -> FilterBank:
+    """The compiled step's view of the filters (covariances at their initial values)."""
+    cv = opts.process == "constant_velocity"
+    sd = state_sd(opts, accel=cv)
+    nf, m = len(specs), max(s.size for s in specs)
+    p0 = np.zeros((nf, m, m))
+    qd = np.zeros((nf, max(len(s.idx) for s in specs)))
+    sd_filter = np.zeros(N_STATES, dtype=np.int64)
+    sd_row = np.zeros(N_STATES, dtype=np.int64)
+    for k, s in enumerate(specs):
+        p, q = _noise(s, sd, cv, dt)
+        p0[k, : s.size, : s.size] = p
+        qd[k, : len(s.idx)] = q
+        sd_filter[s.idx] = k
+        sd_row[s.idx] = np.arange(len(s.idx))
+    k_sd, c_sd = factors(calibrated=opts.sd_calibration)
+    lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
+
+    def offsets(parts):
+        return np.cumsum([0] + [len(p) for p in parts]).astype(np.int64)
+
+    return FilterBank(
+        p3=p0.copy(),
+        p0=p0,
+        qd=qd,
+        sizes=np.array([s.size for s in specs], dtype=np.int64),
+        idx_flat=np.concatenate([s.idx for s in specs]),
+        idx_off=offsets([s.idx for s in specs]),
+        rows_flat=np.concatenate([s.rows for s in specs]),
+        rows_off=offsets([s.rows for s in specs]),
+        stage=np.array([s.stage for s in specs], dtype=np.int64),
+        lo=np.ascontiguousarray(lo, dtype=np.float64),
+        hi=np.ascontiguousarray(hi, dtype=np.float64),
+        r_var=marker_variances(model, opts.marker_sd_mm),
+        slide_state=skin_slide_states(model.marker_set),
+        sd_filter=sd_filter,
+        sd_row=sd_row,
+        sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),
+        sd_c=np.ascontiguousarray(c_sd, dtype=np.float64),
+    )
