@@ -30,6 +30,8 @@ class FkScratch(NamedTuple):
     det: np.ndarray  # (F,)
     m: np.ndarray  # (3, 3)
     rot: np.ndarray  # (3, 3)
+    angle: np.ndarray  # (F,) the joint angle each local rotation was last made for (NaN: none yet)
+    local: np.ndarray  # (F, 3, 3) that local rotation: the cascade's later stages reuse most of them
 
 
 @numba.njit(cache=True, nogil=True)
@@ -41,6 +43,8 @@ def new_scratch(n_frames: int) -> FkScratch:
         np.empty(n_frames),
         np.empty((3, 3)),
         np.empty((3, 3)),
+        np.full(n_frames, np.nan),
+        np.empty((n_frames, 3, 3)),
     )
 
 
@@ -72,7 +76,7 @@ def _matmul3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 def frames_upto(q, tree, s, nf) -> None:
     """World rotation ``s.rw``, origin ``s.ow`` and joint axis ``s.aw`` of the first ``nf`` frames
     (a frame's parents come before it)."""
-    rw, ow, aw, det, m, rot = s
+    rw, ow, aw, det, m, _, angle, local = s
     parent, rot0, trans0, axis, state, scale, det0 = (
         tree.parent,
         tree.rot0,
@@ -100,8 +104,11 @@ def frames_upto(q, tree, s, nf) -> None:
         st = state[k]
         if st >= 0:
             ax = axis[k]
-            _axis_rotation(ax, scale[k] * q[st], rot)
-            _matmul3(m, rot, rw[k])
+            theta = scale[k] * q[st]
+            if theta != angle[k]:
+                _axis_rotation(ax, theta, local[k])
+                angle[k] = theta
+            _matmul3(m, local[k], rw[k])
             for i in range(3):
                 aw[k, i] = det[k] * (m[i, 0] * ax[0] + m[i, 1] * ax[1] + m[i, 2] * ax[2])
         else:

@@ -63,47 +63,56 @@ def _inv3(a: np.ndarray, out: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _innovation(r, idx, z, pts, jac, dx, h, nu) -> None:
+def _innovation(r, idx, z, pts, jac, dx, h, nu, nz) -> int:
     """Marker ``r``'s Jacobian block ``h`` (3, n) and innovation ``nu``, corrected linearly for the
-    state change ``dx`` of the markers before it this frame."""
+    state change ``dx`` of the markers before it this frame. ``nz`` gets the columns of ``h`` that are
+    not zero (the states the marker hangs on); returns how many."""
+    n_nz = 0
+    for j in range(idx.shape[0]):
+        c = idx[j]
+        h[0, j], h[1, j], h[2, j] = jac[r, 0, c], jac[r, 1, c], jac[r, 2, c]
+        if h[0, j] != 0.0 or h[1, j] != 0.0 or h[2, j] != 0.0:
+            nz[n_nz] = j
+            n_nz += 1
     for i in range(3):
         acc = z[r, i] - pts[r, i]
-        for j in range(idx.shape[0]):
-            h[i, j] = jac[r, i, idx[j]]
-            acc -= h[i, j] * dx[j]
+        for q in range(n_nz):
+            acc -= h[i, nz[q]] * dx[nz[q]]
         nu[i] = acc
+    return n_nz
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _innovation_cov(p, m, n, h, r_var, slide, tan, pht, s) -> None:
-    """``pht = P H^T`` (m, 3) and ``S = H P H^T + r I + slide t t^T`` (3, 3)."""
+def _innovation_cov(p, m, h, nz, n_nz, r_var, slide, tan, pht, s) -> None:
+    """``pht = P H^T`` (m, 3) and ``S = H P H^T + r I + slide t t^T`` (3, 3), over the non-zero columns."""
     for i in range(m):
-        for c in range(3):
-            acc = 0.0
-            for j in range(n):
-                acc += p[i, j] * h[c, j]
-            pht[i, c] = acc
+        a0 = a1 = a2 = 0.0
+        for q in range(n_nz):
+            j = nz[q]
+            a0 += p[i, j] * h[0, j]
+            a1 += p[i, j] * h[1, j]
+            a2 += p[i, j] * h[2, j]
+        pht[i, 0], pht[i, 1], pht[i, 2] = a0, a1, a2
     for c1 in range(3):
         for c2 in range(3):
             acc = 0.0
-            for j in range(n):
-                acc += h[c1, j] * pht[j, c2]
+            for q in range(n_nz):
+                acc += h[c1, nz[q]] * pht[nz[q], c2]
             s[c1, c2] = acc + (r_var if c1 == c2 else 0.0) + slide * tan[c1] * tan[c2]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _correct(p, m, pht, sinv, nu, k, dx) -> None:
-    """``K = P H^T S^-1``; ``dx += K nu``; ``P -= K (P H^T)^T``, symmetrised."""
+    """``K = P H^T S^-1``; ``dx += K nu``; ``P -= K (P H^T)^T`` (symmetric: one triangle, mirrored)."""
     for i in range(m):
         for c in range(3):
             k[i, c] = pht[i, 0] * sinv[0, c] + pht[i, 1] * sinv[1, c] + pht[i, 2] * sinv[2, c]
     for i in range(m):
         dx[i] += k[i, 0] * nu[0] + k[i, 1] * nu[1] + k[i, 2] * nu[2]
     for i in range(m):
+        k0, k1, k2 = k[i, 0], k[i, 1], k[i, 2]
         for j in range(i, m):
-            d_ij = k[i, 0] * pht[j, 0] + k[i, 1] * pht[j, 1] + k[i, 2] * pht[j, 2]
-            d_ji = k[j, 0] * pht[i, 0] + k[j, 1] * pht[i, 1] + k[j, 2] * pht[i, 2]
-            val = 0.5 * ((p[i, j] - d_ij) + (p[j, i] - d_ji))
+            val = p[i, j] - (k0 * pht[j, 0] + k1 * pht[j, 1] + k2 * pht[j, 2])
             p[i, j] = val
             p[j, i] = val
 
@@ -149,15 +158,16 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var) -> int:
     k = np.empty((m, 3))
     nu = np.empty(3)
     tan = np.zeros(3)
+    nz = np.empty(n, dtype=np.int64)
     rejected = 0
     for q in range(rows.shape[0]):
         r = rows[q]
         accepted[r] = False
         if not valid[r]:
             continue
-        _innovation(r, idx, zc, pts, jac, dx, h, nu)
+        n_nz = _innovation(r, idx, zc, pts, jac, dx, h, nu, nz)
         slide = _slide_tangent(r, jac, slide_state, slide_var, tan)
-        _innovation_cov(p, m, n, h, r_var[r], slide, tan, pht, s)
+        _innovation_cov(p, m, h, nz, n_nz, r_var[r], slide, tan, pht, s)
         _inv3(s, sinv)
         if gate > 0.0:
             d2 = 0.0
