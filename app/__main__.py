@@ -1,4 +1,4 @@
-"""Entry point: ``handtrack-gui [SESSION_FOLDER]`` or ``python -m app``."""
+"""Entry point: ``handtrack-gui [SESSION_FOLDER]`` or ``python -m handtrack_app``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from collections.abc import Sequence
 def main(argv: Sequence[str] | None = None) -> int:
     from PySide6.QtWidgets import QApplication
 
-    from app.main_window import MainWindow
+    from handtrack_app.main_window import MainWindow
 
     args = list(sys.argv[1:] if argv is None else argv)
     app = QApplication.instance() or QApplication([sys.argv[0]])

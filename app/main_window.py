@@ -8,20 +8,20 @@ from PySide6.QtCore import Signal
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QFileDialog, QHBoxLayout, QListWidget, QMainWindow, QMessageBox, QStackedWidget, QWidget
 
-from app import settings as app_settings
-from app.pages.calibration_page import CalibrationPage
-from app.pages.live_page import LivePage
-from app.pages.session_page import SessionPage
-from app.pages.thickness_page import ThicknessPage
-from app.pages.tracking_page import TrackingPage
-from core import __version__
-from core.calibration.thickness import estimated_labels
-from core.io.labels import load_label_map
-from core.model.layout import marker_set_from_map
-from core.model.params import HandModel
-from core.session import SessionFolder, SessionState
-from core.streaming.recorder import recover_unfinished
-from core.tracking.options import TrackerOptions
+from handtrack import __version__
+from handtrack.calibration.thickness import estimated_labels
+from handtrack.io.labels import load_label_map
+from handtrack.model.layout import marker_set_from_map
+from handtrack.model.params import HandModel
+from handtrack.session import SessionFolder, SessionState
+from handtrack.streaming.recorder import recover_unfinished
+from handtrack.tracking.options import TrackerOptions
+from handtrack_app import settings as app_settings
+from handtrack_app.pages.calibration_page import CalibrationPage
+from handtrack_app.pages.live_page import LivePage
+from handtrack_app.pages.session_page import SessionPage
+from handtrack_app.pages.thickness_page import ThicknessPage
+from handtrack_app.pages.tracking_page import TrackingPage
 
 STEPS = ("session", "subject", "calibration", "tracking", "live")
 STEP_TITLES = {

@@ -19,12 +19,12 @@ sys.path.insert(0, str(ROOT))
 
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
-from app.pages.tracking_page import TrackingPage  # noqa: E402
-from core.calibration.calibrate import calibrate  # noqa: E402
-from core.calibration.subject import Subject  # noqa: E402
-from core.io import read_trial  # noqa: E402
-from core.io.markerdata import MarkerData  # noqa: E402
-from core.tracking.api import track  # noqa: E402
+from handtrack.calibration.calibrate import calibrate  # noqa: E402
+from handtrack.calibration.subject import Subject  # noqa: E402
+from handtrack.io import read_trial  # noqa: E402
+from handtrack.io.markerdata import MarkerData  # noqa: E402
+from handtrack.tracking.api import track  # noqa: E402
+from handtrack_app.pages.tracking_page import TrackingPage  # noqa: E402
 
 FRAMES = 72_000
 

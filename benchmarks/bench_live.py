@@ -27,12 +27,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from core.io.c3d import write_c3d  # noqa: E402
-from core.io.markerdata import MarkerData  # noqa: E402
-from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.layout import MARKER_LABELS  # noqa: E402
-from core.model.params import HandModel  # noqa: E402
-from core.simulate.trials import observe, pinch_trajectory  # noqa: E402
+from handtrack.io.c3d import write_c3d  # noqa: E402
+from handtrack.io.markerdata import MarkerData  # noqa: E402
+from handtrack.model.kinematics import HandKinematics  # noqa: E402
+from handtrack.model.layout import MARKER_LABELS  # noqa: E402
+from handtrack.model.params import HandModel  # noqa: E402
+from handtrack.simulate.trials import observe, pinch_trajectory  # noqa: E402
 
 RATE_HZ = 480.0
 
@@ -48,7 +48,7 @@ def make_trial(model: HandModel, seconds: float, path: Path) -> int:
 
 
 def spawn(path: Path, name: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "core", "stream", str(path), "--name", name, "--wait-consumer", "120"]
+    cmd = [sys.executable, "-m", "handtrack", "stream", str(path), "--name", name, "--wait-consumer", "120"]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
 
 
@@ -74,9 +74,9 @@ def report(label: str, sent: int, live, extra: str = "") -> None:
 
 
 def run_headless(model: HandModel, path: Path) -> None:
-    from core.streaming.headless import choose_stream
-    from core.streaming.live import LiveTracker, warm_up
-    from core.streaming.source import MarkerSource
+    from handtrack.streaming.headless import choose_stream
+    from handtrack.streaming.live import LiveTracker, warm_up
+    from handtrack.streaming.source import MarkerSource
 
     name = f"bench-{uuid.uuid4().hex[:6]}"
     proc = spawn(path, name)
@@ -95,8 +95,8 @@ def run_gui(model: HandModel, path: Path, folder: Path) -> None:
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
 
-    from app.pages.live_page import LivePage
-    from core.streaming.headless import choose_stream
+    from handtrack.streaming.headless import choose_stream
+    from handtrack_app.pages.live_page import LivePage
 
     app = QApplication.instance() or QApplication([])
     print(f"  LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')} (Mesa software GL threads)")

@@ -15,10 +15,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _timing import median_us  # noqa: E402
 
-from core.model.kinematics import HandKinematics  # noqa: E402
-from core.simulate.session import read_contacts  # noqa: E402, F401  (keeps import cost out of timing)
-from core.simulate.subject import make_subject  # noqa: E402
-from core.simulate.trials import REST  # noqa: E402
+from handtrack.model.kinematics import HandKinematics  # noqa: E402
+from handtrack.simulate.session import read_contacts  # noqa: E402, F401  (keeps import cost out of timing)
+from handtrack.simulate.subject import make_subject  # noqa: E402
+from handtrack.simulate.trials import REST  # noqa: E402
 
 
 def main() -> None:

@@ -24,14 +24,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT))
 
-from core.calibration.calibrate import calibrate  # noqa: E402
-from core.calibration.subject import Subject  # noqa: E402
-from core.io import read_trial  # noqa: E402
-from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.limits import state_bounds  # noqa: E402
-from core.tracking.api import track  # noqa: E402
-from core.tracking.baseline import FramewiseSolver  # noqa: E402
-from core.tracking.options import TrackerOptions  # noqa: E402
+from handtrack.calibration.calibrate import calibrate  # noqa: E402
+from handtrack.calibration.subject import Subject  # noqa: E402
+from handtrack.io import read_trial  # noqa: E402
+from handtrack.model.kinematics import HandKinematics  # noqa: E402
+from handtrack.model.limits import state_bounds  # noqa: E402
+from handtrack.tracking.api import track  # noqa: E402
+from handtrack.tracking.baseline import FramewiseSolver  # noqa: E402
+from handtrack.tracking.options import TrackerOptions  # noqa: E402
 
 REPEATS = 5
 

@@ -37,15 +37,15 @@ FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
 def evaluate(seed: int, hand: str, limits: bool) -> dict:
-    from core.calibration.calibrate import calibrate
-    from core.calibration.subject import Subject
-    from core.io import read_trial
-    from core.io.results import read_angles_csv, read_positions_csv
-    from core.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels
-    from core.simulate.population import OFFSET_MM
-    from core.simulate.session import read_contacts, simulate_session
-    from core.tracking.api import track
-    from core.tracking.options import TrackerOptions
+    from handtrack.calibration.calibrate import calibrate
+    from handtrack.calibration.subject import Subject
+    from handtrack.io import read_trial
+    from handtrack.io.results import read_angles_csv, read_positions_csv
+    from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels
+    from handtrack.simulate.population import OFFSET_MM
+    from handtrack.simulate.session import read_contacts, simulate_session
+    from handtrack.tracking.api import track
+    from handtrack.tracking.options import TrackerOptions
 
     tips = [POSITION_POINTS.index(n) for n in TIPS_NAMES]
     out_row: dict = {"seed": seed, "hand": hand}

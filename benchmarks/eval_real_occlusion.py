@@ -28,11 +28,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from eval_realdata import MOVING, calibrate_group, load_trials, placement_groups_of  # noqa: E402
 
-from core.io.markerdata import MarkerData  # noqa: E402
-from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.layout import digit_marker_labels  # noqa: E402
-from core.tracking.api import track  # noqa: E402
-from core.tracking.options import TrackerOptions  # noqa: E402
+from handtrack.io.markerdata import MarkerData  # noqa: E402
+from handtrack.model.kinematics import HandKinematics  # noqa: E402
+from handtrack.model.layout import digit_marker_labels  # noqa: E402
+from handtrack.tracking.api import track  # noqa: E402
+from handtrack.tracking.options import TrackerOptions  # noqa: E402
 
 
 def options_from(pairs: list[str]) -> TrackerOptions:

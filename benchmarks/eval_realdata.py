@@ -29,17 +29,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from core.calibration.calibrate import calibrate  # noqa: E402
-from core.calibration.geometry import marker_flexion_deg  # noqa: E402
-from core.calibration.rootframe import placement_groups  # noqa: E402
-from core.calibration.thickness import with_estimated_thicknesses  # noqa: E402
-from core.io.labels import load_label_map  # noqa: E402
-from core.io.trial import read_trial  # noqa: E402
-from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.layout import DIGITS, STATE_INDEX  # noqa: E402
-from core.model.limits import LIMITS_DEG  # noqa: E402
-from core.tracking.api import track  # noqa: E402
-from core.tracking.options import TrackerOptions  # noqa: E402
+from handtrack.calibration.calibrate import calibrate  # noqa: E402
+from handtrack.calibration.thickness import with_estimated_thicknesses  # noqa: E402
+from handtrack.geometry.rigid import marker_flexion_deg  # noqa: E402
+from handtrack.geometry.rootframe import placement_groups  # noqa: E402
+from handtrack.io.labels import load_label_map  # noqa: E402
+from handtrack.io.trial import read_trial  # noqa: E402
+from handtrack.model.kinematics import HandKinematics  # noqa: E402
+from handtrack.model.layout import DIGITS, STATE_INDEX  # noqa: E402
+from handtrack.model.limits import LIMITS_DEG  # noqa: E402
+from handtrack.tracking.api import track  # noqa: E402
+from handtrack.tracking.options import TrackerOptions  # noqa: E402
 
 DATA = ROOT / "tests/data/realdata/qualisys-hand-flexion"
 LABEL_MAP = ROOT / "resources/label_maps/qualisys-ganguly-2021.json"

@@ -18,16 +18,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from core.calibration.calibrate import calibrate  # noqa: E402
-from core.calibration.subject import Subject  # noqa: E402
-from core.io import read_trial  # noqa: E402
-from core.io.results import read_angles_csv, read_positions_csv  # noqa: E402
-from core.model.kinematics import HandKinematics  # noqa: E402
-from core.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels  # noqa: E402
-from core.model.limits import state_bounds  # noqa: E402
-from core.simulate.session import read_contacts, simulate_session  # noqa: E402
-from core.tracking.api import track  # noqa: E402
-from core.tracking.baseline import FramewiseSolver  # noqa: E402
+from handtrack.calibration.calibrate import calibrate  # noqa: E402
+from handtrack.calibration.subject import Subject  # noqa: E402
+from handtrack.io import read_trial  # noqa: E402
+from handtrack.io.results import read_angles_csv, read_positions_csv  # noqa: E402
+from handtrack.model.kinematics import HandKinematics  # noqa: E402
+from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels  # noqa: E402
+from handtrack.model.limits import state_bounds  # noqa: E402
+from handtrack.simulate.session import read_contacts, simulate_session  # noqa: E402
+from handtrack.tracking.api import track  # noqa: E402
+from handtrack.tracking.baseline import FramewiseSolver  # noqa: E402
 
 TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]

@@ -26,16 +26,16 @@ TARGET = 0.95
 
 def collect(seed: int, hand: str) -> dict:
     """{(pass, group): (abs error deg, raw SD deg, hidden)} over pinch and grasp of one subject-hand."""
-    from core.calibration.calibrate import calibrate
-    from core.calibration.subject import Subject
-    from core.io import read_trial
-    from core.io.results import read_angles_csv
-    from core.model.layout import MARKER_INDEX, STATE_INDEX, digit_marker_labels
-    from core.simulate.population import OFFSET_MM
-    from core.simulate.session import simulate_session
-    from core.tracking.api import track
-    from core.tracking.options import TrackerOptions
-    from core.tracking.uncertainty import GROUPS
+    from handtrack.calibration.calibrate import calibrate
+    from handtrack.calibration.subject import Subject
+    from handtrack.io import read_trial
+    from handtrack.io.results import read_angles_csv
+    from handtrack.model.layout import MARKER_INDEX, STATE_INDEX, digit_marker_labels
+    from handtrack.simulate.population import OFFSET_MM
+    from handtrack.simulate.session import simulate_session
+    from handtrack.tracking.api import track
+    from handtrack.tracking.options import TrackerOptions
+    from handtrack.tracking.uncertainty import GROUPS
 
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -11,7 +11,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from core import __version__
+from handtrack import __version__
 
 
 class CommandError(Exception):
@@ -19,7 +19,7 @@ class CommandError(Exception):
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from core.simulate.session import simulate_session
+    from handtrack.simulate.session import simulate_session
 
     out = simulate_session(
         args.outdir,
@@ -58,20 +58,20 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from core.calibration.calibrate import calibrate
-    from core.calibration.subject import Subject
-    from core.io import read_trial
-    from core.io.labels import load_label_map
-    from core.io.markerdata import common_marker_set
+    from handtrack.calibration.calibrate import calibrate
+    from handtrack.calibration.subject import Subject
+    from handtrack.io import read_trial
+    from handtrack.io.labels import load_label_map
+    from handtrack.io.markerdata import common_marker_set
 
     mapping = load_label_map(args.labels)
     trials = common_marker_set([read_trial(p, rate_hz=args.rate) for p in args.trials], mapping)
     for note in dict.fromkeys(n for t in trials for n in t.notices):
         print(f"notice: {note}")
     if args.estimate_thickness:
-        from core.calibration.subject import SubjectError
-        from core.calibration.thickness import with_estimated_thicknesses
-        from core.io.jsonfile import read_json
+        from handtrack.calibration.subject import SubjectError
+        from handtrack.calibration.thickness import with_estimated_thicknesses
+        from handtrack.disk.jsonfile import read_json
 
         try:
             subject = with_estimated_thicknesses(read_json(Path(args.subject), "subject file", SubjectError), trials)
@@ -90,7 +90,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if result.report.verdict == "fail":  # --force: the model records that it was forced
         from dataclasses import replace
 
-        from core.calibration.quality import acceptance_line, accepted_despite_failure
+        from handtrack.calibration.quality import acceptance_line, accepted_despite_failure
 
         model = replace(model, meta=accepted_despite_failure(model.meta, "forced (--force on the command line)", "cli"))
         print(acceptance_line(model.meta))
@@ -120,15 +120,15 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
 
 def _tracker_options(args: argparse.Namespace):
-    from core.tracking.options import options_from_args
+    from handtrack.tracking.options import options_from_args
 
     return options_from_args(args)
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from core.io.labels import load_label_map
-    from core.io.markerdata import TrialFormatError
-    from core.model.params import HandModel
+    from handtrack.io.labels import load_label_map
+    from handtrack.io.markerdata import TrialFormatError
+    from handtrack.model.params import HandModel
 
     model = HandModel.load(args.model)
     mapping = load_label_map(args.labels)
@@ -142,10 +142,10 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 
 def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
-    from core.io import read_trial
-    from core.io.results import write_angles_csv, write_positions_csv, write_sd_csv
-    from core.tracking.api import track
-    from core.tracking.stream import track_file
+    from handtrack.io import read_trial
+    from handtrack.io.results import write_angles_csv, write_positions_csv, write_sd_csv
+    from handtrack.tracking.api import track
+    from handtrack.tracking.stream import track_file
 
     options = _tracker_options(args)
     if not args.smooth:  # forward only: stream frames and rows (bounded memory for any length)
@@ -181,13 +181,13 @@ def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
 
 def _write_mot(args: argparse.Namespace) -> None:
     if args.mot:
-        from core.io.mot import angles_csv_to_mot
+        from handtrack.io.mot import angles_csv_to_mot
 
         angles_csv_to_mot(args.output, args.mot, Path(args.trial).stem)
 
 
 def _add_track_options(p: argparse.ArgumentParser) -> None:
-    from core.tracking.options import add_option_flags
+    from handtrack.tracking.options import add_option_flags
 
     add_option_flags(p)
 
@@ -208,8 +208,8 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_stream(args: argparse.Namespace) -> int:
-    from core.io import read_trial
-    from core.streaming.replay import replay
+    from handtrack.io import read_trial
+    from handtrack.streaming.replay import replay
 
     data = read_trial(args.trial, rate_hz=args.rate)
     name = args.name or f"HandTrack replay {Path(args.trial).stem}"
@@ -248,9 +248,9 @@ def _add_stream(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
-    from core.io.labels import load_label_map
-    from core.model.params import HandModel
-    from core.streaming.headless import run_live
+    from handtrack.io.labels import load_label_map
+    from handtrack.model.params import HandModel
+    from handtrack.streaming.headless import LiveJob, run_live
 
     model = HandModel.load(args.model)
     status = None
@@ -266,8 +266,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
     import signal
 
     signal.signal(signal.SIGTERM, terminated)
-    summary = run_live(
-        model,
+    job = LiveJob(
         args.output,
         args.positions,
         args.stream,
@@ -277,10 +276,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
         args.record,
         None if args.no_publish else args.publish,
         args.wait,
-        status,
         overwrite=args.overwrite,
         sd_csv=args.sd,
     )
+    summary = run_live(model, job, status)
     if status is not None:
         status({"event": "summary", "samples": summary.samples, "tracked": summary.tracked} | summary.latency)
     print(summary.text())

@@ -2,7 +2,7 @@
 
 Compiling takes about 40 s on first use, and numba holds the Python GIL while it compiles: a
 program that compiles in a worker thread (the app's tracking job) has its GUI thread stalled for
-up to half a second at a time. ``scripts/setup.sh`` therefore runs ``python -m core.jit`` once,
+up to half a second at a time. ``scripts/setup.sh`` therefore runs ``python -m handtrack.jit`` once,
 after installing; later processes load the compiled code from the cache in well under a second.
 A kernel whose source changed is compiled again by the next run (or the next warm-up).
 
@@ -19,20 +19,20 @@ import time
 
 import numpy as np
 
-from core.calibration.calibrate import calibrate
-from core.io.markerdata import MarkerData
-from core.model import fk
-from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_INDEX, MARKER_LABELS, digit_marker_labels
-from core.model.limits import state_bounds
-from core.simulate.session import subject_of
-from core.simulate.subject import make_subject
-from core.simulate.trials import RATE_HZ, calibration_trajectory, grasp_trajectory, observe
-from core.tracking import baseline, coupling, ekf, kernels, quality, uncertainty
-from core.tracking.api import track
-from core.tracking.baseline import FramewiseSolver
-from core.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
-from core.tracking.tracker import Tracker
+from handtrack.calibration.calibrate import calibrate
+from handtrack.io.markerdata import MarkerData
+from handtrack.model import fk
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import MARKER_INDEX, MARKER_LABELS, digit_marker_labels
+from handtrack.model.limits import state_bounds
+from handtrack.simulate.session import subject_of
+from handtrack.simulate.subject import make_subject
+from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, grasp_trajectory, observe
+from handtrack.tracking import baseline, coupling, ekf, kernels, quality, uncertainty
+from handtrack.tracking.api import track
+from handtrack.tracking.baseline import FramewiseSolver
+from handtrack.tracking.options import MISSING_MODES, PROCESS_MODELS, SCHEMES, TrackerOptions
+from handtrack.tracking.tracker import Tracker
 
 KERNEL_MODULES = (fk, ekf, coupling, kernels, baseline, quality, uncertainty)
 
@@ -74,7 +74,6 @@ def warm_up(seed: int = 0) -> None:
     tracker = Tracker(fitted, RATE_HZ)
     for frame in data.points[:3]:
         tracker.step(frame)
-    tracker.sd_row(2, 2 / RATE_HZ)  # the SD CSV's compiled row writer (track --sd)
     vis = data.visible()
     FramewiseSolver(kin, *state_bounds()).solve(result.states[0], np.where(vis[0, :, None], obs[0], 0.0), vis[0])
 

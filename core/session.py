@@ -5,10 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.calibration.subject import Subject, SubjectError
-from core.io.unfinished import is_recovered
-
-TRIAL_SUFFIXES = (".c3d", ".csv", ".trc", ".tsv")
+from handtrack.calibration.subject import Subject, SubjectError
+from handtrack.io.trial import TRIAL_SUFFIXES
+from handtrack.io.unfinished import is_recovered
 
 
 @dataclass(frozen=True)
@@ -86,7 +85,7 @@ class SessionState:
         import json
         from dataclasses import asdict
 
-        from core.io.atomic import atomic_path
+        from handtrack.disk.atomic import atomic_path
 
         # saved on every edit: atomic (a kill leaves the old or the new file), not synced each time
         with atomic_path(Path(folder) / "session.json", durable=False) as tmp:

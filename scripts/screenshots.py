@@ -21,21 +21,21 @@ import numpy as np  # noqa: E402
 from PySide6.QtCore import QTimer  # noqa: E402
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
-from app.main_window import MainWindow  # noqa: E402
-from core.io import read_trial  # noqa: E402
-from core.streaming.recorder import Recorder  # noqa: E402
-from core.streaming.replay import replay  # noqa: E402
+from handtrack.io import read_trial  # noqa: E402
+from handtrack.streaming.recorder import Recorder  # noqa: E402
+from handtrack.streaming.replay import replay  # noqa: E402
+from handtrack_app.main_window import MainWindow  # noqa: E402
 
 
 def _splinted_session(folder: Path) -> None:
     """A simulated subject whose little finger is held still through the calibration trial."""
-    from core.io.c3d import write_c3d
-    from core.io.markerdata import MarkerData
-    from core.model.kinematics import HandKinematics
-    from core.model.layout import MARKER_LABELS, STATE_INDEX
-    from core.simulate.session import subject_of
-    from core.simulate.subject import make_subject
-    from core.simulate.trials import RATE_HZ, calibration_trajectory, observe
+    from handtrack.io.c3d import write_c3d
+    from handtrack.io.markerdata import MarkerData
+    from handtrack.model.kinematics import HandKinematics
+    from handtrack.model.layout import MARKER_LABELS, STATE_INDEX
+    from handtrack.simulate.session import subject_of
+    from handtrack.simulate.subject import make_subject
+    from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, observe
 
     folder.mkdir(parents=True, exist_ok=True)
     model = make_subject(61, "right")

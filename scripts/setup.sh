@@ -34,4 +34,4 @@ fi
 
 # Compile the numba kernels into their on-disk cache now (about 40 s the first time, a few
 # seconds afterwards): numba holds the GIL while compiling, which would stall the app's window.
-.venv/bin/python -m core.jit
+.venv/bin/python -m handtrack.jit

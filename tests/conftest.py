@@ -16,7 +16,7 @@ REALDATA = ROOT.parent / "shared" / "realdata"
 @pytest.fixture(scope="session")
 def sim_session(tmp_path_factory) -> Path:
     """One full simulated session (seed 3) shared by the tests that only read it."""
-    from core.simulate.session import simulate_session
+    from handtrack.simulate.session import simulate_session
 
     out = tmp_path_factory.mktemp("sim3")
     simulate_session(out, seed=3)
@@ -47,9 +47,9 @@ def small_disk(tmp_path):
 @pytest.fixture(scope="session")
 def looping_head(tmp_path_factory):
     """The first 4 s of the sample pinch trial, and that as a C3D (what the kill tests' looping stream sends)."""
-    from core.io import read_trial
-    from core.io.c3d import write_c3d
-    from core.io.markerdata import MarkerData
+    from handtrack.io import read_trial
+    from handtrack.io.c3d import write_c3d
+    from handtrack.io.markerdata import MarkerData
 
     data = read_trial(SAMPLE / "pinch.c3d")
     head = MarkerData(data.labels, data.rate_hz, data.points[:480], "pinch-head")

@@ -16,27 +16,27 @@ MODEL = ROOT / "sample_data" / "truth" / "model.json"
 
 def warm_core() -> None:
     """Load the compiled kernels into the server before it forks (children then start at once)."""
-    import core.cli  # noqa: F401
-    import core.streaming.headless  # noqa: F401
-    from core.model.params import HandModel
-    from core.streaming.live import warm_up
+    import handtrack.cli  # noqa: F401
+    import handtrack.streaming.headless  # noqa: F401
+    from handtrack.model.params import HandModel
+    from handtrack.streaming.live import warm_up
 
     warm_up(HandModel.load(MODEL), 120.0)
-    import core.calibration.calibrate  # noqa: F401
-    import core.tracking.stream  # noqa: F401
+    import handtrack.calibration.calibrate  # noqa: F401
+    import handtrack.tracking.stream  # noqa: F401
 
 
 def warm_app() -> None:
     """Import the app (PySide6, VTK, pyqtgraph) without creating a QApplication."""
     warm_core()
-    import app.main_window  # noqa: F401
-    import app.pages.live_record_dialog  # noqa: F401
+    import handtrack_app.main_window  # noqa: F401
+    import handtrack_app.pages.live_record_dialog  # noqa: F401
 
 
 def live_record(out_dir: str, stream: str) -> int:
     """``handtrack live --record`` as the CLI runs it, printing the samples tracked 20 times a second."""
-    from core.model.params import HandModel
-    from core.streaming.headless import run_live
+    from handtrack.model.params import HandModel
+    from handtrack.streaming.headless import LiveJob, run_live
 
     out = Path(out_dir)
 
@@ -46,17 +46,10 @@ def live_record(out_dir: str, stream: str) -> int:
         else:
             print(json.dumps(d), flush=True)
 
-    summary = run_live(
-        HandModel.load(MODEL),
-        out / "a.csv",
-        out / "p.csv",
-        stream,
-        duration_s=60.0,
-        record=out / "raw.c3d",
-        wait_s=10.0,
-        status=status,
-        status_every_s=0.05,
+    job = LiveJob(
+        out / "a.csv", out / "p.csv", stream, duration_s=60.0, record=out / "raw.c3d", wait_s=10.0, status_every_s=0.05
     )
+    summary = run_live(HandModel.load(MODEL), job, status)
     print(summary.text(), flush=True)
     return 0
 
@@ -73,8 +66,8 @@ def record_dialog(folder: str, stream: str, settings_dir: str) -> int:
     """The calibration step's live-recording dialog: connect, record; prints the samples on disk."""
     from PySide6.QtCore import QTimer
 
-    from app.pages.live_record_dialog import LiveRecordDialog
-    from core.streaming.lsl import find_marker_streams
+    from handtrack.streaming.lsl import find_marker_streams
+    from handtrack_app.pages.live_record_dialog import LiveRecordDialog
 
     app = _qt_app(settings_dir)
     found = find_marker_streams(10.0, name=stream)
@@ -103,7 +96,7 @@ def autosave(folder: str, settings_dir: str) -> int:
 
     from PySide6.QtCore import QTimer
 
-    from app.main_window import MainWindow
+    from handtrack_app.main_window import MainWindow
 
     app = _qt_app(settings_dir)
     window = MainWindow(folder)

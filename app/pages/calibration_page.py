@@ -21,17 +21,17 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.views.dropout_view import DropoutRasterWidget
-from app.views.hand_view import HandViewPanel
-from app.views.report_cards import ReportCardsWidget
-from app.views.report_table import QualityTableWidget
-from app.workers import Job
-from core.calibration.calibrate import CalibrationResult, calibrate
-from core.calibration.quality import QualityReport, acceptance_line, accepted_despite_failure
-from core.io import read_trial
-from core.io.markerdata import MarkerData
-from core.model.kinematics import HandKinematics
-from core.tracking.tracker import root_from_markers
+from handtrack.calibration.calibrate import CalibrationResult, calibrate
+from handtrack.calibration.quality import QualityReport, acceptance_line, accepted_despite_failure
+from handtrack.io import read_trial
+from handtrack.io.markerdata import MarkerData
+from handtrack.model.kinematics import HandKinematics
+from handtrack.tracking.tracker import root_from_markers
+from handtrack_app.views.dropout_view import DropoutRasterWidget
+from handtrack_app.views.hand_view import HandViewPanel
+from handtrack_app.views.report_cards import ReportCardsWidget
+from handtrack_app.views.report_table import QualityTableWidget
+from handtrack_app.workers import Job
 
 TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
 
@@ -136,7 +136,7 @@ class CalibrationPage(QWidget):
         self.live_button.setEnabled(True)
 
     def open_live_dialog(self) -> None:
-        from app.pages.live_record_dialog import LiveRecordDialog
+        from handtrack_app.pages.live_record_dialog import LiveRecordDialog
 
         if self.folder is None:
             return

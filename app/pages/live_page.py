@@ -32,18 +32,18 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.views.dropout_view import DropoutRasterWidget
-from app.views.hand_view import HandViewPanel
-from app.views.live_views import RollingAnglesWidget
-from app.views.stream_picker import StreamPickerWidget
-from core.io.markerdata import TrialFormatError
-from core.model.kinematics import HandKinematics
-from core.model.layout import N_STATES, marker_set_from_map
-from core.streaming.channels import protocol_index
-from core.streaming.listen import StreamListener
-from core.streaming.lsl import ANGLES_TYPE
-from core.streaming.source import MarkerSource
-from core.tracking.options import TrackerOptions, option_argv
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import N_STATES, marker_set_from_map
+from handtrack.streaming.channels import protocol_index
+from handtrack.streaming.listen import StreamListener
+from handtrack.streaming.lsl import ANGLES_TYPE
+from handtrack.streaming.source import MarkerSource
+from handtrack.tracking.options import TrackerOptions, option_argv
+from handtrack_app.views.dropout_view import DropoutRasterWidget
+from handtrack_app.views.hand_view import HandViewPanel
+from handtrack_app.views.live_views import RollingAnglesWidget
+from handtrack_app.views.stream_picker import StreamPickerWidget
 
 REDRAW_MS = 30  # ~33 redraws of the plots per second (>= 30 with a margin for a slow tick)
 POLL_S = 0.03  # the page's own stream readers fetch in batches: the display needs no per-sample wake-ups
@@ -57,7 +57,7 @@ def engine_command(
     model_path: Path, angles: Path, stream: str, publish: str, record: Path | None, opts: TrackerOptions
 ):
     """The ``handtrack live`` command line the page runs, with the session's tracker options."""
-    cmd = [sys.executable, "-m", "core", "live", str(model_path), "-o", str(angles), "--stream", stream]
+    cmd = [sys.executable, "-m", "handtrack", "live", str(model_path), "-o", str(angles), "--stream", stream]
     cmd += ["--publish", publish, "--status-json", *option_argv(opts)]
     if record is not None:
         cmd += ["--record", str(record)]

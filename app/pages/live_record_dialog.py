@@ -23,15 +23,15 @@ from PySide6.QtWidgets import (
     QVBoxLayout,
 )
 
-from app.views.live_views import MarkerVisibilityWidget
-from app.views.stream_picker import StreamPickerWidget
-from app.workers import Job
-from core.io.markerdata import TrialFormatError
-from core.io.unfinished import is_disk_full
-from core.model.layout import marker_set_from_map
-from core.streaming.channels import protocol_index
-from core.streaming.recorder import Recorder
-from core.streaming.source import MarkerSource
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.io.unfinished import is_disk_full
+from handtrack.model.layout import marker_set_from_map
+from handtrack.streaming.channels import protocol_index
+from handtrack.streaming.recorder import Recorder
+from handtrack.streaming.source import MarkerSource
+from handtrack_app.views.live_views import MarkerVisibilityWidget
+from handtrack_app.views.stream_picker import StreamPickerWidget
+from handtrack_app.workers import Job
 
 
 class LiveRecordDialog(QDialog):

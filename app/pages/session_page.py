@@ -19,7 +19,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app import settings as app_settings
+from handtrack_app import settings as app_settings
 
 LABEL_MAP_DIR = Path(__file__).resolve().parents[2] / "resources" / "label_maps"
 NO_MAP = "HandTrack protocol labels (no map)"

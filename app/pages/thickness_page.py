@@ -18,11 +18,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.views.hand_diagram import HandDiagramWidget
-from core.calibration.subject import Subject, SubjectError
-from core.calibration.thickness import estimated_labels, pending_estimate
-from core.model.layout import DIGIT_NAMES, DIGITS, THICKNESS_LABELS, digit_marker_labels
-from core.model.nominal import NOMINAL_THICKNESS_MM
+from handtrack.calibration.subject import Subject, SubjectError
+from handtrack.calibration.thickness import estimated_labels, pending_estimate
+from handtrack.model.layout import DIGIT_NAMES, DIGITS, THICKNESS_LABELS, digit_marker_labels
+from handtrack.model.nominal import NOMINAL_THICKNESS_MM
+from handtrack_app.views.hand_diagram import HandDiagramWidget
 
 JOINT_NAMES = {"TM": "TM (base)", "MCP": "MCP", "PIP": "PIP", "DIP": "DIP", "IP": "IP", "TIP": "fingertip"}
 _INVALID = "QLineEdit { border: 2px solid #c62828; background: #ffebee; }"

@@ -21,17 +21,17 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.views.angle_plots import AnglePlotsWidget
-from app.views.batch_summary import BatchSummaryWidget
-from app.views.dropout_view import DropoutRasterWidget
-from app.views.hand_view import HandViewPanel
-from app.views.settings_panel import SettingsPanelWidget
-from app.workers import Job
-from core.io.mot import angles_csv_to_mot
-from core.io.results import write_angles_csv, write_positions_csv
-from core.model.kinematics import HandKinematics
-from core.tracking.api import TrackingResult
-from core.tracking.batch import track_batch, trial_files
+from handtrack.io.mot import angles_csv_to_mot
+from handtrack.io.results import write_angles_csv, write_positions_csv
+from handtrack.model.kinematics import HandKinematics
+from handtrack.tracking.api import TrackingResult
+from handtrack.tracking.batch import track_batch, trial_files
+from handtrack_app.views.angle_plots import AnglePlotsWidget
+from handtrack_app.views.batch_summary import BatchSummaryWidget
+from handtrack_app.views.dropout_view import DropoutRasterWidget
+from handtrack_app.views.hand_view import HandViewPanel
+from handtrack_app.views.settings_panel import SettingsPanelWidget
+from handtrack_app.workers import Job
 
 TRIAL_FILTER = "Marker trials (*.c3d *.csv *.tsv *.trc *.txt);;All files (*)"
 

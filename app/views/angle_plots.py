@@ -7,7 +7,7 @@ import pyqtgraph as pg
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QGraphicsItem
 
-from core.model.layout import DIGIT_NAMES, STATE_NAMES
+from handtrack.model.layout import DIGIT_NAMES, STATE_NAMES
 
 GROUPS = {"wrist": [6, 7]} | {
     DIGIT_NAMES[d]: [i for i, n in enumerate(STATE_NAMES) if n.startswith(f"{d}_")] for d in "TIMRL"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 
-from core.model.layout import MARKER_LABELS, MarkerSet
+from handtrack.model.layout import MARKER_LABELS, MarkerSet
 
 
 class DropoutRasterWidget(pg.PlotWidget):

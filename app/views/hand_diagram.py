@@ -8,7 +8,7 @@ from PySide6.QtCore import QPointF, QRectF, Qt
 from PySide6.QtGui import QColor, QFont, QPainter, QPainterPath, QPen
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
-from core.model.layout import DIGITS, digit_marker_labels
+from handtrack.model.layout import DIGITS, digit_marker_labels
 
 ORDER: tuple[str, ...] = tuple(lab for d in DIGITS for lab in digit_marker_labels(d))  # the form's order
 

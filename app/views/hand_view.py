@@ -19,7 +19,7 @@ from vtkmodules.vtkFiltersCore import vtkGlyph3D, vtkTubeFilter
 from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkBillboardTextActor3D, vtkPolyDataMapper, vtkRenderer
 
-from core.model.layout import DIGITS, POSITION_POINTS
+from handtrack.model.layout import DIGITS, POSITION_POINTS
 
 CHAINS = [
     [0]

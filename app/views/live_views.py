@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 
-from core.model.layout import DIGIT_NAMES, MARKER_LABELS, N_STATES, STATE_INDEX
+from handtrack.model.layout import DIGIT_NAMES, MARKER_LABELS, N_STATES, STATE_INDEX
 
 ROLLING_GROUPS: dict[str, list[str]] = {
     "MCP flexion": ["I_MCP_flex", "M_MCP_flex", "R_MCP_flex", "L_MCP_flex"],

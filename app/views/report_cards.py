@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from PySide6.QtWidgets import QFrame, QGridLayout, QLabel, QVBoxLayout, QWidget
 
-from core.calibration.quality import VERDICT_WORDS, QualityReport, report_cards
+from handtrack.calibration.quality import VERDICT_WORDS, QualityReport, report_cards
 
 LIGHT = {"pass": "#2e7d32", "warn": "#ef6c00", "fail": "#c62828"}
 BACKGROUND = {"pass": "#eef7ee", "warn": "#fff6e5", "fail": "#fdecec"}

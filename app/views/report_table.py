@@ -5,7 +5,7 @@ from __future__ import annotations
 from PySide6.QtGui import QColor
 from PySide6.QtWidgets import QHeaderView, QTableWidget, QTableWidgetItem
 
-from core.calibration.quality import QualityReport
+from handtrack.calibration.quality import QualityReport
 
 COLOURS = {"pass": QColor("#c8e6c9"), "warn": QColor("#fff3c4"), "fail": QColor("#ffcdd2")}
 SECTIONS = {

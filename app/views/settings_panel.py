@@ -23,7 +23,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from core.tracking.options import TrackerOptions, option_specs, scaled_speeds
+from handtrack.tracking.options import TrackerOptions, option_specs, scaled_speeds
 
 SPEEDS = {"slow, careful movements": 0.5, "normal": 1.0, "fast movements": 2.0}
 TRUST = {  # marker noise (mm), skin slide (mm)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QPushButton, QWidget
 
-from app.workers import Job
-from core.streaming.lsl import StreamSummary, find_marker_streams
+from handtrack.streaming.lsl import StreamSummary, find_marker_streams
+from handtrack_app.workers import Job
 
 
 class StreamPickerWidget(QWidget):

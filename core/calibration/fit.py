@@ -16,10 +16,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.model.kinematics import HandKinematics, rotvec_matrix
-from core.model.layout import DIGITS, FINGERS
-from core.model.limits import state_bounds
-from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
+from handtrack.model.kinematics import HandKinematics, rotvec_matrix
+from handtrack.model.layout import DIGITS, FINGERS
+from handtrack.model.limits import state_bounds
+from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
 
 N_ANGLES = 23  # states 6..28
 _LO, _HI = (b[6:] for b in state_bounds())

@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.io.atomic import atomic_path
-from core.io.jsonfile import read_json
-from core.model.layout import THICKNESS_LABELS
+from handtrack.disk.atomic import atomic_path
+from handtrack.disk.jsonfile import read_json
+from handtrack.model.layout import THICKNESS_LABELS
 
 THICKNESS_RANGE_MM = (3.0, 60.0)
 BRACELET_RANGE_MM = (10.0, 200.0)

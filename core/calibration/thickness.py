@@ -13,10 +13,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from core.calibration.subject import THICKNESS_RANGE_MM, Subject, SubjectError
-from core.io.markerdata import MarkerData
-from core.model.layout import FINGERS, THICKNESS_LABELS
-from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
+from handtrack.calibration.subject import THICKNESS_RANGE_MM, Subject, SubjectError
+from handtrack.io.markerdata import MarkerData
+from handtrack.model.layout import FINGERS, THICKNESS_LABELS
+from handtrack.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
 
 ESTIMATED_KEY = "thickness_estimated"
 

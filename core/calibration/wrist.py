@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.calibration.geometry import rigid_fit
+from handtrack.geometry.rigid import rigid_fit
 
 
 @dataclass(frozen=True)

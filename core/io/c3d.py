@@ -2,43 +2,13 @@
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
 
-from core.io.atomic import atomic_path
-from core.io.markerdata import MarkerData, TrialFormatError, check_units_mm
-
-_UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
-
-
-def _check_header(path: Path) -> None:
-    """Validate the 512-byte header and the file length before ezc3d sees the file."""
-    size = path.stat().st_size
-    if size == 0:
-        raise TrialFormatError(f"{path}: empty file")
-    with path.open("rb") as fh:
-        head = fh.read(512)
-        if len(head) < 512 or head[1] != 0x50:
-            raise TrialFormatError(f"{path}: not a C3D file (bad header)")
-        param_block = head[0]
-        fh.seek((param_block - 1) * 512)
-        phead = fh.read(4)
-    if len(phead) < 4:
-        raise TrialFormatError(f"{path}: truncated C3D file (parameter section missing)")
-    if phead[3] != 84:  # not Intel byte order: leave the length check to ezc3d
-        return
-    n_points, n_analog, first, last = struct.unpack_from("<HHHH", head, 2)
-    scale = struct.unpack_from("<f", head, 12)[0]
-    data_block = struct.unpack_from("<H", head, 16)[0]
-    n_frames = max(0, last - first + 1)
-    word = 4 if scale < 0 else 2
-    need = (data_block - 1) * 512 + n_frames * (4 * n_points + n_analog) * word
-    if size < need:
-        raise TrialFormatError(
-            f"{path}: truncated C3D file ({size} bytes, the header announces {n_frames} frames needing {need})"
-        )
+from handtrack.disk.atomic import atomic_path
+from handtrack.io.c3d_header import UNIT_SCALE, check_header
+from handtrack.io.markerdata import MarkerData, TrialFormatError, check_units_mm
 
 
 def read_c3d(path: str | Path) -> MarkerData:
@@ -46,11 +16,11 @@ def read_c3d(path: str | Path) -> MarkerData:
     import ezc3d
 
     path = Path(path)
-    _check_header(path)
+    check_header(path)
     # Intel float files (what capture systems and ezc3d write) are read by our own reader: ~20x
     # faster than ezc3d, it lets other threads (the GUI) run while it reads, and it does not stop
     # at 65,535 frames as ezc3d does. Every other variant goes to ezc3d.
-    from core.io.c3d_stream import iter_chunks, layout
+    from handtrack.io.c3d_stream import iter_chunks, layout
 
     lay = layout(path)
     if lay is not None:
@@ -71,7 +41,7 @@ def read_c3d(path: str | Path) -> MarkerData:
     if not np.isfinite(rate) or rate <= 0:
         raise TrialFormatError(f"{path}: POINT:RATE is missing or zero")
     units = str(par["UNITS"]["value"][0]).strip().lower() if "UNITS" in par and par["UNITS"]["value"] else "mm"
-    if units not in _UNIT_SCALE:
+    if units not in UNIT_SCALE:
         raise TrialFormatError(f"{path}: unknown POINT:UNITS {units!r} (expected mm or m)")
     raw = np.asarray(c["data"]["points"], dtype=np.float64)
     if raw.shape[2] == 0:
@@ -79,7 +49,7 @@ def read_c3d(path: str | Path) -> MarkerData:
     labels = labels[: raw.shape[1]]
     if len(labels) != raw.shape[1]:
         raise TrialFormatError(f"{path}: {raw.shape[1]} points but {len(labels)} labels")
-    pts = np.transpose(raw[:3], (2, 1, 0)) * _UNIT_SCALE[units]
+    pts = np.transpose(raw[:3], (2, 1, 0)) * UNIT_SCALE[units]
     res = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)
     if res.size:
         pts[np.transpose(res[0], (1, 0)) < 0] = np.nan

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.c3d import _UNIT_SCALE, _check_header
-from core.io.markerdata import TrialFormatError
+from handtrack.io.c3d_header import UNIT_SCALE, check_header
+from handtrack.io.markerdata import TrialFormatError
 
 
 @dataclass(frozen=True)
@@ -78,15 +78,23 @@ def _parameters(raw: bytes, start: int) -> dict[tuple[str, str], object]:
     return {(groups.get(g, "?"), n): v for (g, n), v in params.items()}
 
 
+def _first(par: dict, key: tuple[str, str], default: float) -> float:
+    """The first value of a numeric parameter, or ``default`` when it is absent or empty."""
+    values = np.atleast_1d(par.get(key, [default]))
+    return float(values[0]) if values.size else default
+
+
 def layout(path: str | Path) -> C3DLayout | None:
     """The layout of a streamable (Intel float) C3D, or None if it must be read whole."""
     path = Path(path)
-    _check_header(path)
+    check_header(path)
     with path.open("rb") as fh:
         head = fh.read(512)
         pblock = head[0]
         fh.seek((pblock - 1) * 512)
         phead = fh.read(4)
+        if len(phead) < 4 or pblock == 0:
+            raise TrialFormatError(f"{path}: corrupt C3D header (parameter section at block {pblock})")
         if phead[3] != 84:
             return None
         fh.seek((pblock - 1) * 512)
@@ -96,24 +104,27 @@ def layout(path: str | Path) -> C3DLayout | None:
     data_block = struct.unpack_from("<H", head, 16)[0]
     if scale >= 0:
         return None
-    par = _parameters(raw, 0)
+    try:
+        par = _parameters(raw, 0)
+    except (struct.error, IndexError, ValueError) as exc:
+        raise TrialFormatError(f"{path}: corrupt C3D parameter section ({exc})") from None
     labels = par.get(("POINT", "LABELS"), [])
     labels = [labels] if isinstance(labels, str) else list(labels)
     labels += list(par.get(("POINT", "LABELS2"), []) or [])
-    rate = float(np.atleast_1d(par.get(("POINT", "RATE"), [np.nan]))[0])
+    rate = _first(par, ("POINT", "RATE"), np.nan)
     if not np.isfinite(rate) or rate <= 0:
         raise TrialFormatError(f"{path}: POINT:RATE is missing or zero")
     units = str(par.get(("POINT", "UNITS"), "mm") or "mm").strip().lower()
-    if units not in _UNIT_SCALE:
+    if units not in UNIT_SCALE:
         raise TrialFormatError(f"{path}: unknown POINT:UNITS {units!r} (expected mm or m)")
-    used = int(np.atleast_1d(par.get(("POINT", "USED"), [n_points]))[0])
-    start = int(np.atleast_1d(par.get(("POINT", "DATA_START"), [data_block]))[0])
+    used = int(_first(par, ("POINT", "USED"), n_points))
+    start = int(_first(par, ("POINT", "DATA_START"), data_block))
     labels = [s.strip() for s in labels][:used]
     if len(labels) != used:
         raise TrialFormatError(f"{path}: {used} points but {len(labels)} labels")
     n_frames = last - first + 1
     frame_bytes = 4 * (4 * used + n_analog)
-    frames_par = int(np.atleast_1d(par.get(("POINT", "FRAMES"), [n_frames]))[0])
+    frames_par = int(_first(par, ("POINT", "FRAMES"), n_frames))
     if last == 65535 or frames_par < 0:  # the 16-bit header cannot count them: the file length does
         n_frames = (path.stat().st_size - (start - 1) * 512) // frame_bytes
         # the file is padded to whole 512-byte blocks: trailing frames of exact zeros are padding
@@ -127,7 +138,7 @@ def layout(path: str | Path) -> C3DLayout | None:
             n_frames -= 1
     # the header counts frames from 1; MarkerData (like ezc3d) from 0
     return C3DLayout(
-        tuple(labels), rate, _UNIT_SCALE[units], int(n_frames), first - 1, used, n_analog, (start - 1) * 512
+        tuple(labels), rate, UNIT_SCALE[units], int(n_frames), first - 1, used, n_analog, (start - 1) * 512
     )
 
 

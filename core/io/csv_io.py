@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.atomic import atomic_path
-from core.io.columns import FRAME_NAMES, TIME_NAMES, split_axis
-from core.io.markerdata import MarkerData, TrialFormatError, check_units_mm
+from handtrack.disk.atomic import atomic_path
+from handtrack.io.columns import FRAME_NAMES, TIME_NAMES, split_axis
+from handtrack.io.markerdata import MarkerData, TrialFormatError, check_units_mm
 
 _AXES = ("x", "y", "z")
 

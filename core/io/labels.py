@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from core.io.jsonfile import read_json
-from core.io.markerdata import TrialFormatError
-from core.model.layout import MARKER_LABELS, ROLES, marker_set_from_map
+from handtrack.disk.jsonfile import read_json
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.model.layout import MARKER_LABELS, ROLES, marker_set_from_map
 
 
 def load_label_map(path: str | Path | None) -> dict[str, str]:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.model.layout import MIN_ROOT_MARKERS, ROLES, MarkerSet, marker_set_from_map
+from handtrack.model.layout import MIN_ROOT_MARKERS, ROLES, MarkerSet, marker_set_from_map
 
 
 class TrialFormatError(ValueError):

@@ -12,8 +12,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from core.io.atomic import atomic_path
-from core.model.layout import ANGLE_COLUMNS
+from handtrack.disk.atomic import atomic_path
+from handtrack.model.layout import ANGLE_COLUMNS
 
 MOT_COLUMNS = ("time",) + ANGLE_COLUMNS[2:-1]  # frame and n_missing are not coordinates
 

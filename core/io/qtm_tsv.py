@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.csv_io import parse_number_rows
-from core.io.markerdata import MarkerData, TrialFormatError, check_units_mm
+from handtrack.io.csv_io import parse_number_rows
+from handtrack.io.markerdata import MarkerData, TrialFormatError, check_units_mm
 
 MAGIC = "NO_OF_FRAMES"
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.atomic import atomic_path
-from core.io.csv_io import parse_number_rows, write_table
-from core.io.markerdata import TrialFormatError
-from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS
+from handtrack.disk.atomic import atomic_path
+from handtrack.io.csv_io import parse_number_rows
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS
 
 _N_TRANSLATION = 3  # root_tx..tz are mm; every other state is an angle
 QUALITY_COLUMNS = ("fit_rms_mm", "flags")  # after n_missing (interfaces.md)
@@ -28,6 +28,66 @@ def states_to_angle_table(
     return np.column_stack([frames, frames / rate_hz, vals, n_missing])
 
 
+def quality_cells(fit_rms_mm: float, flags: str) -> str:
+    """The ``fit_rms_mm,flags`` cells of one row (empty fit where no marker was seen)."""
+    return (f"{fit_rms_mm:.3f}" if fit_rms_mm == fit_rms_mm else "") + "," + flags
+
+
+def _rows(table: np.ndarray, fmt: str, tails: list[str] | None = None) -> str:
+    """Lines of ``table`` formatted by ``fmt`` (NaN cells empty), each followed by its tail."""
+    lines = [(fmt % row).replace("nan", "") for row in map(tuple, table.tolist())]
+    if tails is not None:
+        lines = [line + tail for line, tail in zip(lines, tails)]
+    return "\n".join(lines) + "\n" if lines else ""
+
+
+def angle_rows(
+    first_frame: int,
+    rate_hz: float,
+    states_rad: np.ndarray,
+    n_missing: np.ndarray,
+    fit_rms_mm: np.ndarray | None = None,
+    flags: list[str] | tuple[str, ...] | None = None,
+) -> str:
+    """Rows of the joint-angle CSV for consecutive frames from ``first_frame`` (NaN states: empty cells);
+    with ``fit_rms_mm`` their ``fit_rms_mm,flags`` cells follow ``n_missing``."""
+    table = states_to_angle_table(states_rad, rate_hz, n_missing, first_frame)
+    fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"])
+    if fit_rms_mm is None:
+        return _rows(table, fmt)
+    flags = flags if flags is not None else [""] * len(table)
+    return _rows(table, fmt, ["," + quality_cells(f, fl) for f, fl in zip(fit_rms_mm.tolist(), flags)])
+
+
+def position_rows(first_frame: int, rate_hz: float, positions_mm: np.ndarray, precision: int = 4) -> str:
+    """Rows of the positions CSV; ``positions_mm`` (k, 21, 3) in the order of ``POSITION_POINTS``."""
+    n = positions_mm.shape[0]
+    frames = np.arange(n) + first_frame
+    table = np.column_stack([frames, frames / rate_hz, positions_mm.reshape(n, -1)])
+    return _rows(table, ",".join(["%d", "%.6f"] + [f"%.{precision}f"] * (table.shape[1] - 2)))
+
+
+def sd_rows(first_frame: int, rate_hz: float, sd: np.ndarray) -> str:
+    """Rows of the SD CSV: the SD of every angle (k, 29; mm, rad in -> mm, deg out)."""
+    n = sd.shape[0]
+    vals = sd.copy()
+    vals[:, _N_TRANSLATION:] = np.degrees(vals[:, _N_TRANSLATION:])
+    frames = np.arange(n) + first_frame
+    table = np.column_stack([frames, frames / rate_hz, vals])
+    return _rows(table, ",".join(["%d", "%.6f"] + ["%.4f"] * sd.shape[1]))
+
+
+def _write(path: str | Path, columns: tuple[str, ...], rows: str) -> None:
+    """Header and rows, atomically; gzip-compressed for a ``.gz`` path (reproducible: no name or time)."""
+    text = (",".join(columns) + "\n" + rows).encode()
+    with atomic_path(path) as tmp, tmp.open("wb") as raw:
+        if str(path).endswith(".gz"):
+            with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as zipped:
+                zipped.write(text)
+        else:
+            raw.write(text)
+
+
 def write_angles_csv(
     path: str | Path,
     states_rad: np.ndarray,
@@ -38,31 +98,13 @@ def write_angles_csv(
     flags: list[str] | tuple[str, ...] | None = None,
 ) -> None:
     """The joint-angle CSV; with ``fit_rms_mm`` and ``flags`` (per frame) their columns follow ``n_missing``."""
-    table = states_to_angle_table(states_rad, rate_hz, n_missing, first_frame)
-    if fit_rms_mm is None:
-        fmt = ["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"]
-        write_table(path, list(ANGLE_COLUMNS), table, fmt)
-        return
-    line = ",".join(["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"])
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
-        fh.write(",".join(ANGLE_COLUMNS + QUALITY_COLUMNS) + "\n")
-        for row, fit, fl in zip(table, fit_rms_mm, flags if flags is not None else [""] * len(table)):
-            fh.write((line % tuple(row)).replace("nan", "") + "," + quality_cells(fit, fl) + "\n")
-
-
-def quality_cells(fit_rms_mm: float, flags: str) -> str:
-    """The ``fit_rms_mm,flags`` cells of one row (empty fit where no marker was seen)."""
-    return (f"{fit_rms_mm:.3f}" if fit_rms_mm == fit_rms_mm else "") + "," + flags
+    columns = ANGLE_COLUMNS + (QUALITY_COLUMNS if fit_rms_mm is not None else ())
+    _write(path, columns, angle_rows(first_frame, rate_hz, states_rad, n_missing, fit_rms_mm, flags))
 
 
 def write_sd_csv(path: str | Path, sd: np.ndarray, rate_hz: float, first_frame: int = 0) -> None:
     """The SD of every angle (T, 29; mm, rad in -> mm, deg out) with the joint-angle CSV's frames and columns."""
-    n = sd.shape[0]
-    vals = sd.copy()
-    vals[:, _N_TRANSLATION:] = np.degrees(vals[:, _N_TRANSLATION:])
-    frames = np.arange(n) + first_frame
-    table = np.column_stack([frames, frames / rate_hz, vals])
-    write_table(path, list(SD_COLUMNS), table, ["%d", "%.6f"] + ["%.4f"] * sd.shape[1])
+    _write(path, SD_COLUMNS, sd_rows(first_frame, rate_hz, sd))
 
 
 def read_sd_csv(path: str | Path) -> np.ndarray:
@@ -74,10 +116,7 @@ def write_positions_csv(
     path: str | Path, positions_mm: np.ndarray, rate_hz: float, first_frame: int = 0, precision: int = 4
 ) -> None:
     """``positions_mm``: (T, 21, 3) in the order of ``POSITION_POINTS``."""
-    n = positions_mm.shape[0]
-    frames = np.arange(n) + first_frame
-    table = np.column_stack([frames, frames / rate_hz, positions_mm.reshape(n, -1)])
-    write_table(path, list(POSITION_COLUMNS), table, ["%d", "%.6f"] + [f"%.{precision}f"] * (table.shape[1] - 2))
+    _write(path, POSITION_COLUMNS, position_rows(first_frame, rate_hz, positions_mm, precision))
 
 
 def _lines(path: Path) -> list[str]:

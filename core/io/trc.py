@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.atomic import atomic_path
-from core.io.csv_io import parse_number_rows
-from core.io.markerdata import MarkerData, TrialFormatError, check_units_mm
+from handtrack.disk.atomic import atomic_path
+from handtrack.io.csv_io import parse_number_rows
+from handtrack.io.markerdata import MarkerData, TrialFormatError, check_units_mm
 
 _UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 

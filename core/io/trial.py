@@ -4,15 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from core.io.c3d import read_c3d, write_c3d
-from core.io.csv_io import read_csv, write_csv
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.qtm_tsv import MAGIC as QTM_MAGIC
-from core.io.qtm_tsv import read_qtm_tsv
-from core.io.trc import read_trc, write_trc
-from core.io.vendor_csv import MOTIVE_MAGIC, is_nexus, read_motive_csv, read_nexus_csv
+from handtrack.io.c3d import read_c3d, write_c3d
+from handtrack.io.csv_io import read_csv, write_csv
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io.qtm_tsv import MAGIC as QTM_MAGIC
+from handtrack.io.qtm_tsv import read_qtm_tsv
+from handtrack.io.trc import read_trc, write_trc
+from handtrack.io.vendor_csv import MOTIVE_MAGIC, is_nexus, read_motive_csv, read_nexus_csv
 
 TABLE_SUFFIXES = ("", ".csv", ".tsv", ".txt", ".tab")
+TRIAL_SUFFIXES = (".c3d", ".csv", ".trc", ".tsv")  # what a folder of trials is scanned for
 
 
 def detect_format(path: Path) -> str:

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.csv_io import parse_number_rows
-from core.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io.csv_io import parse_number_rows
+from handtrack.io.markerdata import MarkerData, TrialFormatError
 
 MOTIVE_MAGIC = "Format Version"
 NEXUS_BLOCKS = ("Trajectories", "Devices", "Model Outputs", "Joints", "Segments")
@@ -91,7 +91,11 @@ def read_motive_csv(path: str | Path) -> MarkerData:
     types, names = described["type"], described["name"]
     columns: dict[str, list[int]] = {}
     for j in range(2, len(header)):
-        if j >= len(types) or types[j].strip() != "Marker" or kinds[j].strip() != "Position":
+        if (
+            j >= min(len(types), len(kinds), len(names))
+            or types[j].strip() != "Marker"
+            or kinds[j].strip() != "Position"
+        ):
             continue
         axis = header[j].upper()
         if axis not in ("X", "Y", "Z"):

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.model.fk import points_jacobian, points_many
-from core.model.layout import FINGERS, MARKER_LABELS, N_MARKERS, N_STATES, POSITION_POINTS
-from core.model.params import HandModel
-from core.model.tree import MIRROR, KinematicTree, TreeArrays, build_tree, rotvec_matrix
+from handtrack.model.fk import points_jacobian, points_many
+from handtrack.model.layout import FINGERS, MARKER_LABELS, N_MARKERS, N_STATES, POSITION_POINTS
+from handtrack.model.params import HandModel
+from handtrack.model.tree import MIRROR, KinematicTree, TreeArrays, build_tree, rotvec_matrix
 
 N_POINTS = N_MARKERS + len(POSITION_POINTS)  # markers first, then the positions-CSV points
 

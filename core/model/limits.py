@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.model.layout import FINGERS, N_STATES, STATE_INDEX
+from handtrack.model.layout import FINGERS, N_STATES, STATE_INDEX
 
 LIMITS_DEG: dict[str, tuple[float, float]] = {
     "wrist_flex": (-80, 85), "wrist_dev": (-40, 30),

@@ -5,7 +5,7 @@ Frames (right hand; a left hand is the mirror image, see ``kinematics``):
 * **root** — rigid on the bracelet (or on the model's forearm markers), origin at the wrist
   centre of rotation; ``x`` along the bracelet's long side (pointing ulnar), ``y`` distal,
   ``z`` dorsal. For forearm markers other than the bracelet the same axes come from the hand
-  (``core.calibration.rootframe``).
+  (``core.geometry.rootframe``).
 * **palm** — the root frame turned by wrist flexion (about root ``-x``) then radial
   deviation (about the flexed ``+z``). At zero wrist angles it equals the root frame.
 * **digit rest frame** — for each digit, a rotation of the palm frame placed at the MCP
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from core.io.atomic import atomic_path
-from core.io.jsonfile import read_json
-from core.model.layout import BRACELET_LABELS, DIGITS, MarkerSet
+from handtrack.disk.atomic import atomic_path
+from handtrack.disk.jsonfile import read_json
+from handtrack.model.layout import BRACELET_LABELS, DIGITS, MarkerSet
 
 MODEL_SCHEMA = "handtrack.model/1"
 PROTOCOL = "fu-santello-24"  # the 24-marker protocol of interfaces.md

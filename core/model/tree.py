@@ -15,8 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from core.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, digit_marker_labels
-from core.model.params import HandModel
+from handtrack.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, digit_marker_labels
+from handtrack.model.params import HandModel
 
 _X, _Y, _Z = np.eye(3)
 MIRROR = np.diag([-1.0, 1.0, 1.0])

@@ -19,11 +19,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.model.kinematics import HandKinematics
-from core.model.layout import POSITION_POINTS, STATE_INDEX, THICKNESS_LABELS
-from core.model.nominal import NOMINAL_THICKNESS_MM
-from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
-from core.simulate.subject import _NOMINAL_DIGITS
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import POSITION_POINTS, STATE_INDEX, THICKNESS_LABELS
+from handtrack.model.nominal import NOMINAL_THICKNESS_MM
+from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
+from handtrack.simulate.subject import _NOMINAL_DIGITS
 
 OFFSET_MM = 1.0  # marker placement off the dorsal line, SD per axis
 _WRIST, _M_MCP = POSITION_POINTS.index("wrist"), POSITION_POINTS.index("M_MCP")

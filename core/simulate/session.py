@@ -7,15 +7,22 @@ from pathlib import Path
 
 import numpy as np
 
-from core.calibration.subject import Subject
-from core.io.c3d import write_c3d
-from core.io.markerdata import MarkerData
-from core.io.results import write_angles_csv, write_positions_csv
-from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS, N_MARKERS
-from core.simulate.population import lateral_offsets, population_subject, true_points
-from core.simulate.subject import make_subject
-from core.simulate.trials import RATE_HZ, Contact, calibration_trajectory, grasp_trajectory, observe, pinch_trajectory
+from handtrack.calibration.subject import Subject
+from handtrack.io.c3d import write_c3d
+from handtrack.io.markerdata import MarkerData
+from handtrack.io.results import write_angles_csv, write_positions_csv
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import MARKER_LABELS, N_MARKERS
+from handtrack.simulate.population import lateral_offsets, population_subject, true_points
+from handtrack.simulate.subject import make_subject
+from handtrack.simulate.trials import (
+    RATE_HZ,
+    Contact,
+    calibration_trajectory,
+    grasp_trajectory,
+    observe,
+    pinch_trajectory,
+)
 
 TRIALS = ("calibration", "pinch", "grasp")
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.model.layout import THICKNESS_LABELS
-from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
-from core.model.params import DigitGeometry, HandModel, finger_rest_rotation
+from handtrack.model.layout import THICKNESS_LABELS
+from handtrack.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
+from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
 
 # Palm-frame geometry of a right hand (x ulnar, y distal, z dorsal), mm and degrees.
 _NOMINAL_DIGITS = {

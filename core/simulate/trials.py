@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from core.model.kinematics import HandKinematics
-from core.model.layout import (
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import (
     FINGERS,
     MARKER_INDEX,
     N_STATES,
@@ -19,7 +19,7 @@ from core.model.layout import (
     STATE_INDEX,
     finger_state_slice,
 )
-from core.model.limits import LIMITS_DEG
+from handtrack.model.limits import LIMITS_DEG
 
 RATE_HZ = 120.0
 _P = {name: 24 + i for i, name in enumerate(POSITION_POINTS)}  # index of a position point in points()

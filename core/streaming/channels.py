@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.io.columns import split_axis
-from core.io.markerdata import TrialFormatError
-from core.model.layout import ROLES
+from handtrack.io.columns import split_axis
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.model.layout import ROLES
 
 _AXIS_TYPES = {"positionx": 0, "positiony": 1, "positionz": 2}
 _UNITS = {

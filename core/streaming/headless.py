@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.markerdata import TrialFormatError
-from core.io.unfinished import PARTIAL, DiskFullError, OutputExistsError, is_disk_full, refuse_existing
-from core.model.params import HandModel
-from core.streaming.live import LiveTracker, warm_up
-from core.streaming.lsl import StreamSummary, find_marker_streams
-from core.streaming.recorder import Recorder, RecordingInfo, partial_dir, recover_recording, recover_rows
-from core.streaming.source import MarkerSource
-from core.tracking.options import TrackerOptions
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.io.unfinished import PARTIAL, DiskFullError, OutputExistsError, is_disk_full, refuse_existing
+from handtrack.model.params import HandModel
+from handtrack.streaming.live import LiveTracker, warm_up
+from handtrack.streaming.lsl import StreamSummary, find_marker_streams
+from handtrack.streaming.recorder import Recorder, RecordingInfo, partial_dir, recover_recording, recover_rows
+from handtrack.streaming.source import MarkerSource
+from handtrack.tracking.options import TrackerOptions
 
 END_AFTER_S = 5.0  # interfaces.md: the stream has ended when no sample came for 5 s
 
@@ -79,84 +79,60 @@ def say(message: str) -> None:
     print(f"handtrack: {message}", file=sys.stderr, flush=True)
 
 
-def run_live(
-    model: HandModel,
-    angles_csv: str | Path,
-    positions_csv: str | Path | None = None,
-    stream: str | None = None,
-    duration_s: float | None = None,
-    options: TrackerOptions | None = None,
-    label_map: dict[str, str] | None = None,
-    record: str | Path | None = None,
-    publish: str | None = None,
-    wait_s: float = 10.0,
-    status: Callable[[dict], None] | None = None,
-    status_every_s: float = 1.0,
-    overwrite: bool = False,
-    sd_csv: str | Path | None = None,
-) -> LiveSummary:
-    """Track a live stream until ``duration_s`` has passed or it has ended; Ctrl-C also stops cleanly.
+@dataclass(frozen=True)
+class LiveJob:
+    """What ``handtrack live`` is asked to do: where to write, which stream, for how long, how to track."""
+
+    angles_csv: str | Path
+    positions_csv: str | Path | None = None
+    stream: str | None = None  # a name or source id; None: the only marker stream there is
+    duration_s: float | None = None  # None: until the stream ends
+    options: TrackerOptions | None = None
+    label_map: dict[str, str] | None = None
+    record: str | Path | None = None  # a C3D of the raw stream
+    publish: str | None = None  # an LSL outlet of the joint angles
+    wait_s: float = 10.0  # for the stream to appear
+    status_every_s: float = 1.0
+    overwrite: bool = False
+    sd_csv: str | Path | None = None
+
+    @property
+    def outputs(self) -> list[Path]:
+        return [Path(p) for p in (self.angles_csv, self.positions_csv, self.sd_csv, self.record) if p is not None]
+
+
+def run_live(model: HandModel, job: LiveJob, status: Callable[[dict], None] | None = None) -> LiveSummary:
+    """Track a live stream until ``job.duration_s`` has passed or it has ended; Ctrl-C also stops cleanly.
 
     The process runs under the normal scheduling policy even if it was started from a GUI thread
     running as SCHED_BATCH (Linux; the threads it creates inherit the policy).
 
     ``status(dict)``, when given, is called once when tracking starts (``event: ready``) and then
-    every ``status_every_s`` with counts and the latency over the last 5 s (``event: status``).
+    every ``job.status_every_s`` with counts and the latency over the last 5 s (``event: status``).
 
     Nothing already on disk is lost: a killed run's rows (``*.partial``) and recording
     (``*.recording/``) at these paths are first recovered to ``*.recovered-<time>.*`` names, and an
-    existing output is refused unless ``overwrite``. If a write fails (a full disk) the run stops
+    existing output is refused unless ``job.overwrite``. If a write fails (a full disk) the run stops
     and says in one line where every sample written so far is kept.
     """
     if hasattr(os, "SCHED_BATCH") and os.sched_getscheduler(0) == os.SCHED_BATCH:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    outputs = [Path(p) for p in (angles_csv, positions_csv, sd_csv, record) if p is not None]
-    for line in recover_before_run(outputs, record):
+    for line in recover_before_run(job.outputs, job.record):
         say(line)
-    refuse_existing(outputs, overwrite)
-    summary = choose_stream(stream, wait_s)
-    warm_up(model, summary.rate_hz if summary.rate_hz > 0 else 100.0, options)
+    refuse_existing(job.outputs, job.overwrite)
+    summary = choose_stream(job.stream, job.wait_s)
+    warm_up(model, summary.rate_hz if summary.rate_hz > 0 else 100.0, job.options)
     source = MarkerSource(summary, ended_after_s=2.0, give_up_s=END_AFTER_S)
-    layout = source.open()
-    live = LiveTracker(
-        model,
-        layout.labels,
-        summary.rate_hz,
-        options,
-        label_map,
-        angles_csv,
-        positions_csv,
-        publish,
-        source=f"LSL stream {summary.name!r}",
-        sd_csv=sd_csv,
-    )
-    recorder = None
-    if record is not None:
-        recorder = Recorder(
-            record, layout.labels, summary.rate_hz, {"name": summary.name, "source_id": summary.source_id}
-        )
-        source.consumers.append(recorder.append)
-    source.consumers.append(live)
-    source.start()
+    live, recorder = _start(model, job, summary, source)
     if status is not None:
-        used = (options or TrackerOptions()).to_dict()  # what this tracker runs with, for the caller to check
+        used = (job.options or TrackerOptions()).to_dict()  # what this tracker runs with, for the caller to check
         status(
-            {"event": "ready", "stream": summary.name, "rate_hz": summary.rate_hz, "publish": publish, "options": used}
+            {"event": "ready", "stream": summary.name, "rate_hz": summary.rate_hz, "publish": job.publish}
+            | {"options": used}
         )
-    next_status = time.monotonic() + status_every_s
     ok = False
     try:
-        t_end = None if duration_s is None else time.monotonic() + duration_s
-        while source.alive and (t_end is None or time.monotonic() < t_end):
-            source.wait(0.1)
-            for ev in source.drain_events():
-                say(ev.message)
-            if status is not None and time.monotonic() >= next_status:
-                next_status += status_every_s
-                status(_status(live, source))
-        source.stop()
-        for ev in source.drain_events():
-            say(ev.message)
+        _follow(live, source, job, status)
         if source.state == "failed":
             raise _failure(source, live, recorder)
         ok = live.tracker.init_frame >= 0
@@ -172,16 +148,49 @@ def run_live(
     finally:
         source.stop()
         rec_info = _close_outputs(live, recorder, ok, failed=source.state == "failed")
-    return LiveSummary(
-        summary.name,
-        live.samples,
-        live.tracked,
-        live.tracker.rejected_total,
-        source.gaps,
-        source.gap_samples,
-        live.latency_summary(),
-        rec_info,
+    counts = (live.samples, live.tracked, live.tracker.rejected_total, source.gaps, source.gap_samples)
+    return LiveSummary(summary.name, *counts, live.latency_summary(), rec_info)
+
+
+def _start(model: HandModel, job: LiveJob, summary: StreamSummary, source: MarkerSource):
+    """Open the stream, the tracker with its CSVs and the recorder; start the source's thread."""
+    layout = source.open()
+    live = LiveTracker(
+        model,
+        layout.labels,
+        summary.rate_hz,
+        job.options,
+        job.label_map,
+        job.angles_csv,
+        job.positions_csv,
+        job.publish,
+        source=f"LSL stream {summary.name!r}",
+        sd_csv=job.sd_csv,
     )
+    recorder = None
+    if job.record is not None:
+        meta = {"name": summary.name, "source_id": summary.source_id}
+        recorder = Recorder(job.record, layout.labels, summary.rate_hz, meta)
+        source.consumers.append(recorder.append)
+    source.consumers.append(live)
+    source.start()
+    return live, recorder
+
+
+def _follow(live: LiveTracker, source: MarkerSource, job: LiveJob, status) -> None:
+    """Until the stream ends, fails or the duration is up: relay the source's events and the status."""
+    next_status = time.monotonic() + job.status_every_s
+    t_end = None if job.duration_s is None else time.monotonic() + job.duration_s
+    while source.alive and (t_end is None or time.monotonic() < t_end):
+        source.wait(0.1)
+        for ev in source.drain_events():
+            say(ev.message)
+        if status is not None and time.monotonic() >= next_status:
+            next_status += job.status_every_s
+            status(_status(live, source))
+    source.stop()
+    for ev in source.drain_events():
+        say(ev.message)
 
 
 def recover_before_run(outputs: list[Path], record: str | Path | None) -> list[str]:

@@ -6,8 +6,8 @@ import threading
 
 import numpy as np
 
-from core.streaming.lsl import LostError, open_values_inlet
-from core.streaming.ring import RingBuffer
+from handtrack.streaming.lsl import LostError, open_values_inlet
+from handtrack.streaming.ring import RingBuffer
 
 
 class StreamListener:

@@ -15,17 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.results import QUALITY_COLUMNS, SD_COLUMNS, quality_cells
-from core.io.unfinished import PARTIAL, hold
-from core.model.kinematics import HandKinematics
-from core.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
-from core.model.params import HandModel
-from core.streaming.channels import protocol_index
-from core.streaming.lsl import angles_outlet, local_clock
-from core.streaming.ring import RingBuffer
-from core.tracking.options import TrackerOptions
-from core.tracking.quality import FrameQuality
-from core.tracking.tracker import Tracker
+from handtrack.io.results import QUALITY_COLUMNS, SD_COLUMNS
+from handtrack.io.unfinished import PARTIAL, hold
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
+from handtrack.model.params import HandModel
+from handtrack.streaming.channels import protocol_index
+from handtrack.streaming.lsl import angles_outlet, local_clock
+from handtrack.streaming.ring import RingBuffer
+from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.sink import RowSink
+from handtrack.tracking.tracker import Tracker
 
 _N_LINEAR = 3  # root_tx..tz stay mm; the other states go out in degrees
 
@@ -46,29 +46,21 @@ class RowWriter:
 
     A process that dies leaves only the ``.partial`` file, which never looks complete; an existing
     ``.partial`` (a killed run's rows) is never opened for writing: recover it first
-    (:func:`core.io.unfinished.recover_partial_rows`).
+    (:func:`core.io.unfinished.recover_partial_rows`). The rows come formatted (``tracking.sink``).
     """
 
-    def __init__(
-        self, path: str | Path, columns: tuple[str, ...], n_values: int, n_tail: int = 0, text_tail: bool = False
-    ) -> None:
+    def __init__(self, path: str | Path, columns: tuple[str, ...]) -> None:
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + PARTIAL)
         self._fh = self.partial.open("x")  # exclusive: FileExistsError rather than truncating a killed run's rows
         hold(self._fh)  # while this run writes it, no recovery (another window on the session) moves it away
         self._fh.write(",".join(columns) + "\n")
-        tail = ",%d" * n_tail + (",%s" if text_tail else "")
-        self._fmt = "%d,%.6f" + ",%.4f" * n_values + tail + "\n"
-        self._empty = "%d,%.6f" + "," * n_values + tail + "\n"  # before initialisation: empty fields
         self.rows = 0
         self._flushed = 0.0
 
-    def write(self, frame: int, time_s: float, values, tail: tuple = ()) -> None:
-        if values is None:
-            self._fh.write(self._empty % (frame, time_s, *tail))
-        else:
-            self._fh.write(self._fmt % (frame, time_s, *values, *tail))
-        self.rows += 1
+    def write(self, text: str) -> None:
+        self._fh.write(text)
+        self.rows += text.count("\n")
 
     def flush(self, every_s: float = 0.1) -> None:
         """Hand buffered rows to the OS, at most every ``every_s`` (one write call per sample is wasted CPU)."""
@@ -132,10 +124,10 @@ class LiveTracker:
         self.index = protocol_index(tuple(stream_labels), self.labels, label_map or {}, source)
         self.rate_hz = float(rate_hz)
         self.tracker = Tracker(model, rate_hz, options)
-        self.angles = RowWriter(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS, N_STATES, 1, True) if angles_csv else None
-        self.quality = FrameQuality(model)
-        self.sd = RowWriter(sd_csv, SD_COLUMNS, N_STATES) if sd_csv else None
-        self.positions = RowWriter(positions_csv, POSITION_COLUMNS, 63) if positions_csv else None
+        self.angles = RowWriter(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS) if angles_csv else None
+        self.sd = RowWriter(sd_csv, SD_COLUMNS) if sd_csv else None
+        self.positions = RowWriter(positions_csv, POSITION_COLUMNS) if positions_csv else None
+        self.sink = RowSink(model, rate_hz, self.angles, self.positions, self.sd)
         self.outlet = angles_outlet(publish, ANGLE_COLUMNS[2:], rate_hz) if publish else None
         # display rows: time_s, 29 states (deg/mm), then one visibility flag per marker (24 for the protocol)
         self.display = RingBuffer(max(64, int(display_s * rate_hz)), 1 + N_STATES + n_markers)
@@ -182,19 +174,7 @@ class LiveTracker:
                 if self.outlet is not None:
                     self.outlet.push_sample(np.r_[out, n_missing].astype(np.float32), ts)
             lat[i] = (local_clock() - ts) * 1e3
-            model_pts = None if x is None else self.quality.kin.points(x)  # once, for the fit and the positions
-            if self.angles is not None:
-                gated = None if x is None else self.tracker.gated()
-                fit = self.quality.frame(x, z, gated, self.tracker.events, model_pts)
-                self.angles.write(frame, time_s, out, (n_missing, quality_cells(*fit)))
-            if self.positions is not None:
-                n = self.quality.kin.n_markers
-                self.positions.write(frame, time_s, None if x is None else model_pts[n:].reshape(-1))
-            if self.sd is not None:
-                sd = None
-                if x is not None:
-                    sd = self.tracker.state_sd(degrees=True)
-                self.sd.write(frame, time_s, sd)
+            self.sink.write(frame, self.tracker.last_log, z[None], {0: self.tracker.events})
             disp[i, 0] = time_s
             if out is not None:
                 disp[i, 1 : 1 + N_STATES] = out

@@ -12,8 +12,8 @@ os.environ.setdefault("LSLAPICFG", str(Path(__file__).with_name("lsl_api.cfg")))
 import pylsl  # noqa: E402
 import pylsl.util  # noqa: E402
 
-from core.io.markerdata import TrialFormatError
-from core.streaming.channels import ChannelDesc, MarkerLayout, parse_layout
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.streaming.channels import ChannelDesc, MarkerLayout, parse_layout
 
 MOCAP_TYPES = ("mocap",)  # compared lower-case: "MoCap" (XDF) and "Mocap" are both seen
 ANGLES_TYPE = "JointAngles"

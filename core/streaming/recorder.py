@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.atomic import atomic_path
-from core.io.c3d import write_c3d
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.unfinished import PARTIAL, hold, in_use, recover_partial_rows, recovered_name
+from handtrack.disk.atomic import atomic_path
+from handtrack.io.c3d import write_c3d
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io.unfinished import PARTIAL, hold, in_use, recover_partial_rows, recovered_name
 
 FORMAT = "handtrack.recording/1"
 _FSYNC_EVERY_S = 1.0

@@ -8,8 +8,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from core.io.markerdata import MarkerData
-from core.streaming.lsl import local_clock, marker_outlet
+from handtrack.io.markerdata import MarkerData
+from handtrack.streaming.lsl import local_clock, marker_outlet
 
 
 def replay(

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.io.markerdata import TrialFormatError
-from core.streaming.channels import MarkerLayout
-from core.streaming.lsl import LostError, MarkerInlet, StreamSummary, find_marker_streams
-from core.streaming.ring import RingBuffer
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.streaming.channels import MarkerLayout
+from handtrack.streaming.lsl import LostError, MarkerInlet, StreamSummary, find_marker_streams
+from handtrack.streaming.ring import RingBuffer
 
 Consumer = Callable[[np.ndarray, np.ndarray], None]  # (timestamps (k,), points (k, markers, 3) mm)
 

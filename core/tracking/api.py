@@ -8,17 +8,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.calibration.errors import CalibrationError, check_handedness
-from core.calibration.rootframe import root_frames
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.model.kinematics import HandKinematics
-from core.model.layout import PROTOCOL_MARKER_SET
-from core.model.params import HandModel
-from core.tracking.options import TrackerOptions
-from core.tracking.quality import trial_quality
-from core.tracking.smoother import smooth_trial
-from core.tracking.tracker import Tracker
-from core.tracking.uncertainty import calibrated_sd
+from handtrack.geometry.handedness import CalibrationError, check_handedness
+from handtrack.geometry.rootframe import root_frames
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import PROTOCOL_MARKER_SET
+from handtrack.model.params import HandModel
+from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.quality import trial_quality
+from handtrack.tracking.smoother import smooth_trial
+from handtrack.tracking.tracker import Tracker
+from handtrack.tracking.uncertainty import calibrated_sd
 
 CHUNK = 256  # frames per call of the compiled loop: cancel and row-writing granularity
 

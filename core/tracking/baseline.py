@@ -10,9 +10,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.model.fk import points_jacobian
-from core.model.kinematics import HandKinematics
-from core.model.layout import N_STATES
+from handtrack.model.fk import points_jacobian
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import N_STATES
 
 
 @numba.njit(cache=True, nogil=True)

@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.markerdata import MarkerData
-from core.model.params import HandModel
-from core.tracking.api import TrackingResult, track
-from core.tracking.options import TrackerOptions
+from handtrack.io.markerdata import MarkerData
+from handtrack.io.trial import TRIAL_SUFFIXES
+from handtrack.model.params import HandModel
+from handtrack.tracking.api import TrackingResult, track
+from handtrack.tracking.options import TrackerOptions
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ def wide_share_pct(result: TrackingResult) -> float:
     """% of tracked frames in which some hinge (PIP, DIP, thumb MCP and IP) has an SD over ``WIDE_SD_DEG``."""
     if result.sd is None:
         return float("nan")
-    from core.model.layout import STATE_INDEX
+    from handtrack.model.layout import STATE_INDEX
 
     tracked = np.isfinite(result.states).all(axis=1)
     if not tracked.any():
@@ -83,7 +84,7 @@ def _init_worker(progress, stop) -> None:
 
 
 def _track_one(k: int, path: str, model: dict, options: TrackerOptions, label_map: dict, smooth: bool):
-    from core.io import read_trial
+    from handtrack.io import read_trial
 
     t0 = time.perf_counter()
     hand = HandModel.from_dict(model)
@@ -165,7 +166,6 @@ def _drain(progress, on_progress) -> None:
 
 def trial_files(folder: str | Path) -> list[Path]:
     """The marker trials in ``folder`` (not HandTrack's own outputs: angle, positions and motion files)."""
-    from core.session import TRIAL_SUFFIXES
 
     out = []
     for p in sorted(Path(folder).iterdir()):

@@ -18,8 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from core.model.fk import FkScratch
-from core.model.layout import N_STATES
+from handtrack.model.fk import FkScratch
+from handtrack.model.layout import N_STATES
 
 # what the plan says a filter does this frame
 AUTO = 0  # update on its present markers; coast if it has none

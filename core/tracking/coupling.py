@@ -16,8 +16,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.model.layout import DIGITS, STATE_INDEX, MarkerSet
-from core.tracking.bundles import Coupling
+from handtrack.model.layout import DIGITS, STATE_INDEX, MarkerSet
+from handtrack.tracking.bundles import Coupling
 
 
 def coupling_prior(

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.model.layout import DIGITS, N_STATES, STATE_INDEX, MarkerSet, digit_marker_labels
-from core.model.params import HandModel
-from core.tracking.bundles import FilterBank
-from core.tracking.options import TrackerOptions
-from core.tracking.uncertainty import factors
+from handtrack.model.layout import DIGITS, N_STATES, STATE_INDEX, MarkerSet, digit_marker_labels
+from handtrack.model.params import HandModel
+from handtrack.tracking.bundles import FilterBank
+from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.uncertainty import factors
 
 DEG = np.pi / 180.0
 _STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}

@@ -15,11 +15,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.model.fk import points_jacobian_rows
-from core.tracking.bundles import AUTO, HOLD, RESET
-from core.tracking.coupling import coupling_step
-from core.tracking.ekf import predict, update
-from core.tracking.uncertainty import sd_from_covariance
+from handtrack.model.fk import points_jacobian_rows
+from handtrack.tracking.bundles import AUTO, HOLD, RESET
+from handtrack.tracking.coupling import coupling_step
+from handtrack.tracking.ekf import predict, update
+from handtrack.tracking.uncertainty import sd_from_covariance
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

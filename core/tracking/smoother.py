@@ -20,9 +20,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from core.model.layout import N_STATES
-from core.tracking.bundles import FrameLog
-from core.tracking.filters import FilterSpec
+from handtrack.model.layout import N_STATES
+from handtrack.tracking.bundles import FrameLog
+from handtrack.tracking.filters import FilterSpec
 
 
 def transition(spec: FilterSpec, cv: bool, dt: float) -> np.ndarray:

@@ -15,19 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io import read_trial
-from core.io.atomic import atomic_path
-from core.io.c3d_stream import iter_chunks, layout
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.results import QUALITY_COLUMNS, SD_COLUMNS, quality_cells
-from core.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
-from core.model.params import HandModel
-from core.tracking.api import check_model_fits_trial, summary_line
-from core.tracking.options import TrackerOptions
-from core.tracking.quality import FrameQuality
-from core.tracking.tracker import Tracker
-
-_DEG_COLS = slice(3, None)
+from handtrack.disk.atomic import atomic_path
+from handtrack.io import read_trial
+from handtrack.io.c3d_stream import iter_chunks, layout
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io.results import QUALITY_COLUMNS, SD_COLUMNS
+from handtrack.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
+from handtrack.model.params import HandModel
+from handtrack.tracking.api import check_model_fits_trial, summary_line
+from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.sink import RowSink
+from handtrack.tracking.tracker import Tracker
 
 
 @dataclass(frozen=True)
@@ -89,45 +87,10 @@ def _source(path: Path, rate_hz: float | None, label_map: dict[str, str], chunk:
     return lay.rate_hz, lay.first_frame, lay.n_frames, chunks, notices
 
 
-class _Rows:
-    """The output rows of one trial, as they come: angles (with fit_rms_mm, flags), positions and SDs."""
-
-    def __init__(self, stack: ExitStack, model: HandModel, angles_csv, positions_csv=None, sd_csv=None) -> None:
-        def open_atomic(path, columns, mode="w"):
-            fh = stack.enter_context(stack.enter_context(atomic_path(path)).open(mode))
-            header = ",".join(columns) + "\n"
-            fh.write(header.encode() if "b" in mode else header)
-            return fh
-
-        self.angles = open_atomic(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS)
-        self.positions = open_atomic(positions_csv, POSITION_COLUMNS) if positions_csv else None
-        self.sd = open_atomic(sd_csv, SD_COLUMNS, "wb") if sd_csv else None  # rows formatted in compiled code
-        self.quality = FrameQuality(model)
-        self.angle_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29 + ["%d"]) + ",%s\n"
-        self.empty_angles = "%d,%.6f" + "," * 29 + ",%d,%s\n"
-        self.pos_fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 63) + "\n"
-        self.empty_pos = "%d,%.6f" + "," * 63 + "\n"
-        self.empty_sd = "%d,%.6f" + "," * 29 + "\n"
-
-    def write(self, frame: int, time_s: float, x, z: np.ndarray, missing: int, tracker: Tracker) -> None:
-        if x is None:
-            cells = quality_cells(*self.quality.frame(None, z))
-            self.angles.write(self.empty_angles % (frame, time_s, missing, cells))
-            if self.positions:
-                self.positions.write(self.empty_pos % (frame, time_s))
-            if self.sd:
-                self.sd.write((self.empty_sd % (frame, time_s)).encode())
-            return
-        vals = x.copy()
-        vals[_DEG_COLS] = np.degrees(vals[_DEG_COLS])
-        pts = self.quality.kin.points(x)  # once: the fit of the markers and the positions both need it
-        cells = quality_cells(*self.quality.frame(x, z, tracker.gated(), tracker.events, pts))
-        self.angles.write(self.angle_fmt % (frame, time_s, *vals, missing, cells))
-        if self.positions:
-            n = self.quality.kin.n_markers
-            self.positions.write(self.pos_fmt % (frame, time_s, *pts[n:].reshape(-1)))
-        if self.sd:
-            self.sd.write(tracker.sd_row(frame, time_s))
+def _open_atomic(stack: ExitStack, path, columns: tuple[str, ...]):
+    fh = stack.enter_context(stack.enter_context(atomic_path(path)).open("w"))
+    fh.write(",".join(columns) + "\n")
+    return fh
 
 
 def track_file(
@@ -141,7 +104,7 @@ def track_file(
     chunk: int = 4096,
     sd_csv: str | Path | None = None,
 ) -> StreamSummary:
-    """Track ``path`` frame by frame and write the CSVs of interfaces.md as rows arrive (atomically: on any
+    """Track ``path`` chunk by chunk and write the CSVs of interfaces.md as rows arrive (atomically: on any
     error no output file is left under its name). ``sd_csv``: the SD of every angle, same rows."""
     path = Path(path)
     labels = model.marker_set.labels
@@ -149,31 +112,33 @@ def track_file(
     head = next(iter(chunks()))[: int(20 * rate)]
     check_model_fits_trial(model, MarkerData(labels, rate, head, str(path)))
     tracker = Tracker(model, rate, options)
-    step_us = np.empty(n_frames, dtype=np.float32)
+    per_frame_us = []
     t = tracked = 0
     with ExitStack() as stack:
-        rows = _Rows(stack, model, angles_csv, positions_csv, sd_csv)
+        angles = _open_atomic(stack, angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS)
+        positions = _open_atomic(stack, positions_csv, POSITION_COLUMNS) if positions_csv else None
+        sd = _open_atomic(stack, sd_csv, SD_COLUMNS) if sd_csv else None
+        sink = RowSink(model, rate, angles, positions, sd)
         for block in chunks():
-            missing = (~np.isfinite(block).all(axis=2)).sum(axis=1)
-            for k in range(len(block)):
-                t0 = time.perf_counter()
-                x = tracker.step(block[k])
-                step_us[t] = (time.perf_counter() - t0) * 1e6
-                frame = first + t
-                rows.write(frame, frame / rate, x, block[k], missing[k], tracker)
-                tracked += x is not None
-                t += 1
+            log = tracker.log(len(block))
+            tracker.frame_events = {}
+            t0 = time.perf_counter()
+            tracker.run(block, log)
+            if tracker.init_frame >= 0 and t + len(block) > tracker.init_frame + 1:
+                per_frame_us.append((time.perf_counter() - t0) * 1e6 / len(block))
+            sink.write(first + t, log, block, tracker.frame_events)
+            tracked += int(np.isfinite(log.states).all(axis=1).sum())
+            t += len(block)
         if tracker.init_frame < 0:
             raise TrialFormatError(
                 f"{path}: no frame has the markers needed to start tracking (3 root markers and 3 of every digit's 4)"
             )
-    after_init = step_us[tracker.init_frame + 1 : t] if tracker.init_frame >= 0 else step_us[:t]
     return StreamSummary(
         t,
         tracked,
         tracker.rejected_total,
         tracker.init_frame,
         tracker.reinit_count,
-        float(np.median(after_init)) if len(after_init) else float("nan"),
+        float(np.median(per_frame_us)) if per_frame_us else float("nan"),
         tuple(notices),
     )

@@ -15,19 +15,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.calibration.geometry import rigid_fit
-from core.model.fk import new_scratch
-from core.model.kinematics import HandKinematics
-from core.model.layout import DIGITS, MIN_ROOT_MARKERS, N_STATES, PROTOCOL_MARKER_SET, MarkerSet, finger_state_slice
-from core.model.limits import state_bounds
-from core.model.params import HandModel
-from core.tracking import kernels
-from core.tracking.baseline import FramewiseSolver
-from core.tracking.bundles import COAST, HOLD, RESET, FrameBook, FrameLog, StepConfig, new_log
-from core.tracking.coupling import build_coupling
-from core.tracking.filters import DEG, build_bank, filter_specs
-from core.tracking.options import TrackerOptions
-from core.tracking.uncertainty import factors, sd_from_covariance, sd_row_bytes
+from handtrack.geometry.rigid import rigid_fit
+from handtrack.model.fk import new_scratch
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import (
+    DIGITS,
+    MIN_ROOT_MARKERS,
+    N_STATES,
+    PROTOCOL_MARKER_SET,
+    MarkerSet,
+    finger_state_slice,
+)
+from handtrack.model.limits import state_bounds
+from handtrack.model.params import HandModel
+from handtrack.tracking import kernels
+from handtrack.tracking.baseline import FramewiseSolver
+from handtrack.tracking.bundles import COAST, HOLD, RESET, FrameBook, FrameLog, StepConfig, new_log
+from handtrack.tracking.coupling import build_coupling
+from handtrack.tracking.filters import DEG, build_bank, filter_specs
+from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.uncertainty import factors, sd_from_covariance
 
 _NO_HOLD = np.empty((0, N_STATES))
 
@@ -89,9 +96,7 @@ class Tracker:
         )  # fmt: skip
         self.book = self._new_book()
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
-        self._sd_buf = np.empty(64 + 24 * N_STATES, dtype=np.uint8)
-        self._sd_scratch = np.empty(N_STATES)
-        self._one = new_log(1, self.n_markers, self.bank.sizes, history=False)
+        self.last_log = new_log(1, self.n_markers, self.bank.sizes, history=False)  # what step() logged
         self.initialised = False
         self.frame = -1
         self.init_frame = -1
@@ -164,7 +169,7 @@ class Tracker:
         """
         z = np.ascontiguousarray(z, dtype=np.float64)[None]
         self.frame_events = {}
-        self.run(z, self._one, held=None if fixed is None else np.asarray(fixed, dtype=np.float64)[None])
+        self.run(z, self.last_log, held=None if fixed is None else np.asarray(fixed, dtype=np.float64)[None])
         self.events = self.frame_events.get(0, [])
         return self.book.x.copy() if self.initialised else None
 
@@ -262,14 +267,6 @@ class Tracker:
         out = np.empty(N_STATES)
         sd_from_covariance(self.bank.p3, self.bank.sd_filter, self.bank.sd_row, k, c, 3 if degrees else N_STATES, out)
         return out
-
-    def sd_row(self, frame: int, time_s: float) -> bytes:
-        """The SD CSV's row for the last frame (frame, time_s, 29 SDs in mm / deg), formatted in compiled code."""
-        bank = self.bank
-        n = sd_row_bytes(
-            bank.p3, bank.sd_filter, bank.sd_row, bank.sd_k, bank.sd_c, frame, time_s, self._sd_scratch, self._sd_buf
-        )
-        return self._sd_buf[:n].tobytes()
 
     def gated(self) -> np.ndarray:
         """(M,) the samples of the last frame that the innovation gate rejected."""

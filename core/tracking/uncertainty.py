@@ -21,7 +21,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.model.layout import N_STATES, STATE_INDEX
+from handtrack.model.layout import N_STATES, STATE_INDEX
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
@@ -86,57 +86,3 @@ def sd_from_covariance(p3, sd_filter, sd_row, k, c, degrees_from, out) -> None:
         v = p3[sd_filter[s], sd_row[s], sd_row[s]]
         x = np.sqrt(k[s] * k[s] * v + c[s] * c[s])
         out[s] = x * 57.29577951308232 if s >= degrees_from else x
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _put_int(buf, at, n):
-    """Write the non-negative integer ``n`` in decimal into ``buf`` from ``at``; returns the new end."""
-    digits = np.empty(20, dtype=np.uint8)
-    k = 0
-    while True:
-        digits[k] = 48 + n % 10
-        n //= 10
-        k += 1
-        if n == 0:
-            break
-    for j in range(k - 1, -1, -1):
-        buf[at] = digits[j]
-        at += 1
-    return at
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _put_fixed(buf, at, value, decimals):
-    """Write non-negative ``value`` with ``decimals`` digits after the point into ``buf`` from ``at``; new end."""
-    scale = 10**decimals
-    n = np.int64(value * scale + 0.5)
-    at = _put_int(buf, at, n // scale)
-    buf[at] = 46  # "."
-    frac = n % scale
-    for j in range(decimals, 0, -1):
-        buf[at + j] = 48 + frac % 10
-        frac //= 10
-    return at + 1 + decimals
-
-
-@numba.njit(cache=True, nogil=True)
-def sd_row_bytes(p3, sd_filter, sd_row, k, c, frame, time_s, scratch, buf) -> int:
-    """One row of the SD CSV (frame, time_s, then every state's SD: mm, then degrees) as ASCII in ``buf``.
-
-    The same numbers as ``"%d,%.6f" + ",%.4f" * 29`` would print (``sd_from_covariance`` into ``scratch``),
-    written without Python's formatting (the row costs about a microsecond instead of four). Returns its
-    length (newline included).
-    """
-    sd_from_covariance(p3, sd_filter, sd_row, k, c, 3, scratch)
-    at = _put_int(buf, 0, frame)
-    buf[at] = 44
-    at = _put_fixed(buf, at + 1, time_s, 6)
-    for s in range(scratch.shape[0]):
-        x = scratch[s]
-        buf[at] = 44
-        if x == x and x < 1e12:  # NaN (never expected) or absurd: an empty field, not garbage digits
-            at = _put_fixed(buf, at + 1, x, 4)
-        else:
-            at += 1
-    buf[at] = 10
-    return at + 1

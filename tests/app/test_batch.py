@@ -6,10 +6,10 @@ import shutil
 
 import numpy as np
 
-from core.io import read_trial
-from core.io.mot import read_mot
-from core.io.results import read_angle_quality, read_angles_csv
-from core.tracking.api import track
+from handtrack.io import read_trial
+from handtrack.io.mot import read_mot
+from handtrack.io.results import read_angle_quality, read_angles_csv
+from handtrack.tracking.api import track
 from tests.app.test_flow import _calibrated_window
 from tests.conftest import SAMPLE
 

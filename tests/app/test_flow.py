@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
 
-from app.main_window import MainWindow
-from core.calibration.subject import Subject
-from core.cli import main
-from core.io.mot import read_mot
-from core.io.results import read_angles_csv
-from core.model.layout import ANGLE_COLUMNS
-from core.model.params import HandModel
+from handtrack.calibration.subject import Subject
+from handtrack.cli import main
+from handtrack.io.mot import read_mot
+from handtrack.io.results import read_angles_csv
+from handtrack.model.layout import ANGLE_COLUMNS
+from handtrack.model.params import HandModel
+from handtrack_app.main_window import MainWindow
 from tests.conftest import SAMPLE
 
 
@@ -210,9 +210,9 @@ def test_calibration_report_export(qtbot, session, tmp_path, no_dialogs):
 def test_marker_set_label_map_is_used_and_remembered(qtbot, tmp_path, no_dialogs):
     import json
 
-    from core.io import read_trial, write_trial
-    from core.io.markerdata import MarkerData
-    from core.session import SessionState
+    from handtrack.io import read_trial, write_trial
+    from handtrack.io.markerdata import MarkerData
+    from handtrack.session import SessionState
 
     folder = tmp_path / "S02"
     folder.mkdir()

@@ -9,16 +9,16 @@ import uuid
 import numpy as np
 import pytest
 
-from app.main_window import MainWindow
-from app.pages.live_page import LivePage
-from app.pages.live_record_dialog import LiveRecordDialog
-from core.io import read_trial
-from core.io.markerdata import MarkerData
-from core.io.results import read_angles_csv
-from core.model.params import HandModel
-from core.streaming.lsl import find_marker_streams
-from core.streaming.recorder import Recorder, partial_dir
-from core.streaming.replay import replay
+from handtrack.io import read_trial
+from handtrack.io.markerdata import MarkerData
+from handtrack.io.results import read_angles_csv
+from handtrack.model.params import HandModel
+from handtrack.streaming.lsl import find_marker_streams
+from handtrack.streaming.recorder import Recorder, partial_dir
+from handtrack.streaming.replay import replay
+from handtrack_app.main_window import MainWindow
+from handtrack_app.pages.live_page import LivePage
+from handtrack_app.pages.live_record_dialog import LiveRecordDialog
 from tests.conftest import SAMPLE
 
 

@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import shutil
 
-from app import settings as app_settings
-from app.main_window import MainWindow
+from handtrack_app import settings as app_settings
+from handtrack_app.main_window import MainWindow
 from tests.conftest import SAMPLE
 
 
@@ -25,7 +25,7 @@ def test_window_opens_the_sample_session(qtbot, tmp_path):
 
 def test_unusable_folder_is_a_message_not_a_crash(qtbot, monkeypatch, tmp_path):
     shown = []
-    monkeypatch.setattr("app.main_window.QMessageBox.warning", lambda *a: shown.append(a[2]))
+    monkeypatch.setattr("handtrack_app.main_window.QMessageBox.warning", lambda *a: shown.append(a[2]))
     (tmp_path / "a_file").write_text("x")
     window = MainWindow()
     qtbot.addWidget(window)

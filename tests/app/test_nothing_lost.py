@@ -17,16 +17,16 @@ import uuid
 import numpy as np
 import pytest
 
-from app.pages.live_page import LivePage
-from app.pages.live_record_dialog import LiveRecordDialog
-from core.calibration.subject import Subject
-from core.io import read_trial
-from core.io.unfinished import is_recovered
-from core.model.params import HandModel
-from core.session import SessionFolder, SessionState
-from core.streaming.lsl import find_marker_streams
-from core.streaming.recorder import recover_unfinished, unfinished_recordings
-from core.streaming.replay import replay
+from handtrack.calibration.subject import Subject
+from handtrack.io import read_trial
+from handtrack.io.unfinished import is_recovered
+from handtrack.model.params import HandModel
+from handtrack.session import SessionFolder, SessionState
+from handtrack.streaming.lsl import find_marker_streams
+from handtrack.streaming.recorder import recover_unfinished, unfinished_recordings
+from handtrack.streaming.replay import replay
+from handtrack_app.pages.live_page import LivePage
+from handtrack_app.pages.live_record_dialog import LiveRecordDialog
 from tests.conftest import SAMPLE
 from tests.core.test_nothing_lost import MOMENTS, assert_run_of_source, last_count, moments, spawn_stream, stop
 from tests.forkserver import ForkServer

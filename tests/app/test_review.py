@@ -9,11 +9,11 @@ import shutil
 import numpy as np
 from PySide6.QtCore import Qt
 
-from app.main_window import MainWindow
-from core.calibration.quality import report_cards
-from core.cli import main
-from core.io.c3d import write_c3d
-from core.model.layout import STATE_INDEX
+from handtrack.calibration.quality import report_cards
+from handtrack.cli import main
+from handtrack.io.c3d import write_c3d
+from handtrack.model.layout import STATE_INDEX
+from handtrack_app.main_window import MainWindow
 from tests.conftest import SAMPLE
 from tests.core.helpers import calibration_case
 
@@ -80,9 +80,9 @@ def test_cli_force_records_that_the_model_was_forced(tmp_path, capsys):
 
 
 def test_the_thickness_diagram_numbers_the_form_and_follows_the_field(qtbot):
-    from app.pages.thickness_page import ThicknessPage, typical_range_mm
-    from app.views.hand_diagram import ORDER
-    from core.model.nominal import NOMINAL_THICKNESS_MM
+    from handtrack.model.nominal import NOMINAL_THICKNESS_MM
+    from handtrack_app.pages.thickness_page import ThicknessPage, typical_range_mm
+    from handtrack_app.views.hand_diagram import ORDER
 
     page = ThicknessPage()
     qtbot.addWidget(page)
@@ -107,8 +107,8 @@ def test_the_thickness_diagram_numbers_the_form_and_follows_the_field(qtbot):
 def test_clicking_a_plot_moves_the_3d_hand_there(qtbot, tmp_path):
     from PySide6.QtCore import QPointF
 
-    from app.pages.tracking_page import TrackingPage
-    from core.model.params import HandModel
+    from handtrack.model.params import HandModel
+    from handtrack_app.pages.tracking_page import TrackingPage
 
     page = TrackingPage()
     qtbot.addWidget(page)
@@ -132,7 +132,7 @@ def test_clicking_a_plot_moves_the_3d_hand_there(qtbot, tmp_path):
     np.testing.assert_array_equal(shown_markers, page.trials[str(SAMPLE / "grasp.c3d")].points[frame])
     assert all(abs(c.value() - frame / result.rate_hz) < 1e-9 for c in page.plots.cursors)
     # every angle is drawn with its +-1.96 SD band, which hides with its channel
-    from core.model.layout import STATE_INDEX
+    from handtrack.model.layout import STATE_INDEX
 
     i = STATE_INDEX["I_DIP_flex"]
     low, high, fill = page.plots.bands[i]

@@ -6,14 +6,14 @@ import json
 import shutil
 from dataclasses import replace
 
-from app.main_window import MainWindow
-from app.pages.live_page import engine_command
-from app.views.settings_panel import SettingsPanelWidget
-from core.cli import _tracker_options, build_parser
-from core.io import read_trial
-from core.io.markerdata import MarkerData
-from core.model.params import HandModel
-from core.tracking.options import TrackerOptions, option_specs
+from handtrack.cli import _tracker_options, build_parser
+from handtrack.io import read_trial
+from handtrack.io.markerdata import MarkerData
+from handtrack.model.params import HandModel
+from handtrack.tracking.options import TrackerOptions, option_specs
+from handtrack_app.main_window import MainWindow
+from handtrack_app.pages.live_page import engine_command
+from handtrack_app.views.settings_panel import SettingsPanelWidget
 from tests.app.test_live import _replaying
 from tests.conftest import SAMPLE
 
@@ -68,7 +68,7 @@ def test_engine_command_round_trips_through_the_cli_parser():
         thumb_velocity_sd=123.25,
     )
     cmd = engine_command(SAMPLE / "m.json", SAMPLE / "a.csv", "S", "P", None, opts)
-    args = build_parser().parse_args(cmd[3:])  # after "python -m core"
+    args = build_parser().parse_args(cmd[3:])  # after "python -m handtrack"
     assert _tracker_options(args) == opts
     assert _tracker_options(build_parser().parse_args(["live", "m.json", "-o", "a.csv"])) == TrackerOptions()
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.calibration.subject import Subject
-from core.io.markerdata import MarkerData
-from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS
-from core.simulate.session import subject_of
-from core.simulate.subject import make_subject
-from core.simulate.trials import RATE_HZ, calibration_trajectory, observe
+from handtrack.calibration.subject import Subject
+from handtrack.io.markerdata import MarkerData
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import MARKER_LABELS
+from handtrack.simulate.session import subject_of
+from handtrack.simulate.subject import make_subject
+from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, observe
 
 
 def calibration_case(

@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from core.calibration.calibrate import CalibrationError, calibrate
-from core.calibration.subject import Subject, SubjectError
-from core.cli import main
-from core.io import write_trial
-from core.io.markerdata import MarkerData
-from core.model.kinematics import HandKinematics, rotvec_matrix
-from core.model.layout import DIGITS, MARKER_INDEX, N_MARKERS, STATE_INDEX
+from handtrack.calibration.calibrate import CalibrationError, calibrate
+from handtrack.calibration.subject import Subject, SubjectError
+from handtrack.cli import main
+from handtrack.io import write_trial
+from handtrack.io.markerdata import MarkerData
+from handtrack.model.kinematics import HandKinematics, rotvec_matrix
+from handtrack.model.layout import DIGITS, MARKER_INDEX, N_MARKERS, STATE_INDEX
 from tests.core.helpers import calibration_case
 
 JOINT_ROWS = slice(N_MARKERS + 1, None)  # every joint centre and fingertip centre (not the wrist)
@@ -224,8 +224,8 @@ def test_trial_without_root_frame_is_an_error():
 
 
 def test_several_trials_report_which_trial_covered_which_joint():
-    from core.io.markerdata import MarkerData
-    from core.model.layout import finger_state_slice
+    from handtrack.io.markerdata import MarkerData
+    from handtrack.model.layout import finger_state_slice
 
     index = range(finger_state_slice("I").start, finger_state_slice("I").stop)
     others = [i for d in "MRLT" for i in range(finger_state_slice(d).start, finger_state_slice(d).stop)]
@@ -246,13 +246,13 @@ def test_several_trials_report_which_trial_covered_which_joint():
 def test_unmeasured_thicknesses_are_estimated_from_hand_size_and_flagged(tmp_path, capsys):
     import json
 
-    from core.calibration.thickness import hand_scale
-    from core.cli import main
-    from core.model.params import HandModel
+    from handtrack.calibration.thickness import hand_scale
+    from handtrack.cli import main
+    from handtrack.model.params import HandModel
 
     subject, trial, truth, _ = calibration_case(35, duration_s=15)
     # the simulated subject's true scale: its finger link sums over the nominal hand's
-    from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM
+    from handtrack.model.nominal import NOMINAL_FINGER_LENGTHS_MM
 
     true_scale = np.median([sum(truth.digits[d].lengths_mm) / sum(NOMINAL_FINGER_LENGTHS_MM[d]) for d in "IMRL"])
     scale = hand_scale([trial])

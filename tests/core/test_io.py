@@ -9,9 +9,9 @@ import ezc3d
 import numpy as np
 import pytest
 
-from core.io import MarkerData, TrialFormatError, read_trial, write_trial
-from core.io.c3d import read_c3d
-from core.model.layout import MARKER_LABELS
+from handtrack.io import MarkerData, TrialFormatError, read_trial, write_trial
+from handtrack.io.c3d import read_c3d
+from handtrack.model.layout import MARKER_LABELS
 
 
 def _data(rng, n=80, labels=MARKER_LABELS) -> MarkerData:
@@ -167,7 +167,7 @@ def test_unknown_type_and_missing_file(tmp_path):
 
 
 def test_failed_write_leaves_nothing(tmp_path):
-    from core.io.atomic import atomic_path
+    from handtrack.disk.atomic import atomic_path
 
     target = tmp_path / "out.csv"
     target.write_text("previous result")
@@ -206,9 +206,9 @@ def test_own_c3d_reader_equals_ezc3d(name):
 def test_mot_follows_opensims_layout(tmp_path):
     """OpenSim's Storage layout: name, version=1, nRows, nColumns (time included), inDegrees=yes, endheader,
     a tab-separated header row starting with 'time', then the rows; a frame not yet tracked is NaN."""
-    from core.cli import main
-    from core.io.mot import MOT_COLUMNS, read_mot
-    from core.io.results import read_angles_csv
+    from handtrack.cli import main
+    from handtrack.io.mot import MOT_COLUMNS, read_mot
+    from handtrack.io.results import read_angles_csv
 
     a, m = tmp_path / "a.csv", tmp_path / "pinch.mot"
     args = ["track", "sample_data/truth/model.json", "sample_data/pinch.c3d", "-o", str(a), "--mot", str(m)]

@@ -13,12 +13,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 APP_WORK = """
-from core import jit
-from core.calibration.calibrate import calibrate
-from core.calibration.subject import Subject
-from core.io import read_trial
-from core.tracking.api import track
-from core.tracking.options import TrackerOptions
+from handtrack import jit
+from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.subject import Subject
+from handtrack.io import read_trial
+from handtrack.tracking.api import track
+from handtrack.tracking.options import TrackerOptions
 model = calibrate(Subject.load('sample_data/subject.json'), [read_trial('sample_data/calibration.c3d').select()]).model
 data = read_trial('sample_data/pinch.c3d').select(model.marker_set.labels)
 result = track(model, data)
@@ -36,9 +36,9 @@ def _run(*args: str) -> str:
 
 
 def test_after_the_warm_up_the_app_work_compiles_nothing():
-    first = _run("-m", "core.jit")  # what scripts/setup.sh runs; quick when the cache is already warm
+    first = _run("-m", "handtrack.jit")  # what scripts/setup.sh runs; quick when the cache is already warm
     assert first.startswith("numba kernels: ")
-    assert _run("-m", "core.jit").startswith("numba kernels: all loaded from the cache")
+    assert _run("-m", "handtrack.jit").startswith("numba kernels: all loaded from the cache")
     out = dict(line.split(": ", 1) for line in _run("-c", APP_WORK).splitlines())
     assert out["compiled"] == "", f"compiled in the app's work although warmed up: {out['compiled']}"
     assert int(out["loaded"]) >= 8  # the top-level kernels came from the cache (the rest are inlined)

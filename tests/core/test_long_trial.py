@@ -7,13 +7,13 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from core.calibration.calibrate import calibrate
-from core.calibration.subject import Subject
-from core.io import read_trial, write_trial
-from core.io.markerdata import MarkerData
-from core.io.results import read_angles_csv
-from core.tracking.api import track
-from core.tracking.stream import track_file
+from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.subject import Subject
+from handtrack.io import read_trial, write_trial
+from handtrack.io.markerdata import MarkerData
+from handtrack.io.results import read_angles_csv
+from handtrack.tracking.api import track
+from handtrack.tracking.stream import track_file
 from tests.conftest import SAMPLE
 
 

@@ -19,18 +19,18 @@ import numpy as np
 import pylsl
 import pytest
 
-from core.io import read_trial
-from core.io.c3d import write_c3d
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.results import read_angles_csv
-from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS
-from core.model.params import HandModel
-from core.streaming.live import LiveTracker
-from core.streaming.lsl import find_marker_streams
-from core.streaming.recorder import Recorder, partial_dir, read_partial, recover
-from core.streaming.replay import replay
-from core.streaming.source import MarkerSource
-from core.tracking.api import track
+from handtrack.io import read_trial
+from handtrack.io.c3d import write_c3d
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io.results import read_angles_csv
+from handtrack.model.layout import ANGLE_COLUMNS, MARKER_LABELS
+from handtrack.model.params import HandModel
+from handtrack.streaming.live import LiveTracker
+from handtrack.streaming.lsl import find_marker_streams
+from handtrack.streaming.recorder import Recorder, partial_dir, read_partial, recover
+from handtrack.streaming.replay import replay
+from handtrack.streaming.source import MarkerSource
+from handtrack.tracking.api import track
 
 SAMPLE = Path("sample_data")
 RATE_SCALE = 4.0  # 120 Hz trials go out at 480 Hz: the tests take a quarter of real time
@@ -70,7 +70,7 @@ def _source(name, **kw) -> MarkerSource:
 
 
 def _spawn_stream(path: Path, name: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "core", "stream", str(path), "--name", name, "--rate-scale", str(RATE_SCALE)]
+    cmd = [sys.executable, "-m", "handtrack", "stream", str(path), "--name", name, "--rate-scale", str(RATE_SCALE)]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -145,9 +145,9 @@ def test_source_killed_mid_stream_keeps_data_and_resumes(pinch, tmp_path):
 
 RECORDER_SCRIPT = """
 import sys, time
-from core.streaming.lsl import find_marker_streams
-from core.streaming.recorder import Recorder
-from core.streaming.source import MarkerSource
+from handtrack.streaming.lsl import find_marker_streams
+from handtrack.streaming.recorder import Recorder
+from handtrack.streaming.source import MarkerSource
 src = MarkerSource(find_marker_streams(5.0, name=sys.argv[1])[0])
 lay = src.open()
 rec = Recorder(sys.argv[2], lay.labels, src.summary.rate_hz, {"name": sys.argv[1]})
@@ -287,7 +287,7 @@ def test_label_missing_from_protocol_and_nan_only_markers(model):
 
 
 def test_cli_live_without_a_stream_is_one_line(tmp_path, capsys):
-    from core.cli import main
+    from handtrack.cli import main
 
     code = main(
         [

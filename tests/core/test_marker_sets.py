@@ -11,17 +11,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from core.calibration.calibrate import calibrate
-from core.calibration.subject import Subject
-from core.io.labels import load_label_map
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.model import tree
-from core.model.kinematics import HandKinematics
-from core.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, MarkerSet, marker_set_from_map
-from core.simulate.session import subject_of
-from core.simulate.subject import make_subject
-from core.simulate.trials import RATE_HZ, calibration_trajectory, observe, pinch_trajectory
-from core.tracking.api import track
+from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.subject import Subject
+from handtrack.io.labels import load_label_map
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.model import tree
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, MarkerSet, marker_set_from_map
+from handtrack.simulate.session import subject_of
+from handtrack.simulate.subject import make_subject
+from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, observe, pinch_trajectory
+from handtrack.tracking.api import track
 
 FOREARM = {
     "RS": (-26.0, -12.0, 2.0),
@@ -118,7 +118,7 @@ def test_marker_set_errors(forearm_case, tmp_path):
     # the protocol's WR1-WR4 need the bracelet size: a subject without it is refused for them
     d = subject_of(truth).to_dict()
     subject = Subject.from_dict({k: v for k, v in d.items() if k != "bracelet_mm"})
-    from core.calibration.calibrate import CalibrationError
+    from handtrack.calibration.calibrate import CalibrationError
 
     with pytest.raises(CalibrationError, match="no bracelet_mm"):
         calibrate(subject, [proto])
@@ -156,7 +156,7 @@ def test_topology_cache_tells_marker_sets_apart():
 @pytest.mark.parametrize("hand", ["right", "left"])
 def test_marker_line_angles_follow_the_true_flexion(hand):
     """The model-free check used on real data: signed marker-line angles track the simulator's joint angles."""
-    from core.calibration.geometry import marker_flexion_deg
+    from handtrack.geometry.rigid import marker_flexion_deg
 
     model = make_subject(61, hand)
     kin = HandKinematics(model)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.model.kinematics import POINT_NAMES, HandKinematics
-from core.model.layout import DIGITS, FINGERS, N_STATES, STATE_INDEX, SUBCHAINS, digit_marker_labels
-from core.model.limits import LIMITS_DEG
-from core.simulate.subject import make_subject
+from handtrack.model.kinematics import POINT_NAMES, HandKinematics
+from handtrack.model.layout import DIGITS, FINGERS, N_STATES, STATE_INDEX, SUBCHAINS, digit_marker_labels
+from handtrack.model.limits import LIMITS_DEG
+from handtrack.simulate.subject import make_subject
 
 P = {n: i for i, n in enumerate(POINT_NAMES[:24])}  # markers by label
 # positions-CSV names share spelling with marker labels (T_MCP ...), so index them past the markers

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.io import read_trial
-from core.io.results import read_angles_csv, read_positions_csv, read_sd_csv
-from core.model.params import HandModel
-from core.streaming.headless import recover_before_run
-from core.streaming.recorder import partial_dir
+from handtrack.io import read_trial
+from handtrack.io.results import read_angles_csv, read_positions_csv, read_sd_csv
+from handtrack.model.params import HandModel
+from handtrack.streaming.headless import recover_before_run
+from handtrack.streaming.recorder import partial_dir
 from tests.conftest import ROOT, SAMPLE
 from tests.forkserver import ForkServer
 
@@ -46,7 +46,7 @@ def moments(seed: int, span_s: float, n: int = MOMENTS) -> np.ndarray:
 
 
 def spawn_stream(path: Path, name: str, loop: bool = True) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "core", "stream", str(path), "--name", name, "--rate-scale", str(RATE_SCALE)]
+    cmd = [sys.executable, "-m", "handtrack", "stream", str(path), "--name", name, "--rate-scale", str(RATE_SCALE)]
     cmd += ["--wait-consumer", "60"] + (["--loop"] if loop else [])
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
@@ -80,7 +80,7 @@ def test_second_run_never_overwrites_a_recovered_recording(looping_head, tmp_pat
     name = f"ht-lost-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     a, raw = tmp_path / "a.csv", tmp_path / "raw.c3d"
-    live = [sys.executable, "-m", "core", "live", str(MODEL), "-o", str(a), "--stream", name, "--record", str(raw)]
+    live = [sys.executable, "-m", "handtrack", "live", str(MODEL), "-o", str(a), "--stream", name, "--record", str(raw)]
     live += ["--no-publish", "--status-json", "--sd", str(tmp_path / "sd.csv")]
     try:
         first = subprocess.Popen(live, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -124,7 +124,7 @@ def test_second_run_never_overwrites_a_recovered_recording(looping_head, tmp_pat
 
 # -- the kill-test suite ------------------------------------------------------------------------------
 def _complete_run(server, tmp_path, argv) -> float:
-    code, sig, took = server.run_and_kill("core.cli:main", [argv], tmp_path / "full.log", after_s=120)
+    code, sig, took = server.run_and_kill("handtrack.cli:main", [argv], tmp_path / "full.log", after_s=120)
     assert code == 0 and sig is None, (tmp_path / "full.log").read_text()
     return took
 
@@ -139,7 +139,7 @@ def test_track_killed_at_random_moments(server, tmp_path):
     for k, t in enumerate(moments(1801, 1.2 * took)):
         for f in whole:
             f.unlink(missing_ok=True)
-        _, sig, _ = server.run_and_kill("core.cli:main", [argv], tmp_path / f"{k}.log", after_s=float(t))
+        _, sig, _ = server.run_and_kill("handtrack.cli:main", [argv], tmp_path / f"{k}.log", after_s=float(t))
         killed += sig == signal.SIGKILL
         for f, content in whole.items():  # a final name holds the whole file or nothing
             assert not f.exists() or f.read_bytes() == content, f"moment {t:.3f} s: {f.name} incomplete"
@@ -157,7 +157,7 @@ def test_calibrate_killed_at_random_moments(server, tmp_path):
     killed = 0
     for k, t in enumerate(moments(1802, 1.15 * took)):
         out.unlink(missing_ok=True)
-        _, sig, _ = server.run_and_kill("core.cli:main", [argv], tmp_path / f"{k}.log", after_s=float(t))
+        _, sig, _ = server.run_and_kill("handtrack.cli:main", [argv], tmp_path / f"{k}.log", after_s=float(t))
         killed += sig == signal.SIGKILL
         assert not out.exists() or out.read_bytes() == whole, f"moment {t:.3f} s: MODEL.json incomplete"
     assert killed >= MOMENTS // 2
@@ -210,7 +210,7 @@ def test_live_record_onto_a_full_disk_stops_cleanly_and_keeps_every_sample(loopi
     name = f"ht-full-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     a, raw = small_disk / "a.csv", small_disk / "raw.c3d"
-    cmd = [sys.executable, "-m", "core", "live", str(MODEL), "-o", str(a), "--stream", name, "--record", str(raw)]
+    cmd = [sys.executable, "-m", "handtrack", "live", str(MODEL), "-o", str(a), "--stream", name, "--record", str(raw)]
     try:
         run = subprocess.run(
             cmd + ["--no-publish", "--duration", "30"], cwd=ROOT, capture_output=True, text=True, timeout=60

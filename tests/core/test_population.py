@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.model.kinematics import HandKinematics
-from core.model.layout import POSITION_POINTS, STATE_INDEX
-from core.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
-from core.simulate.population import lateral_offsets, population_subject, true_points
-from core.simulate.trials import calibration_trajectory
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import POSITION_POINTS, STATE_INDEX
+from handtrack.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
+from handtrack.simulate.population import lateral_offsets, population_subject, true_points
+from handtrack.simulate.trials import calibration_trajectory
 
 SEEDS = range(40)
 

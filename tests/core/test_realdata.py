@@ -13,18 +13,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.calibration.calibrate import calibrate
-from core.calibration.geometry import marker_flexion_deg
-from core.calibration.rootframe import placement_groups
-from core.calibration.thickness import with_estimated_thicknesses
-from core.io import read_trial
-from core.io.labels import load_label_map
-from core.io.markerdata import MarkerData
-from core.io.results import read_angles_csv
-from core.model.kinematics import HandKinematics
-from core.model.layout import MARKER_LABELS, POSITION_POINTS, STATE_INDEX, MarkerSet
-from core.model.params import HandModel
-from core.tracking.api import track
+from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.thickness import with_estimated_thicknesses
+from handtrack.geometry.rigid import marker_flexion_deg
+from handtrack.geometry.rootframe import placement_groups
+from handtrack.io import read_trial
+from handtrack.io.labels import load_label_map
+from handtrack.io.markerdata import MarkerData
+from handtrack.io.results import read_angles_csv
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import MARKER_LABELS, POSITION_POINTS, STATE_INDEX, MarkerSet
+from handtrack.model.params import HandModel
+from handtrack.tracking.api import track
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "realdata"
 SHARED = Path(__file__).resolve().parents[3] / "shared" / "realdata"
@@ -136,7 +136,7 @@ def test_real_trial_calibrates_and_tracks(name, moving, joint):
 def test_command_line_on_a_real_trial(tmp_path, capsys):
     """The CLI path a lab would take: no calipers, a label map with forearm markers, --force past the
     single-digit coverage fail; track needs the same map and says so when it is left out."""
-    from core.cli import main
+    from handtrack.cli import main
 
     trial = DATA / "qualisys-hand-flexion" / "Middle_flexion_trial0.csv"
     subject = tmp_path / "subject.json"
@@ -154,7 +154,7 @@ def test_command_line_on_a_real_trial(tmp_path, capsys):
 
 def test_a_trial_without_one_forearm_marker_is_calibrated_and_tracked(tmp_path, capsys):
     """Middle_flexion_trial1 has no EL column at all: three forearm markers remain, so it is a notice."""
-    from core.cli import main
+    from handtrack.cli import main
 
     trial = DATA / "qualisys-hand-flexion-more" / "Middle_flexion_trial1.csv"
     assert "EL" not in read_trial(trial).labels

@@ -7,14 +7,14 @@ import json
 import ezc3d
 import numpy as np
 
-from core.calibration.subject import Subject
-from core.cli import main
-from core.io.results import read_angles_csv, read_positions_csv
-from core.model.kinematics import HandKinematics
-from core.model.layout import ANGLE_COLUMNS, MARKER_LABELS, POSITION_POINTS
-from core.model.params import HandModel
-from core.simulate.session import read_contacts
-from core.simulate.trials import RATE_HZ
+from handtrack.calibration.subject import Subject
+from handtrack.cli import main
+from handtrack.io.results import read_angles_csv, read_positions_csv
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import ANGLE_COLUMNS, MARKER_LABELS, POSITION_POINTS
+from handtrack.model.params import HandModel
+from handtrack.simulate.session import read_contacts
+from handtrack.simulate.trials import RATE_HZ
 
 
 def test_cli_simulate_writes_a_session(tmp_path, capsys):

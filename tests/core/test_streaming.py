@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.io import read_trial
-from core.io.markerdata import TrialFormatError
-from core.model.layout import MARKER_LABELS
-from core.streaming.channels import ChannelDesc, parse_layout, protocol_index
-from core.streaming.recorder import Recorder, frames_from_timestamps, partial_dir, read_partial, recover
-from core.streaming.ring import RingBuffer
+from handtrack.io import read_trial
+from handtrack.io.markerdata import TrialFormatError
+from handtrack.model.layout import MARKER_LABELS
+from handtrack.streaming.channels import ChannelDesc, parse_layout, protocol_index
+from handtrack.streaming.recorder import Recorder, frames_from_timestamps, partial_dir, read_partial, recover
+from handtrack.streaming.ring import RingBuffer
 
 
 def _xdf(markers, unit="millimeters"):
@@ -134,14 +134,14 @@ def test_empty_recording_leaves_nothing(tmp_path):
 
 def test_a_recording_in_progress_is_not_recovered_from_under_its_writer(tmp_path):
     """Opening the session in a second window while it records must not move the live files away."""
-    from core.streaming.live import RowWriter
-    from core.streaming.recorder import recover_unfinished
+    from handtrack.streaming.live import RowWriter
+    from handtrack.streaming.recorder import recover_unfinished
 
     rec = Recorder(tmp_path / "live_1.c3d", ("A",), 100.0, {"name": "s"})
     rec.append(np.arange(5) / 100.0, np.zeros((5, 1, 3)))
     (tmp_path / "live").mkdir()
-    rows = RowWriter(tmp_path / "live" / "a.csv", ("frame",), 0)
-    rows.write(0, 0.0, [])
+    rows = RowWriter(tmp_path / "live" / "a.csv", ("frame",))
+    rows.write("0\n")
     rows.flush(0.0)
     assert recover_unfinished(tmp_path) == []  # both still being written
     assert partial_dir(tmp_path / "live_1.c3d").exists() and rows.partial.exists()

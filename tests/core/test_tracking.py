@@ -14,14 +14,14 @@ import json
 import numpy as np
 import pytest
 
-from core.calibration.calibrate import CalibrationError, calibrate
-from core.calibration.subject import Subject
-from core.cli import main
-from core.io import read_trial
-from core.io.markerdata import MarkerData, TrialFormatError
-from core.io.results import read_angles_csv, read_positions_csv
-from core.model.kinematics import HandKinematics
-from core.model.layout import (
+from handtrack.calibration.calibrate import CalibrationError, calibrate
+from handtrack.calibration.subject import Subject
+from handtrack.cli import main
+from handtrack.io import read_trial
+from handtrack.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io.results import read_angles_csv, read_positions_csv
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import (
     ANGLE_COLUMNS,
     MARKER_INDEX,
     POSITION_COLUMNS,
@@ -29,13 +29,13 @@ from core.model.layout import (
     STATE_INDEX,
     digit_marker_labels,
 )
-from core.model.limits import state_bounds
-from core.model.params import HandModel
-from core.simulate.session import read_contacts, simulate_session
-from core.tracking.api import track
-from core.tracking.baseline import FramewiseSolver
-from core.tracking.options import TrackerOptions
-from core.tracking.tracker import Tracker, usable_for_init
+from handtrack.model.limits import state_bounds
+from handtrack.model.params import HandModel
+from handtrack.simulate.session import read_contacts, simulate_session
+from handtrack.tracking.api import track
+from handtrack.tracking.baseline import FramewiseSolver
+from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.tracker import Tracker, usable_for_init
 
 TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
@@ -219,7 +219,7 @@ def test_cli_bad_inputs(session, tmp_path, capsys):
     model.save(tmp_path / "MODEL.json")
     data = read_trial(out / "pinch.c3d").select()
     # a trial missing a required label
-    from core.io import write_trial
+    from handtrack.io import write_trial
 
     write_trial(MarkerData(data.labels[:-1], data.rate_hz, data.points[:, :-1], "x"), tmp_path / "nolabel.c3d")
     assert (
@@ -293,7 +293,7 @@ def test_a_label_swap_is_flagged_and_forgotten_within_10_frames(session):
 
 def test_fit_rms_is_the_seen_markers_distance_from_the_model(session, tmp_path):
     """``fit_rms_mm`` as written equals a recomputation from the written angles, and the truth's own fit."""
-    from core.io.results import read_angle_quality
+    from handtrack.io.results import read_angle_quality
 
     out, model = session
     a = tmp_path / "a.csv"
@@ -328,7 +328,7 @@ def _save(model, folder):
 def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, tmp_path):
     """--sd: the same rows and angle columns as the joint-angle CSV, never NaN where the angle is not, and a
     digit's SD is larger while one of its markers is hidden than while all are seen (forward and smoothed)."""
-    from core.io.results import SD_COLUMNS, read_sd_csv
+    from handtrack.io.results import SD_COLUMNS, read_sd_csv
 
     out, model = session
     path = _save(model, tmp_path)
@@ -350,7 +350,7 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 
 def test_reported_sd_is_the_calibrated_filter_sd(session):
     """sd = sqrt((k sd_filter)^2 + c^2) per joint group; --raw-sd (sd_calibration=False) gives the filter's."""
-    from core.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd
+    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd
 
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
@@ -364,20 +364,24 @@ def test_reported_sd_is_the_calibrated_filter_sd(session):
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
 
 
-def test_the_compiled_sd_row_prints_what_python_would(session):
-    """The SD CSV's rows come from compiled code: byte for byte the "%d,%.6f" + ",%.4f" * 29 text."""
+def test_the_sd_csv_holds_the_trackers_sd_of_every_frame(session, tmp_path):
+    """``handtrack track --sd``: each row is the SD the tracker reports after that frame (mm, deg)."""
+    from handtrack.io.results import read_sd_csv
+
     out, model = session
     data = read_trial(out / "grasp.c3d").select()
+    sd_csv = tmp_path / "sd.csv"
+    assert main(["track", _save(model, tmp_path), str(out / "grasp.c3d"), "-o", str(tmp_path / "a.csv"),
+                 "--sd", str(sd_csv)]) == 0  # fmt: skip
+    rows = read_sd_csv(sd_csv)
     tracker = Tracker(model, data.rate_hz)
-    fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * 29) + "\n"
-    rows = 0
+    expected = np.full((400, 29), np.nan)
     for t in range(400):
-        if tracker.step(data.points[t]) is None:
-            continue
-        time_s = (t + 0.123456789) / data.rate_hz
-        assert tracker.sd_row(t, time_s).decode() == fmt % (t, time_s, *tracker.state_sd(degrees=True).tolist())
-        rows += 1
-    assert rows > 350
+        if tracker.step(data.points[t]) is not None:
+            expected[t] = tracker.state_sd(degrees=True)
+    assert np.isfinite(expected).all(axis=1).sum() > 350
+    np.testing.assert_array_equal(rows[:400, 0], np.arange(400) + data.first_frame)
+    np.testing.assert_allclose(rows[:400, 2:], expected, atol=0.6e-4)  # the CSV's 4 decimals
 
 
 def test_a_hidden_digit_grows_wide_and_is_not_falsely_tight_when_it_returns(session):

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.io import read_trial
-from core.io.markerdata import MarkerData, TrialFormatError
+from handtrack.io import read_trial
+from handtrack.io.markerdata import MarkerData, TrialFormatError
 from tests.conftest import SAMPLE
 
 

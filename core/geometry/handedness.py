@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.model.layout import DIGIT_MARKER_LABELS, FINGERS
+from handtrack.model.layout import DIGIT_MARKER_LABELS, FINGERS
 
 DIGIT_INDEX = {lab: i for i, lab in enumerate(DIGIT_MARKER_LABELS)}
 

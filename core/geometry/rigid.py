@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.model.kinematics import MIRROR
-from core.model.layout import digit_marker_labels
+from handtrack.model.kinematics import MIRROR
+from handtrack.model.layout import digit_marker_labels
 
 
 def bracelet_template(length_mm: float, width_mm: float) -> np.ndarray:

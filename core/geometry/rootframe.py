@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.calibration.geometry import BraceletFrames, rigid_fit
-from core.model.kinematics import MIRROR
-from core.model.layout import DIGIT_MARKER_LABELS
+from handtrack.geometry.rigid import BraceletFrames, rigid_fit
+from handtrack.model.kinematics import MIRROR
+from handtrack.model.layout import DIGIT_MARKER_LABELS
 
 _MCP = {d: DIGIT_MARKER_LABELS.index(f"{d}_MCP") for d in "IMRL"}  # rows in the 20 digit markers
 

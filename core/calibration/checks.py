@@ -1,0 +1,179 @@
+"""The calibration's checks: each a graded number with a hint for the operator (``quality.Check``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handtrack.calibration.quality import Check, grade
+from handtrack.geometry.handedness import DIGIT_INDEX
+from handtrack.io.markerdata import MarkerData
+from handtrack.model.layout import DIGIT_NAMES, DIGITS, STATE_NAMES, MarkerSet, digit_marker_labels
+
+
+def digit_idx(d: str) -> list[int]:
+    """A digit's 4 markers in the block of 20 digit markers."""
+    return [DIGIT_INDEX[lab] for lab in digit_marker_labels(d)]
+
+
+def label_checks(can: np.ndarray) -> list[Check]:
+    checks = []
+    for d in DIGITS:
+        m = can[:, digit_idx(d)]
+        dist = np.linalg.norm(m - m[:, :1], axis=2)
+        ok = np.isfinite(dist).all(axis=1)
+        steps = np.diff(dist[ok], axis=1) > 0  # (T, 3): each further marker farther from the base
+        frac = 100.0 * float(steps.all(axis=1).mean()) if ok.any() else float("nan")
+        verdict = grade(frac, 90, 75, True)
+        hint = ""
+        if verdict != "pass":
+            labels = digit_marker_labels(d)
+            worst = int(np.argmin(steps.mean(axis=0))) if ok.any() else 0
+            a, b = (labels[0], labels[1]) if worst == 0 else (labels[worst], labels[worst + 1])
+            hint = f"{a} and {b} look swapped or misplaced: check the labels on the {DIGIT_NAMES[d]}"
+        checks.append(Check("labels", f"{DIGIT_NAMES[d]} marker order", frac, "%", verdict, hint))
+    return checks
+
+
+_ROM_THRESHOLDS = {"flex": (40, 20), "abd": (10, 5), "rot": (20, 10), "wrist_dev": (15, 8)}
+
+
+def rom_checks(angles_deg: np.ndarray) -> list[Check]:
+    checks = []
+    for k, name in enumerate(STATE_NAMES[6:]):
+        lo, hi = np.percentile(angles_deg[:, k], [2, 98])
+        rom = float(hi - lo)
+        if name == "wrist_dev":
+            good, ok = _ROM_THRESHOLDS["wrist_dev"]
+        elif name.startswith("T_TM"):
+            good, ok = _ROM_THRESHOLDS["rot"]
+        elif name.endswith("abd"):
+            good, ok = _ROM_THRESHOLDS["abd"]
+        else:
+            good, ok = _ROM_THRESHOLDS["flex"]
+        verdict = grade(rom, good, ok, True)
+        digit = DIGIT_NAMES.get(name[0], "") if name[1] == "_" else ""
+        label = f"{digit} {name[2:]}" if digit else name
+        hint = (
+            ""
+            if verdict == "pass"
+            else f"{label.replace('_', ' ')} barely moved: repeat the trial moving every joint through its range"
+        )
+        checks.append(Check("motion", label.replace("_", " "), rom, "deg", verdict, hint))
+    return checks
+
+
+COVERAGE_MIN_DEG = 10.0  # a joint "covered" by a trial moved at least this much in it (2nd-98th percentile)
+
+
+def coverage_notes(trials: list[MarkerData], used: np.ndarray, angles_deg: np.ndarray) -> list[str]:
+    """One line per trial: the joints whose widest range of motion came from that trial."""
+    starts = np.cumsum([0] + [tr.n_frames for tr in trials])
+    trial_of = np.searchsorted(starts, used, side="right") - 1
+    ranges = np.full((len(trials), angles_deg.shape[1]), np.nan)
+    for t in range(len(trials)):
+        sel = angles_deg[trial_of == t]
+        if len(sel) >= 5:
+            lo, hi = np.percentile(sel, [2, 98], axis=0)
+            ranges[t] = hi - lo
+    lines = []
+    for t, tr in enumerate(trials):
+        n = int((trial_of == t).sum())
+        if np.isnan(ranges[t]).all():
+            lines.append(f"coverage: {tr.source}: {n} frames used, too few to say which joints it covered")
+            continue
+        best = [
+            f"{_joint_label(STATE_NAMES[6 + k])} {ranges[t, k]:.0f} deg"
+            for k in range(angles_deg.shape[1])
+            if np.nanargmax(np.nan_to_num(ranges[:, k], nan=-1.0)) == t and ranges[t, k] >= COVERAGE_MIN_DEG
+        ]
+        lines.append(f"coverage: {tr.source} ({n} frames used): " + (", ".join(best) or "no joint's widest motion"))
+    return lines
+
+
+def _joint_label(state: str) -> str:
+    digit = DIGIT_NAMES.get(state[0], "") if state[1] == "_" else ""
+    return (f"{digit} {state[2:]}" if digit else state).replace("_", " ")
+
+
+def visibility_checks(can: np.ndarray, ms: MarkerSet) -> list[Check]:
+    """How often each marker was seen over the trials."""
+    vis = np.isfinite(can).all(axis=2)
+    checks = []
+    for k, lab in enumerate(ms.labels):
+        pct = 100.0 * float(vis[:, k].mean())
+        v = grade(pct, 90, 70, True)
+        hint = "" if v == "pass" else f"{lab} often hidden: check its placement and the camera view"
+        checks.append(Check("visibility", lab, pct, "%", v, hint))
+    return checks
+
+
+def estimated_check(n_estimated: int, scale: float) -> Check:
+    return Check(
+        "subject",
+        f"{n_estimated} thicknesses estimated, not measured",
+        float(scale),
+        "x nominal",
+        "warn",
+        "estimated from finger length (a nominal hand scaled); measure them with calipers for joint "
+        "centres that follow this subject's own proportions",
+    )
+
+
+def plane_check(d: str, rms: float) -> Check:
+    v = grade(rms, 1.5, 3.0, False)
+    hint = (
+        ""
+        if v == "pass"
+        else f"the {DIGIT_NAMES[d]}'s markers are not in one plane: check they sit on its midline and are labelled right"
+    )
+    return Check("digits", DIGIT_NAMES[d], rms, "mm", v, hint)
+
+
+def wrist_checks(wf) -> list[Check]:
+    """The pivot fit of the wrist centre (``wrist.fit_wrist_centre``; None: no still-finger part)."""
+    if wf is None:
+        hint = "no part of the trial turns the wrist with the fingers still: start the trial with wrist movements only"
+        return [Check("wrist", "wrist rotation, fingers still", 0.0, "deg", "fail", hint)]
+    v = grade(wf.range_deg, 30, 15, True)
+    hint = "" if v == "pass" else "move the wrist further (flexion-extension and deviation) with the fingers still"
+    return [
+        Check(
+            "wrist",
+            "pivot fit residual",
+            wf.residual_mm,
+            "mm",
+            grade(wf.residual_mm, 2.0, 4.0, False),
+            "" if wf.residual_mm <= 2 else "the hand was not rigid during the wrist-only movements",
+        ),
+        Check("wrist", "wrist rotation, fingers still", wf.range_deg, "deg", v, hint),
+    ]
+
+
+def model_checks(residual_mm: np.ndarray, palm: tuple[str, ...], geo, model) -> list[Check]:
+    """The fitted model against the markers (per digit, per palm marker), and the link lengths' spread."""
+    checks = []
+    for lab, col in zip(palm, range(20, 20 + len(palm))):
+        rms = float(np.sqrt(np.nanmean(residual_mm[:, col] ** 2)))
+        v = grade(rms, 2.0, 4.0, False)
+        hint = "" if v == "pass" else f"{lab} does not stay rigid on the palm: check its placement"
+        checks.append(Check("model", f"palm marker {lab} residual", rms, "mm", v, hint))
+    for d in DIGITS:
+        rms = float(np.sqrt(np.nanmean(residual_mm[:, digit_idx(d)] ** 2)))
+        v = grade(rms, 2.0, 4.0, False)
+        hint = (
+            "" if v == "pass" else f"the model does not fit the {DIGIT_NAMES[d]}'s markers: check labels and placement"
+        )
+        checks.append(Check("model", f"{DIGIT_NAMES[d]} marker residual", rms, "mm", v, hint))
+    for d in DIGITS:
+        joints = ("TM", "MCP", "IP", "tip") if d == "T" else ("MCP", "PIP", "DIP", "tip")
+        for k in range(3):
+            sd = float(np.nanstd(geo[d].lengths_mm[:, k]))
+            v = grade(sd, 3.0, 5.0, False)
+            name = f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]}"
+            hint = (
+                f"model {model.digits[d].lengths_mm[k]:.1f} mm"
+                if v == "pass"
+                else f"{name} length varies over frames: a marker may be loose or mislabelled"
+            )
+            checks.append(Check("links", f"{name} (SD)", sd, "mm", v, hint))
+    return checks

@@ -1,0 +1,1 @@
+"""Writing and reading files durably (atomic replace, JSON), below every other package."""
