@@ -142,48 +142,22 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 
 def _track(args: argparse.Namespace, model, mapping: dict[str, str]) -> int:
-    from handtrack.io import read_trial
-    from handtrack.io.results import write_angles_csv, write_positions_csv, write_sd_csv
-    from handtrack.tracking.api import track
-    from handtrack.tracking.stream import track_file
+    from handtrack.tracking.files import jobs_for, track_many, track_to_files
 
     options = _tracker_options(args)
-    if not args.smooth:  # forward only: stream frames and rows (bounded memory for any length)
-        summary = track_file(
-            model, args.trial, args.output, args.positions, options, mapping, args.rate, sd_csv=args.sd
-        )
-        for note in summary.notices:
-            print(f"notice: {note}")
-        _write_mot(args)
-        print(summary.text())
+    jobs = jobs_for(args.trial, args.output, args.positions, args.sd, args.mot, args.smooth, args.rate)
+    if len(jobs) == 1:
+        print("\n".join(track_to_files(model, jobs[0], options, mapping)))
         return 0
-    data = read_trial(args.trial, rate_hz=args.rate).select(model.marker_set.labels, label_map=mapping)
-    for note in data.notices:
-        print(f"notice: {note}")
-    result = track(model, data, options, smooth=True)
-    write_angles_csv(
-        args.output,
-        result.states,
-        result.rate_hz,
-        result.n_missing,
-        result.first_frame,
-        result.fit_rms_mm,
-        result.flags,
-    )
-    if args.positions:
-        write_positions_csv(args.positions, result.positions(model), result.rate_hz, result.first_frame)
-    if args.sd:  # the smoother's SDs
-        write_sd_csv(args.sd, result.sd, result.rate_hz, result.first_frame)
-    _write_mot(args)
-    print(result.summary())
-    return 0
-
-
-def _write_mot(args: argparse.Namespace) -> None:
-    if args.mot:
-        from handtrack.io.mot import angles_csv_to_mot
-
-        angles_csv_to_mot(args.output, args.mot, Path(args.trial).stem)
+    failed = 0
+    for job, ok, lines in track_many(model, jobs, options, mapping, args.jobs):
+        if ok:
+            print("\n".join(f"{Path(job.trial).name}: {line}" for line in lines), flush=True)
+        else:
+            failed += 1
+            print(f"handtrack: error: {lines[0]}", file=sys.stderr, flush=True)
+    print(f"{len(jobs) - failed} of {len(jobs)} trials tracked")
+    return 2 if failed else 0
 
 
 def _add_track_options(p: argparse.ArgumentParser) -> None:
@@ -195,8 +169,11 @@ def _add_track_options(p: argparse.ArgumentParser) -> None:
 def _add_track(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("track", help="track a trial with the EKF")
     p.add_argument("model", metavar="MODEL.json")
-    p.add_argument("trial", metavar="TRIAL")
+    p.add_argument("trial", metavar="TRIAL", nargs="+", help="one trial, or several (then -o names a folder)")
     p.add_argument("-o", "--output", required=True, metavar="ANGLES.csv")
+    p.add_argument(
+        "-j", "--jobs", type=int, help="with several trials: processes to run them on (default: one per core)"
+    )
     p.add_argument("--positions", metavar="POSITIONS.csv")
     p.add_argument("--mot", metavar="MOTION.mot", help="also write the angles as an OpenSim motion file (degrees)")
     p.add_argument("--sd", metavar="SD.csv", help="also write the standard deviation of every angle, frame by frame")

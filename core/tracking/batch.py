@@ -8,7 +8,6 @@ same as tracking one trial at a time (the same code runs in the worker).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import queue
 import time
@@ -23,6 +22,7 @@ from handtrack.io.markerdata import MarkerData
 from handtrack.io.trial import TRIAL_SUFFIXES
 from handtrack.model.params import HandModel
 from handtrack.tracking.api import TrackingResult, track
+from handtrack.tracking.files import pool_context
 from handtrack.tracking.options import TrackerOptions
 
 
@@ -123,7 +123,7 @@ def track_batch(
     """
     options = options or TrackerOptions()
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(paths)))
-    ctx = mp.get_context("spawn")  # a clean process: no GUI threads or locks inherited
+    ctx = pool_context()  # forked from a clean server process: no GUI threads or locks inherited
     progress, stop = ctx.Queue(), ctx.Event()
     results: dict[str, TrackingResult] = {}
     with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init_worker, initargs=(progress, stop)) as pool:
