@@ -87,22 +87,73 @@ MIN_ROOT_MARKERS = 3
 
 
 @dataclass(frozen=True)
+class DigitMarker:
+    """One marker on a digit and what it rides.
+
+    ``joint`` 0-2 (MCP, PIP, DIP; thumb TM, MCP, IP): a skin marker over that joint, on the sphere of
+    its thickness about the joint centre, turned by half the joint's flexion (the paper's alpha =
+    theta / 2). ``joint`` -1: a marker rigid on ``segment`` 0-2 (proximal, middle, distal phalanx;
+    thumb metacarpal, proximal, distal), dorsal of the point ``along`` its length from its proximal
+    joint (1 on the distal segment: over the fingertip centre, the protocol's nail marker).
+    """
+
+    label: str
+    joint: int = -1
+    segment: int = 2
+    along: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.joint not in (-1, 0, 1, 2) or (self.joint < 0 and self.segment not in (0, 1, 2)):
+            raise ValueError(f"{self.label}: a digit marker rides joint 0-2 or is rigid on segment 0-2")
+
+    def beyond(self, joint: int) -> bool:
+        """Does the whole of ``joint``'s flexion move this marker (it sits distal of that joint)?"""
+        return self.joint > joint if self.joint >= 0 else self.segment >= joint
+
+
+def protocol_digit_markers(digit: str) -> tuple[DigitMarker, ...]:
+    """The protocol's four: one over each joint, one on the nail."""
+    labels = digit_marker_labels(digit)
+    return tuple(DigitMarker(lab, k) for k, lab in enumerate(labels[:3])) + (DigitMarker(labels[3], -1, 2, 1.0),)
+
+
+@dataclass(frozen=True)
 class MarkerSet:
     """Which markers a model observes, in the order of every internal marker array.
 
-    ``root``: 3 or more markers rigid on the forearm (the bracelet WR1-WR4 by default);
-    then the 20 digit markers of the protocol; then ``palm``: optional markers rigid on the palm.
+    ``root``: 3 or more markers rigid on the forearm (the bracelet WR1-WR4 by default); then each
+    digit's markers (T, I, M, R, L; proximal to distal); then ``palm``: optional markers rigid on the
+    palm. ``digits`` describes each digit's markers (:class:`DigitMarker`); empty: the protocol's four.
     """
 
     root: tuple[str, ...] = BRACELET_LABELS
     palm: tuple[str, ...] = ()
+    digits: tuple[tuple[DigitMarker, ...], ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.root) < MIN_ROOT_MARKERS:
             raise ValueError(f"the root frame needs {MIN_ROOT_MARKERS} or more forearm markers, got {len(self.root)}")
-        clash = sorted((set(self.root) | set(self.palm)) & set(DIGIT_MARKER_LABELS))
-        if clash or len(set(self.root) | set(self.palm)) != len(self.root) + len(self.palm):
-            raise ValueError(f"forearm and palm markers must be distinct and not digit labels: {clash}")
+        if self.digits and len(self.digits) != len(DIGITS):
+            raise ValueError("a marker set describes all five digits (T, I, M, R, L)")
+        for d, markers in zip(DIGITS, self.digits):
+            if len(markers) < 2 or markers[-1].joint >= 0:
+                raise ValueError(f"digit {d}: two or more markers, the last one rigid on a segment (the nail)")
+        clash = sorted((set(self.root) | set(self.palm)) & set(self.digit_labels))
+        labels = self.labels
+        if clash or len(set(labels)) != len(labels):
+            raise ValueError(f"forearm, palm and digit markers must have distinct labels: {clash}")
+
+    def digit_markers(self, digit: str) -> tuple[DigitMarker, ...]:
+        return self.digits[DIGITS.index(digit)] if self.digits else protocol_digit_markers(digit)
+
+    @property
+    def digit_labels(self) -> tuple[str, ...]:
+        return tuple(m.label for d in DIGITS for m in self.digit_markers(d))
+
+    @property
+    def is_protocol(self) -> bool:
+        """Each digit carries the protocol's four markers."""
+        return self.digit_labels == DIGIT_MARKER_LABELS
 
     @classmethod
     def from_labels(cls, labels: tuple[str, ...]) -> MarkerSet:
@@ -119,11 +170,11 @@ class MarkerSet:
 
     @property
     def labels(self) -> tuple[str, ...]:
-        return self.root + DIGIT_MARKER_LABELS + self.palm
+        return self.root + self.digit_labels + self.palm
 
     @property
     def n(self) -> int:
-        return len(self.root) + len(DIGIT_MARKER_LABELS) + len(self.palm)
+        return len(self.labels)
 
     @property
     def index(self) -> dict[str, int]:
@@ -135,16 +186,16 @@ class MarkerSet:
 
     @property
     def palm_rows(self) -> tuple[int, ...]:
-        start = len(self.root) + len(DIGIT_MARKER_LABELS)
+        start = len(self.root) + len(self.digit_labels)
         return tuple(range(start, start + len(self.palm)))
 
     @property
     def digit_slice(self) -> slice:
-        return slice(len(self.root), len(self.root) + len(DIGIT_MARKER_LABELS))
+        return slice(len(self.root), len(self.root) + len(self.digit_labels))
 
     def digit_rows(self, *digits: str) -> tuple[int, ...]:
         idx = self.index
-        return tuple(idx[lab] for d in digits for lab in digit_marker_labels(d))
+        return tuple(idx[m.label] for d in digits for m in self.digit_markers(d))
 
     def subchains(self) -> tuple[SubChain, ...]:
         """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist).

@@ -24,7 +24,7 @@ import numpy as np
 
 from handtrack.disk.atomic import atomic_path
 from handtrack.disk.jsonfile import read_json
-from handtrack.model.layout import BRACELET_LABELS, DIGITS, MarkerSet
+from handtrack.model.layout import BRACELET_LABELS, DIGITS, DigitMarker, MarkerSet
 
 MODEL_SCHEMA = "handtrack.model/1"
 PROTOCOL = "fu-santello-24"  # the 24-marker protocol of interfaces.md
@@ -64,6 +64,8 @@ class HandModel:
     root_markers_mm: dict[str, tuple[float, float, float]] | None = None
     # Markers rigid on the palm: label -> position in the (canonical) palm frame.
     palm_markers_mm: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    # Each digit's markers when they are not the protocol's four (MarkerSet.digits); empty: the protocol.
+    digit_markers: tuple[tuple[DigitMarker, ...], ...] = ()
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
@@ -83,7 +85,7 @@ class HandModel:
     @property
     def marker_set(self) -> MarkerSet:
         root = tuple(self.root_markers_mm) if self.root_markers_mm else BRACELET_LABELS
-        return MarkerSet(root, tuple(self.palm_markers_mm))
+        return MarkerSet(root, tuple(self.palm_markers_mm), self.digit_markers)
 
     def root_template_mm(self) -> np.ndarray:
         """Root marker positions (K, 3) in the (right-hand canonical) root frame, in marker-set order."""
@@ -99,6 +101,8 @@ class HandModel:
     # -- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        if not self.digit_markers:
+            del d["digit_markers"]  # the protocol's: files stay as they were
         d["schema"] = MODEL_SCHEMA
         d["protocol"] = PROTOCOL
         return d
@@ -131,6 +135,7 @@ class HandModel:
                 meta=dict(d.get("meta", {})),
                 root_markers_mm=None if root is None else {k: tuple(map(float, v)) for k, v in root.items()},
                 palm_markers_mm={k: tuple(map(float, v)) for k, v in d.get("palm_markers_mm", {}).items()},
+                digit_markers=tuple(tuple(DigitMarker(**m) for m in dm) for dm in d.get("digit_markers", ())),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: malformed model file ({exc})") from exc

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from handtrack.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX, digit_marker_labels
+from handtrack.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX
 from handtrack.model.params import HandModel
 
 _X, _Y, _Z = np.eye(3)
@@ -39,25 +39,11 @@ class TreeArrays(NamedTuple):
 
 @dataclass(frozen=True)
 class KinematicTree:
-    """Flat arrays describing the hand as a frame tree (see module docstring)."""
+    """The hand as a frame tree (see module docstring): its arrays and the names of its frames and points."""
 
-    parent: np.ndarray  # (F,) int64, -1 for the root
-    rot0: np.ndarray  # (F, 3, 3)
-    trans0: np.ndarray  # (F, 3)
-    axis: np.ndarray  # (F, 3) local unit axis (zeros: no joint)
-    state: np.ndarray  # (F,) int64 state index, -1 for no joint
-    scale: np.ndarray  # (F,)
-    det0: np.ndarray  # (F,) determinant of rot0 (-1 for the left-hand mirror)
-    point_frame: np.ndarray  # (P,) int64
-    point_local: np.ndarray  # (P, 3)
-    ancestors: np.ndarray  # (F, D) int64 joint frames on the path root->frame (incl.), -1 padded
+    arrays: TreeArrays
     frame_names: tuple[str, ...]
     point_names: tuple[str, ...]
-
-    @property
-    def arrays(self) -> TreeArrays:
-        """The numeric arrays, as the compiled kinematics take them."""
-        return TreeArrays(*(getattr(self, name) for name in TreeArrays._fields))
 
 
 class _TreeBuilder:
@@ -87,7 +73,7 @@ class _TreeBuilder:
             topo = _TOPOLOGY[key] = self._topology()
         parent, state, axis, scale, anc, point_frame = topo
         rot0 = np.array([f[2] for f in self.frames])
-        return KinematicTree(
+        arrays = TreeArrays(
             parent=parent,
             rot0=rot0,
             trans0=np.array([f[3] for f in self.frames]),
@@ -98,6 +84,9 @@ class _TreeBuilder:
             point_frame=point_frame,
             point_local=np.array([p[2] for p in self.points]),
             ancestors=anc,
+        )
+        return KinematicTree(
+            arrays=arrays,
             frame_names=tuple(f[0] for f in self.frames),
             point_names=tuple(p[0] for p in self.points),
         )
@@ -154,9 +143,6 @@ def build_tree(model: HandModel) -> KinematicTree:
         g = model.digits[d]
         r0 = rotvec_matrix(g.base_rotvec)
         l1, l2, l3 = g.lengths_mm
-        labels = digit_marker_labels(d)
-        rad = [model.marker_radius_mm(lab) for lab in labels[:3]]
-        rad_tip = model.marker_radius_mm(labels[3])
         if d == "T":
             b.frame("T_abd", "palm", rot0=r0, trans0=g.base_mm, axis=_Z, state="T_TM_abd")
             b.frame("T_rot", "T_abd", axis=_Y, state="T_TM_rot")
@@ -164,11 +150,12 @@ def build_tree(model: HandModel) -> KinematicTree:
             b.frame("T_MCP", "T_TM", trans0=(0, l1, 0), axis=-_X, state="T_MCP_flex")
             b.frame("T_IP", "T_MCP", trans0=(0, l2, 0), axis=-_X, state="T_IP_flex")
             b.frame("T_tip", "T_IP", trans0=(0, l3, 0))
-            specs = [
+            joints = [
                 ("T_rot", (0, 0, 0), "T_TM_flex"),
                 ("T_TM", (0, l1, 0), "T_MCP_flex"),
                 ("T_MCP", (0, l2, 0), "T_IP_flex"),
             ]
+            segments = ("T_TM", "T_MCP", "T_IP")
             joint_frames.update({"T_TM": "T_abd", "T_MCP": "T_MCP", "T_IP": "T_IP", "T_tip": "T_tip"})
         else:
             b.frame(f"{d}_abd", "palm", rot0=r0, trans0=g.base_mm, axis=_Z, state=f"{d}_MCP_abd")
@@ -176,19 +163,25 @@ def build_tree(model: HandModel) -> KinematicTree:
             b.frame(f"{d}_PIP", f"{d}_MCP", trans0=(0, l1, 0), axis=-_X, state=f"{d}_PIP_flex")
             b.frame(f"{d}_DIP", f"{d}_PIP", trans0=(0, l2, 0), axis=-_X, state=f"{d}_DIP_flex")
             b.frame(f"{d}_tip", f"{d}_DIP", trans0=(0, l3, 0))
-            specs = [
+            joints = [
                 (f"{d}_abd", (0, 0, 0), f"{d}_MCP_flex"),
                 (f"{d}_MCP", (0, l1, 0), f"{d}_PIP_flex"),
                 (f"{d}_PIP", (0, l2, 0), f"{d}_DIP_flex"),
             ]
+            segments = (f"{d}_MCP", f"{d}_PIP", f"{d}_DIP")
             joint_frames.update(
                 {f"{d}_MCP": f"{d}_abd", f"{d}_PIP": f"{d}_PIP", f"{d}_DIP": f"{d}_DIP", f"{d}_tip": f"{d}_tip"}
             )
-        for lab, (parent, offset, st), r in zip(labels[:3], specs, rad):
-            # skin-stretch marker: turns about the joint by half the joint's flexion
-            b.frame(f"mk_{lab}", parent, trans0=offset, axis=-_X, state=st, scale=0.5)
-            marker_frames[lab] = (f"mk_{lab}", (0.0, 0.0, r))
-        marker_frames[labels[3]] = (f"{d}_tip", (0.0, 0.0, rad_tip))
+        for m in model.marker_set.digit_markers(d):
+            r = model.marker_radius_mm(m.label)
+            if m.joint >= 0:  # skin-stretch marker: turns about the joint by half the joint's flexion
+                parent, offset, st = joints[m.joint]
+                b.frame(f"mk_{m.label}", parent, trans0=offset, axis=-_X, state=st, scale=0.5)
+                marker_frames[m.label] = (f"mk_{m.label}", (0.0, 0.0, r))
+            elif m.segment == 2 and m.along == 1.0:  # over the fingertip centre (the nail marker)
+                marker_frames[m.label] = (f"{d}_tip", (0.0, 0.0, r))
+            else:  # rigid on a segment, dorsal of a point along it
+                marker_frames[m.label] = (segments[m.segment], (0.0, m.along * g.lengths_mm[m.segment], r))
     ms = model.marker_set
     for lab, corner in zip(ms.root, model.root_template_mm()):
         marker_frames[lab] = ("hand", tuple(corner))

@@ -12,7 +12,7 @@ from handtrack.geometry.handedness import CalibrationError, check_handedness
 from handtrack.geometry.rootframe import root_frames
 from handtrack.io.markerdata import MarkerData, TrialFormatError
 from handtrack.model.kinematics import HandKinematics
-from handtrack.model.layout import PROTOCOL_MARKER_SET
+from handtrack.model.layout import FINGERS, PROTOCOL_MARKER_SET
 from handtrack.model.params import HandModel
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.quality import trial_quality
@@ -107,7 +107,9 @@ def check_model_fits_trial(model: HandModel, data: MarkerData) -> None:
         return  # no root frame anywhere: the tracker reports that the trial cannot start
     can = bf.to_canonical(data.points)
     try:
-        check_handedness(can[:, ms.digit_slice], model.hand)
+        start = ms.digit_slice.start
+        ends = [(ms.digit_rows(d)[0] - start, ms.digit_rows(d)[-1] - start) for d in FINGERS]
+        check_handedness(can[:, ms.digit_slice], model.hand, ends)
     except CalibrationError as exc:
         raise CalibrationError(f"{data.source}: {exc} (is this model for another hand?)") from None
 

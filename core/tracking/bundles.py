@@ -76,7 +76,7 @@ class Coupling(NamedTuple):
     filt: np.ndarray  # (C,) filter holding both states
     i: np.ndarray  # (C,) driver's row in that filter
     j: np.ndarray  # (C,) driven state's row
-    tip: np.ndarray  # (C, 2) markers whose absence turns the coupling on
+    tip: np.ndarray  # (C, K) markers whose absence turns the coupling on (-1 padded)
     rows: np.ndarray  # (C, K) the digit's markers (-1 padded)
     stats: np.ndarray  # (C, 8) regression sums, offset from the line, frames since the tip was seen
 

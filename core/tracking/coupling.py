@@ -6,7 +6,7 @@ exponentially weighted sums ``stats[c, :6]`` = (n, sx, sy, sxx, sxy, syy) (facto
 frame). The coupling holds the *change* of the pair along the regression line: a digit whose DIP
 sat off the line (a firm grip, a curled tip) keeps that offset ``stats[c, 6]`` (its residual at the
 last fully visible frame) while the tip is hidden, and DIP follows PIP by the slope from there.
-While the markers ``tip[c]`` are missing or gated out and ``n >= min_n``, the scalar
+While the markers ``hidden[c]`` are all missing or gated out and ``n >= min_n``, the scalar
 pseudo-measurement ``x_j - a x_i - b - offset = 0`` is applied; its noise grows from ``min_sd^2``
 to the regression's residual variance over ``min_n`` frames of the gap (``stats[c, 7]`` counts them).
 """
@@ -36,28 +36,33 @@ def coupling_prior(
 def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_hz: float, on: bool) -> Coupling:
     """Driver/driven state pairs and their filters, applied in this order while markers are hidden:
 
-    MCP->PIP per finger (thumb: TM->MCP) while both the last joint's marker and the tip marker
-    are hidden (the middle joint is then seen only through its own marker's half-angle slide),
-    then PIP->DIP per finger and MCP->IP for the thumb while the tip marker is hidden. Priors
-    (replaced by the trial's own frames as they come): PIP ~ MCP (scatter 15 deg), DIP ~ 2/3 PIP.
-    A digit must carry its last joint's marker and its tip marker (the last two of its markers).
+    MCP->PIP per finger (thumb: TM->MCP) while every marker distal of the PIP is hidden (protocol:
+    the DIP marker and the nail; the PIP is then seen only through its own marker's half-angle
+    slide), then PIP->DIP per finger and MCP->IP for the thumb while every marker distal of the DIP
+    is hidden (the nail). Priors (replaced by the trial's own
+    frames as they come): PIP ~ MCP (scatter 15 deg), DIP ~ 2/3 PIP. The marker set's description of
+    each digit says which markers those are.
     """
-    pairs = [(f"{d}_MCP_flex", f"{d}_PIP_flex", d, (-2, -1), 1.0, 15.0) for d in "IMRL"]
-    pairs += [("T_TM_flex", "T_MCP_flex", "T", (-2, -1), 1.0, 15.0)]
-    pairs += [(f"{d}_PIP_flex", f"{d}_DIP_flex", d, (-1, -1), 2 / 3, 8.0) for d in "IMRL"]
-    pairs += [("T_MCP_flex", "T_IP_flex", "T", (-1, -1), 2 / 3, 8.0)]
+    # (driver, driven, digit, the driven joint 0-2, slope prior, scatter prior)
+    pairs = [(f"{d}_MCP_flex", f"{d}_PIP_flex", d, 1, 1.0, 15.0) for d in "IMRL"]
+    pairs += [("T_TM_flex", "T_MCP_flex", "T", 1, 1.0, 15.0)]
+    pairs += [(f"{d}_PIP_flex", f"{d}_DIP_flex", d, 2, 2 / 3, 8.0) for d in "IMRL"]
+    pairs += [("T_MCP_flex", "T_IP_flex", "T", 2, 2 / 3, 8.0)]
     if not on:
         pairs = []
     width = max((len(marker_set.digit_rows(d)) for d in DIGITS), default=0)
+    index = marker_set.index
     cf, ci, cj, tip, rows, prior = [], [], [], [], [], []
-    for drv, dvn, d, hidden, slope, scatter in pairs:
+    for drv, dvn, d, beyond, slope, scatter in pairs:
         si, sj = STATE_INDEX[drv], STATE_INDEX[dvn]
         k = next(k for k, idx in enumerate(filter_states) if si in idx and sj in idx)
         cf.append(k)
         ci.append(int(np.flatnonzero(filter_states[k] == si)[0]))
         cj.append(int(np.flatnonzero(filter_states[k] == sj)[0]))
         digit_rows = list(marker_set.digit_rows(d))
-        tip.append([digit_rows[hidden[0]], digit_rows[hidden[1]]])
+        markers = marker_set.digit_markers(d)
+        hidden = [index[m.label] for m in markers if m.beyond(beyond)]  # distal of the driven joint
+        tip.append(hidden + [-1] * (width - len(hidden)))
         rows.append(digit_rows + [-1] * (width - len(digit_rows)))
         prior.append(np.r_[coupling_prior(rate_hz * 0.5, slope=slope, scatter_deg=scatter), 0.0, 0.0])
     n = len(pairs)
@@ -65,7 +70,7 @@ def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_
         np.array(cf, dtype=np.int64),
         np.array(ci, dtype=np.int64),
         np.array(cj, dtype=np.int64),
-        np.array(tip, dtype=np.int64).reshape(n, 2),
+        np.array(tip, dtype=np.int64).reshape(n, width),
         np.array(rows, dtype=np.int64).reshape(n, width),
         np.array(prior, dtype=np.float64).reshape(n, 8),
     )
@@ -126,7 +131,10 @@ def coupling_step(x, v, bank, book, cp, cfg) -> int:
         idx = idx_flat[idx_off[f] : idx_off[f + 1]]
         gi, gj = idx[ci[c]], idx[cj[c]]
         a, b, res_var = _line(st)
-        hidden = not _seen(valid, accepted, tip[c, 0]) and not _seen(valid, accepted, tip[c, 1])
+        hidden = True
+        for k in range(tip.shape[1]):
+            if _seen(valid, accepted, tip[c, k]):
+                hidden = False
         if hidden and st[0] >= min_n:
             grow = min(st[7] / min_n, 1.0)
             r_var = floor + grow * (max(res_var, floor) - floor)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handtrack.model.layout import DIGITS, N_STATES, STATE_INDEX, MarkerSet, digit_marker_labels
+from handtrack.model.layout import DIGITS, N_STATES, STATE_INDEX, MarkerSet
 from handtrack.model.params import HandModel
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
@@ -45,18 +45,23 @@ def state_sd(opts: TrackerOptions, accel: bool) -> np.ndarray:
     return sd
 
 
+def flexion_states(digit: str) -> tuple[str, str, str]:
+    """The digit's three flexion states, proximal to distal."""
+    return (
+        ("T_TM_flex", "T_MCP_flex", "T_IP_flex")
+        if digit == "T"
+        else tuple(f"{digit}_{j}_flex" for j in ("MCP", "PIP", "DIP"))
+    )
+
+
 def skin_slide_states(ms: MarkerSet) -> np.ndarray:
     """(M,) for each marker the flexion state whose half-angle slides it along its joint (-1: none)."""
     out = -np.ones(ms.n, dtype=np.int64)
     index = ms.index
     for d in DIGITS:
-        flex = (
-            ["T_TM_flex", "T_MCP_flex", "T_IP_flex"]
-            if d == "T"
-            else [f"{d}_MCP_flex", f"{d}_PIP_flex", f"{d}_DIP_flex"]
-        )
-        for lab, st in zip(digit_marker_labels(d)[:3], flex):
-            out[index[lab]] = STATE_INDEX[st]
+        for m in ms.digit_markers(d):
+            if m.joint >= 0:
+                out[index[m.label]] = STATE_INDEX[flexion_states(d)[m.joint]]
     return out
 
 

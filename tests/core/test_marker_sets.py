@@ -169,3 +169,49 @@ def test_marker_line_angles_follow_the_true_flexion(hand):
             assert np.corrcoef(angle, truth)[0, 1] > 0.97, joint
             slope = np.polyfit(truth, angle, 1)[0]
             assert 0.5 < slope < 1.5, (joint, slope)  # same sign, similar size (skin-stretch markers)
+
+
+def _digit_set(model):
+    """Index: 3 markers (no DIP marker); middle: 5 (a second one rigid mid proximal phalanx)."""
+    from handtrack.model.layout import DigitMarker, protocol_digit_markers
+
+    digits = []
+    for d in DIGITS:
+        markers = list(protocol_digit_markers(d))
+        if d == "I":
+            markers = [markers[0], markers[1], markers[3]]
+        if d == "M":
+            markers = [markers[0], DigitMarker("M_P1", -1, 0, 0.5), *markers[1:]]
+        digits.append(tuple(markers))
+    thickness = dict(model.thickness_mm) | {"M_P1": 0.5 * (model.thickness_mm["M_MCP"] + model.thickness_mm["M_PIP"])}
+    return replace(model, digit_markers=tuple(digits), thickness_mm=thickness)
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_a_digit_with_3_markers_and_one_with_5_are_tracked_against_truth(seed, tmp_path):
+    """The marker set describes each digit: rows, skin-slide states and couplings follow from it, and both
+    digits track to within the protocol's own accuracy on the same hand and motion."""
+    from handtrack.model.params import HandModel
+    from handtrack.simulate.trials import grasp_trajectory
+
+    truth_model = make_subject(seed)
+    custom = _digit_set(truth_model)
+    ms = custom.marker_set
+    assert len(ms.digit_rows("I")) == 3 and len(ms.digit_rows("M")) == 5 and ms.n == 24
+    assert HandModel.from_dict(custom.to_dict()).marker_set == ms  # the description survives the model file
+    q = grasp_trajectory(np.random.default_rng(seed))
+    tips = [POSITION_POINTS.index(f"{d}_tip") for d in "IM"]
+    errors = {}
+    for name, model in (("protocol", truth_model), ("3 and 5", custom)):
+        kin = HandKinematics(model)
+        obs, truth = observe(kin, q, np.random.default_rng(seed + 100))
+        result = track(model, MarkerData(ms.labels if model is custom else kin.marker_labels, RATE_HZ, obs, name))
+        pos = result.positions(model)
+        true_tips = truth[:, kin.n_markers :][:, tips]
+        errors[name] = np.sqrt(np.nanmean(np.sum((pos[:, tips] - true_tips) ** 2, axis=2), axis=0))
+        assert np.isfinite(result.states[result.init_frame :]).all()
+    # 3 markers on the index: its DIP is seen only through the nail marker, so the tip is about twice as far
+    # off as with 4 (measured 1.0-1.5 mm against 0.6-0.7 on these two hands): within 2 mm, the hidden-marker
+    # tolerance of the generalisation issue. 5 on the middle: as good as 4 (RMSE, mm)
+    assert errors["3 and 5"][0] < 2.0, errors
+    assert errors["3 and 5"][1] < 1.1 * errors["protocol"][1] + 0.1, errors
