@@ -6,6 +6,9 @@ of the whole job, start-up included: 8 `handtrack track` commands one after anot
 them one by one costs); one command for all 8 on 1 worker; one command on 2 workers. They run in 5
 interleaved rounds so that a change in the shared machine's speed cannot fake or hide a ratio;
 medians and ranges are printed. The pool's outputs are checked to be the one-by-one files.
+Then the app's batch (``track_batch``, in this process, with a second thread alive as in a GUI, so
+its workers come from the fork server): the first batch (which starts the server), then 1 against 2
+workers in 5 interleaved rounds.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -84,6 +88,37 @@ def main() -> None:
         r = sorted(a / b for a, b in zip(base, two))
         print(f"  2 workers against {name:10s}: median {statistics.median(r):.2f} x (min {r[0]:.2f}, max {r[-1]:.2f})")
     print(f"  outputs identical to one by one: {same}")
+    app_batch()
+
+
+def app_batch() -> None:
+    from handtrack import load_model
+    from handtrack.tracking.batch import track_batch
+
+    model = load_model(ROOT / "sample_data/truth/model.json")
+    alive = threading.Event()
+    threading.Thread(target=alive.wait, daemon=True).start()  # a GUI has threads: the fork server is used
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = []
+        for k in range(4):
+            for name in ("pinch", "grasp"):
+                paths.append(str(Path(tmp) / f"{name}{k}.c3d"))
+                shutil.copy(ROOT / "sample_data" / f"{name}.c3d", paths[-1])
+        t0 = time.perf_counter()
+        track_batch(model, paths, workers=2)
+        first = time.perf_counter() - t0
+        times: dict[int, list[float]] = {1: [], 2: []}
+        for _ in range(REPEATS):
+            for w in (1, 2):
+                t0 = time.perf_counter()
+                track_batch(model, paths, workers=w)
+                times[w].append(time.perf_counter() - t0)
+    alive.set()
+    r = sorted(a / b for a, b in zip(times[1], times[2]))
+    print(f"the app's batch of the same 8 (first batch, starting the fork server: {first:.2f} s):")
+    for w in (1, 2):
+        print(f"  {w} worker{'s' if w > 1 else ' '}  median {statistics.median(times[w]):.2f} s")
+    print(f"  2 workers against 1: median {statistics.median(r):.2f} x (min {r[0]:.2f}, max {r[-1]:.2f})")
 
 
 if __name__ == "__main__":
