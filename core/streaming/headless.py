@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from handtrack.geometry.handedness import CalibrationError
 from handtrack.io.markerdata import TrialFormatError
 from handtrack.io.unfinished import PARTIAL, DiskFullError, OutputExistsError, is_disk_full, refuse_existing
 from handtrack.model.params import HandModel
@@ -135,6 +136,8 @@ def run_live(model: HandModel, job: LiveJob, status: Callable[[dict], None] | No
         _follow(live, source, job, status)
         if source.state == "failed":
             raise _failure(source, live, recorder)
+        if live.failure is not None:
+            raise CalibrationError(f"{live.failure}; stopped after {live.samples} samples")
         ok = live.tracker.init_frame >= 0
         if not ok:
             raise TrialFormatError(
@@ -181,7 +184,7 @@ def _follow(live: LiveTracker, source: MarkerSource, job: LiveJob, status) -> No
     """Until the stream ends, fails or the duration is up: relay the source's events and the status."""
     next_status = time.monotonic() + job.status_every_s
     t_end = None if job.duration_s is None else time.monotonic() + job.duration_s
-    while source.alive and (t_end is None or time.monotonic() < t_end):
+    while source.alive and live.failure is None and (t_end is None or time.monotonic() < t_end):
         source.wait(0.1)
         for ev in source.drain_events():
             say(ev.message)

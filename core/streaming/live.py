@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from handtrack.geometry.handedness import CalibrationError
+from handtrack.io.markerdata import MarkerData
 from handtrack.io.results import QUALITY_COLUMNS, SD_COLUMNS
 from handtrack.io.unfinished import PARTIAL, hold
 from handtrack.model.kinematics import HandKinematics
@@ -23,11 +25,14 @@ from handtrack.model.params import HandModel
 from handtrack.streaming.channels import protocol_index
 from handtrack.streaming.lsl import angles_outlet, local_clock
 from handtrack.streaming.ring import RingBuffer
+from handtrack.tracking.api import check_model_fits_trial
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.sink import RowSink
 from handtrack.tracking.tracker import Tracker
 
 _N_LINEAR = 3  # root_tx..tz stay mm; the other states go out in degrees
+HAND_CHECK_S = 2.0  # the hand check of a live stream looks at its first 2 s ...
+HAND_CHECK_MAX_S = 10.0  # ... or, while no fingertip is seen with its MCP marker, up to 10 s
 
 
 def warm_up(model: HandModel, rate_hz: float, options: TrackerOptions | None = None) -> None:
@@ -140,9 +145,37 @@ class LiveTracker:
         self.samples = 0
         self.tracked = 0
         self.skipped_frames = 0
+        self.model = model
+        self.failure: str | None = None  # why tracking stopped (the stream is not this model's hand)
+        self._hand_frames: list[np.ndarray] | None = []  # the first seconds, for the hand check; None: done
+        self._source = source
+
+    def _check_hand(self, pts: np.ndarray) -> None:
+        """Once ``HAND_CHECK_S`` of frames are in: the check ``track`` makes (fingers flex palmar for this
+        model's hand). A stream of the other hand stops tracking; a hand not yet in view is checked later,
+        until ``HAND_CHECK_MAX_S``."""
+        self._hand_frames.append(pts)
+        n = sum(len(b) for b in self._hand_frames)
+        if n < HAND_CHECK_S * self.rate_hz:
+            return
+        frames = np.concatenate(self._hand_frames)
+        try:
+            check_model_fits_trial(self.model, MarkerData(self.labels, self.rate_hz, frames, self._source))
+        except CalibrationError as exc:
+            if "another hand" in str(exc):
+                self.failure = str(exc)
+            elif n < HAND_CHECK_MAX_S * self.rate_hz:
+                return  # no fingertip with its MCP marker yet: keep looking
+        self._hand_frames = None
 
     def __call__(self, timestamps: np.ndarray, points: np.ndarray) -> None:
+        if self.failure is not None:
+            return  # the stream is not this model's hand: nothing more is tracked or written
         pts = points[:, self.index]
+        if self._hand_frames is not None:
+            self._check_hand(pts)
+            if self.failure is not None:
+                return
         k = len(timestamps)
         lat = np.empty(k)
         us = np.empty(k)

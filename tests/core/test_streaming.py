@@ -149,3 +149,26 @@ def test_a_recording_in_progress_is_not_recovered_from_under_its_writer(tmp_path
     rows._fh.close()
     lines = recover_unfinished(tmp_path)  # ... and then they are recovered
     assert lines[0].startswith("recovered 5 samples") and lines[1].startswith("recovered 1 rows")
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_live_makes_the_hand_check_that_track_makes(hand, tmp_path):
+    """A stream of the other hand than the model's stops after the first 2 s with the reason, writing nothing
+    more; the model's own hand tracks on."""
+    from handtrack.io import read_trial
+    from handtrack.model.params import HandModel
+    from handtrack.streaming.live import HAND_CHECK_S, LiveTracker
+
+    data = read_trial("sample_data/pinch.c3d")  # a right hand
+    model = HandModel.load("sample_data/truth/model.json")
+    model = HandModel.from_dict({**model.to_dict(), "hand": hand})
+    live = LiveTracker(model, data.labels, data.rate_hz, angles_csv=tmp_path / "a.csv", source="LSL stream 'x'")
+    block = 60
+    for start in range(0, 6 * block, block):
+        live(np.arange(start, start + block) / data.rate_hz, data.points[start : start + block])
+    live.close(complete=False)
+    if hand == "right":
+        assert live.failure is None and live.samples == 6 * block
+    else:
+        assert live.failure is not None and "another hand" in live.failure and "LSL stream 'x'" in live.failure
+        assert live.samples <= HAND_CHECK_S * data.rate_hz  # stopped at the check: nothing tracked after it
