@@ -48,9 +48,11 @@ from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import (
     DIGITS,
     FINGERS,
+    STATE_NAMES,
     MarkerSet,
     digit_marker_labels,
 )
+from handtrack.model.limits import LIMITS_KEY, learned_limits
 from handtrack.model.params import DigitGeometry, HandModel
 
 MIN_DURATION_S = 2.0
@@ -179,6 +181,8 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     ba, frames, keep = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += rom_checks(np.degrees(ba.angles))
+    limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6:])
+    notes += widened
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
@@ -188,6 +192,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(fit_labels)}
     residual |= {lab: float(np.nanmedian(root_rms)) for lab in ms.root}
     meta = {"quality": report.to_dict(), "frames_used": int(len(ba.angles)), "trials": [tr.source for tr in trials]}
+    meta |= {LIMITS_KEY: limits}
     meta |= {"thickness_estimated": subject.extra[ESTIMATED_KEY]} if estimated else {}
     model = replace(ba.model, hand=subject.hand, meta=meta | {"marker_residual_mm": residual})
     return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles, subject)

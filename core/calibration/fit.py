@@ -18,11 +18,11 @@ from scipy.spatial.transform import Rotation
 
 from handtrack.model.kinematics import HandKinematics, rotvec_matrix
 from handtrack.model.layout import DIGITS, FINGERS
-from handtrack.model.limits import state_bounds
+from handtrack.model.limits import CALIBRATION_MARGIN_DEG, state_bounds
 from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
 
 N_ANGLES = 23  # states 6..28
-_LO, _HI = (b[6:] for b in state_bounds())
+_LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))
 
 
 def observed_rows(model: HandModel) -> np.ndarray:

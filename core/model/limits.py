@@ -1,8 +1,11 @@
-"""Physiological joint ranges (deg), generous enough for any healthy hand.
+"""Physiological joint ranges (deg), generous enough for most healthy hands, and per-subject limits.
 
-Used by the simulator to keep motions plausible, by calibration's frame-wise inverse
-kinematics to stay out of wrapped or mirrored solutions, and by the tracker's optional
-joint-limit constraint.
+The ranges keep the simulator's motions plausible. Calibration searches ``CALIBRATION_MARGIN_DEG``
+beyond them (far enough for a subject whose zero posture sits elsewhere, e.g. the thumb's TM, whose
+zero is the calibration's rest frame; still far from wrapped or mirrored solutions) and stores the
+subject's limits in the model: the physiological range, widened to the range the calibration trial
+showed plus ``LEARNED_MARGIN_DEG``. The tracker's optional joint-limit constraint uses the model's
+limits, so it never clips a posture the subject's own calibration showed.
 """
 
 from __future__ import annotations
@@ -20,10 +23,36 @@ LIMITS_DEG: dict[str, tuple[float, float]] = {
 }  # fmt: skip
 
 
-def state_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds (29,) in internal units (mm unbounded, rad), root unbounded."""
+CALIBRATION_MARGIN_DEG = 20.0
+LEARNED_MARGIN_DEG = 10.0
+LIMITS_KEY = "joint_limits_deg"  # in a model's meta: {state: [lo, hi]} learned by calibration
+
+
+def state_bounds(model=None, widen_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds (29,) in internal units (mm unbounded, rad), root unbounded: the
+    physiological ranges widened by ``widen_deg``, or the limits calibration learned for ``model``."""
+    limits = dict(LIMITS_DEG)
+    meta = getattr(model, "meta", None)
+    if isinstance(meta, dict) and isinstance(meta.get(LIMITS_KEY), dict):
+        limits |= {k: tuple(v) for k, v in meta[LIMITS_KEY].items() if k in LIMITS_DEG}
     lo = np.full(N_STATES, -np.inf)
     hi = np.full(N_STATES, np.inf)
-    for name, (a, b) in LIMITS_DEG.items():
-        lo[STATE_INDEX[name]], hi[STATE_INDEX[name]] = np.radians(a), np.radians(b)
+    for name, (a, b) in limits.items():
+        lo[STATE_INDEX[name]], hi[STATE_INDEX[name]] = np.radians(a - widen_deg), np.radians(b + widen_deg)
     return lo, hi
+
+
+def learned_limits(angles_deg: np.ndarray, names: tuple[str, ...]) -> tuple[dict[str, list[float]], list[str]]:
+    """Per-subject limits from the calibration's angles (T, len(names); deg): each physiological range
+    widened to the 1st-99th percentile of the angles plus ``LEARNED_MARGIN_DEG``; and a note per widened joint."""
+    limits, notes = {}, []
+    for k, name in enumerate(names):
+        a, b = LIMITS_DEG[name]
+        p_lo, p_hi = np.nanpercentile(angles_deg[:, k], [1, 99])
+        lo = round(min(a, float(p_lo) - LEARNED_MARGIN_DEG), 0)  # whole degrees: a hair past the range is not news
+        hi = round(max(b, float(p_hi) + LEARNED_MARGIN_DEG), 0)
+        limits[name] = [lo, hi]
+        if lo < a or hi > b:
+            notes.append(f"{name} limits {lo:.0f}..{hi:.0f} deg (physiological {a}..{b}): the calibration reached "
+                         f"{p_lo:.0f}..{p_hi:.0f}")  # fmt: skip
+    return limits, notes

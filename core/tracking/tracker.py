@@ -81,7 +81,7 @@ class Tracker:
         self.marker_set = ms = self.kin.marker_set
         self.n_markers = self.kin.n_markers
         self.cv = opts.process == "constant_velocity"
-        bounds = state_bounds()
+        bounds = state_bounds(model)  # the subject's limits where calibration learned them
         self.solver = FramewiseSolver(self.kin, *bounds)
         self.reinit_frames = max(1, int(round(opts.reinit_after_s * self.rate_hz)))
         self.filters = filter_specs(ms, opts.scheme, self.cv)

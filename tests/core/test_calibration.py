@@ -275,3 +275,42 @@ def test_unmeasured_thicknesses_are_estimated_from_hand_size_and_flagged(tmp_pat
     assert np.abs(est / true - 1).max() < 0.12  # nominal proportions x scale vs this subject's own (3 % SD each)
     warn = [c for c in model.meta["quality"]["checks"] if c["section"] == "subject"]
     assert warn and warn[0]["verdict"] == "warn"
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_limits_learned_from_the_calibration_never_clip_what_it_showed(seed):
+    """A subject whose index PIP hyperextends to about -25 deg (the physiological limit is -10): calibration
+    widens that joint's limits in the model and says so, and the tracker follows the hyperextension instead
+    of pinning the joint at -10 deg as fixed limits do."""
+    from dataclasses import replace
+
+    from handtrack.model.limits import LIMITS_KEY
+    from handtrack.simulate.session import subject_of
+    from handtrack.simulate.subject import make_subject
+    from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, grasp_trajectory, observe
+    from handtrack.tracking.api import track
+
+    truth = make_subject(seed)
+    kin = HandKinematics(truth)
+    rng = np.random.default_rng(seed)
+    pip = STATE_INDEX["I_PIP_flex"]
+    cal_q = calibration_trajectory(rng)
+    cal_q[:, pip] -= np.radians(28.0)  # the calibration moves it 3..87 deg: now about -25..59
+    obs, _ = observe(kin, cal_q, rng)
+    model = calibrate(subject_of(truth), [MarkerData(kin.marker_labels, RATE_HZ, obs, "cal")]).model
+    lo, hi = model.meta[LIMITS_KEY]["I_PIP_flex"]
+    assert lo <= -30 and hi == 115  # -25 and a 10 deg margin, to whole degrees; the upper limit as it was
+    assert any(n.startswith("I_PIP_flex limits") for n in model.meta["quality"]["notes"])
+    q = grasp_trajectory(rng)
+    q[:, pip] = np.minimum(q[:, pip], np.radians(40.0)) - np.radians(40.0)  # down to about -40..0 deg
+    q[:, pip] = np.maximum(q[:, pip], np.radians(-24.0))  # within what the calibration showed
+    obs, _ = observe(kin, q, rng)
+    data = MarkerData(kin.marker_labels, RATE_HZ, obs, "grasp")
+    beyond = q[:, pip] < np.radians(-15.0)
+    assert beyond.mean() > 0.2
+    fixed = replace(model, meta={k: v for k, v in model.meta.items() if k != LIMITS_KEY})
+    err = {}
+    for name, m in (("learned", model), ("fixed", fixed)):
+        est = track(m, data).states[:, pip]
+        err[name] = np.degrees(np.sqrt(np.mean((est[beyond] - q[beyond, pip]) ** 2)))
+    assert err["learned"] < 3.0 and err["fixed"] > 5.0, err
