@@ -403,3 +403,37 @@ def test_a_hidden_digit_grows_wide_and_is_not_falsely_tight_when_it_returns(sess
     assert sd[stop] >= 0.9 * typical  # back, but never tighter than a digit tracked all along
     err = np.abs(np.degrees(result.states[:, i]) - truth[:, i])
     assert (err[stop : stop + 60] <= 1.96 * sd[stop : stop + 60]).mean() >= 0.9
+
+
+@pytest.mark.parametrize("gate", [21.1, 0.0], ids=["gated", "no-gate"])
+def test_a_digit_forced_off_its_markers_is_back_within_10_frames(session, gate):
+    """The index finger thrown 40-60 deg off its true pose, the filter sure of it: with the gate its markers
+    fail it, the digit is lost, re-solved and flagged; without, the updates pull it back. Either way its tip
+    is within 2 mm of the truth 10 frames later, and stays within 2 mm or within 1 mm of an undisturbed
+    run's error (which itself passes 2 mm at fast moments; the covariances were disturbed too)."""
+    from handtrack.model.layout import STATE_INDEX
+
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pos, _ = _truth(out, "pinch")
+    tracker = Tracker(model, data.rate_hz, TrackerOptions(gate=gate))
+    kin = HandKinematics(model)
+    tip = kin.n_markers + TIPS[1]
+    at, err, events = 1200, [], []
+    for t in range(at + 60):
+        x = tracker.step(data.points[t])
+        if t == at:
+            for s, deg in (("I_MCP_flex", 50), ("I_PIP_flex", 60), ("I_DIP_flex", 40)):
+                tracker.x[STATE_INDEX[s]] += np.radians(deg)
+            tracker.bank.p3[:] *= 1e-4
+        if t > at:
+            err.append(np.linalg.norm(kin.points(x)[tip] - pos[t, TIPS[1]]))
+            events.append(tracker.events)
+    err = np.array(err)
+    ref = track(model, data, TrackerOptions(gate=gate)).positions(model)[at + 1 : at + 60, TIPS[1]]
+    ref_err = np.linalg.norm(ref - pos[at + 1 : at + 60, TIPS[1]], axis=1)
+    assert err[0] > 30  # it really was off
+    assert err[9] < 2.0, err[:12].round(1)
+    assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
+    if gate:
+        assert any("reinit:I" in e for e in events[:10])
