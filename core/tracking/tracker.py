@@ -13,6 +13,7 @@ extrapolation of a partly missing chain, states the caller holds (the cascaded s
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from handtrack.geometry.rigid import rigid_fit
@@ -97,6 +98,7 @@ class Tracker:
         self.book = self._new_book()
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
         self.last_log = new_log(1, self.n_markers, self.bank.sizes, history=False)  # what step() logged
+        self._entry = None  # the compiled frame loop's entry point for this tracker's argument types
         self.initialised = False
         self.frame = -1
         self.init_frame = -1
@@ -140,6 +142,7 @@ class Tracker:
         when ``log`` has it. Reinitialisations are listed in :attr:`frame_events`.
         """
         stop = len(points) if stop is None else stop
+        points = np.ascontiguousarray(points, dtype=np.float64)
         held = _NO_HOLD if held is None else np.ascontiguousarray(held, dtype=np.float64)
         if self.config.history != bool(len(log.kind)):
             self.config = self.config._replace(history=bool(len(log.kind)))
@@ -149,11 +152,10 @@ class Tracker:
                 self._try_initialise(points[t], log, t, self.frame + 1 + t - start)
                 t += 1
                 continue
-            args = (self.kin.arrays, self.bank, self.book, self.coupling, self.config, log)
-            t_next = kernels.run(points, held, t, stop, False, *args)
+            t_next = self._kernel(points, held, t, stop, False, log)
             if t_next < stop:  # this frame needs a plan: Python decides, the same step runs it
                 self._plan(t_next, held[t_next] if len(held) else None, log)
-                kernels.run(points, held, t_next, t_next + 1, True, *args)
+                self._kernel(points, held, t_next, t_next + 1, True, log)
                 t_next += 1
             t = t_next
         n = stop - start
@@ -161,6 +163,19 @@ class Tracker:
         if n:
             self.last_rejected = int(log.rejected[stop - 1])
             self.rejected_total += int(log.rejected[start:stop].sum())
+
+    def _kernel(self, points, held, start: int, stop: int, planned: bool, log: FrameLog) -> int:
+        """``kernels.run`` on this tracker's bundles. After the first call, its compiled entry point for
+        these argument types is called directly: the types never change for a tracker (C-contiguous
+        float64 frames, the same bundles), and resolving them again costs 9 of a live frame's ~25 us."""
+        args = (points, held, int(start), int(stop), planned, self.kin.arrays, self.bank, self.book)
+        args += (self.coupling, self.config, log)
+        if self._entry is not None:
+            return self._entry(*args)
+        t = kernels.run(*args)
+        compiled = kernels.run.overloads.get(tuple(numba.typeof(a) for a in args))
+        self._entry = compiled.entry_point if compiled is not None else kernels.run
+        return t
 
     def step(self, z: np.ndarray, fixed: np.ndarray | None = None) -> np.ndarray | None:
         """Process one frame; returns the state (29,: mm, rad) or None before initialisation.
