@@ -1,7 +1,8 @@
 """Tracking speed on the sample pinch trial, and `handtrack track` wall time on the 30 s trial.
 
 Run: .venv/bin/python benchmarks/bench_tracking.py
-Per-frame figures: median over frames of the forward step (cascade, full), or total time per
+Per-frame figures: the forward pass's time per frame, median over its 256-frame stretches (the compiled
+frame loop runs a stretch per call; ``TrackingResult.median_us``), median of 5 repeats (cascade, full); or total time per
 frame (smoother: forward passes + backward; baseline: frame-wise least squares warm-started),
 each the median of 5 repeats. The baseline/cascade speed ratio is measured in interleaved pairs
 (cascade run, baseline run, 5 times) so that a change of the shared host's speed between the two
