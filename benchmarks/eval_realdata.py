@@ -51,7 +51,7 @@ MOVING = {
     "Thumb_abduction": "T",
     "Thumb_flexion": "T",
 }
-CORR_MIN_RANGE_DEG = 15.0  # correlation is only meaningful for a joint that moved
+CORR_MIN_RANGE_DEG = 15.0  # a hinge counts as moving when its marker-line angle spans this (2nd-98th pct)
 
 
 def digit_states(d: str) -> list[str]:
@@ -99,7 +99,7 @@ def evaluate(model, data, task: str, hand: str) -> dict:
     for s, g in geo.items():
         t = deg[:, STATE_INDEX[s]]
         fin = np.isfinite(g)
-        if np.ptp(np.percentile(t, [2, 98])) >= CORR_MIN_RANGE_DEG:
+        if fin.sum() > 10 and np.ptp(np.percentile(g[fin], [2, 98])) >= CORR_MIN_RANGE_DEG:  # the marker lines move
             corr[s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
     return {
         "frames": data.n_frames,

@@ -65,6 +65,9 @@ class FrameBook(NamedTuple):
     digit_rows: np.ndarray  # (D, K) int64 markers of each digit, -1 padded
     digit_missing: np.ndarray  # (D,) frames since any of the digit's markers was seen
     digit_lost: np.ndarray  # (D,) frames running with half or more of its markers gated out
+    digit_misfit_mm: np.ndarray  # (D,) RMS distance of its markers from the model above which a digit misfits
+    digit_over: np.ndarray  # (D,) frames running with the digit over that distance
+    resid2: np.ndarray  # (M,) squared distance of each updated marker from the model after the update (NaN: none)
     target: np.ndarray  # (29,) states set by the plan after prediction (NaN: free)
     prev: np.ndarray  # (2, 29) the last two posteriors (the paper's extrapolation)
     prior_x: np.ndarray  # (29,) the last prediction (kept for the smoother)
@@ -89,6 +92,7 @@ class StepConfig(NamedTuple):
     slide_var: float  # mm^2 along a joint marker's arc
     reinit_frames: int  # frames of absence after which a chain or digit is re-solved
     lost_frames: int  # frames of a digit mostly gated out before it is re-solved (0: never)
+    misfit_frames: int  # frames of a digit far from its markers before it is re-solved (0: never)
     extrapolate: bool  # the paper's extrapolation of a partly missing chain
     history: bool  # keep the prior of every frame (the smoother)
     forget: float  # coupling: per-frame forgetting factor

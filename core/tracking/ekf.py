@@ -133,13 +133,26 @@ def _slide_tangent(r, jac, slide_state, slide_var, tan) -> float:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var) -> int:
+def _residual_after(sinv, nu, r_var, slide, tan) -> float:
+    """Squared distance of a marker from the model after its own update: the posterior residual of a
+    Kalman update is ``R S^-1 nu`` (``R = r I + slide t t^T``), no further model evaluation needed."""
+    w0 = sinv[0, 0] * nu[0] + sinv[0, 1] * nu[1] + sinv[0, 2] * nu[2]
+    w1 = sinv[1, 0] * nu[0] + sinv[1, 1] * nu[1] + sinv[1, 2] * nu[2]
+    w2 = sinv[2, 0] * nu[0] + sinv[2, 1] * nu[1] + sinv[2, 2] * nu[2]
+    tw = slide * (tan[0] * w0 + tan[1] * w1 + tan[2] * w2)
+    e0, e1, e2 = r_var * w0 + tw * tan[0], r_var * w1 + tw * tan[1], r_var * w2 + tw * tan[2]
+    return e0 * e0 + e1 * e1 + e2 * e2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var, residuals) -> int:
     """One EKF measurement update of the filter owning ``idx`` (states) and ``rows`` (markers).
 
     ``x``/``v`` are the 29-vectors of positions/velocities (updated in place at ``idx``); the model's
     marker positions and Jacobian at the current state are ``book.pts``/``book.jac``; ``book.zc`` and
     ``book.valid`` hold the frame; ``book.accepted`` is set per marker. Returns how many samples
-    were gated out.
+    were gated out. With ``residuals``, each present marker's squared distance from the model after its own
+    update (the innovation itself if it was gated out) goes to ``book.resid2`` (the misfit check).
 
     The markers are taken in ``rows`` order (proximal to distal within a digit), each gated against
     the covariance already conditioned on the markers before it: a fingertip's uncertainty then no
@@ -176,8 +189,12 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var) -> int:
                     d2 += nu[c1] * sinv[c1, c2] * nu[c2]
             if d2 > gate:
                 rejected += 1
+                if residuals:  # not used: its distance from the model is the innovation itself
+                    book.resid2[r] = nu[0] * nu[0] + nu[1] * nu[1] + nu[2] * nu[2]
                 continue
         accepted[r] = True
+        if residuals:
+            book.resid2[r] = _residual_after(sinv, nu, r_var[r], slide, tan)
         _correct(p, m, pht, sinv, nu, k, dx)
     for i in range(n):
         x[idx[i]] += dx[i]

@@ -25,12 +25,14 @@ from handtrack.tracking.uncertainty import sd_from_covariance
 @numba.njit(cache=True, nogil=True, inline="always")
 def read_frame(z, book) -> None:
     """Validity and zero-filled copy of the frame ``z`` (M, 3; NaN = missing); every sample accepted."""
+    valid, accepted, zc, resid2 = book.valid, book.accepted, book.zc, book.resid2
     for r in range(z.shape[0]):
         ok = np.isfinite(z[r, 0]) and np.isfinite(z[r, 1]) and np.isfinite(z[r, 2])
-        book.valid[r] = ok
-        book.accepted[r] = True  # the updates clear it for every row they process
+        valid[r] = ok
+        accepted[r] = True  # the updates clear it for every row they process
+        resid2[r] = np.nan
         for i in range(3):
-            book.zc[r, i] = z[r, i] if ok else 0.0
+            zc[r, i] = z[r, i] if ok else 0.0
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -145,7 +147,9 @@ def _update_all(x, v, tree, bank, book, cfg, active) -> int:
             dirty = False
         idx = bank.idx_flat[bank.idx_off[f] : bank.idx_off[f + 1]]
         rows = bank.rows_flat[bank.rows_off[f] : bank.rows_off[f + 1]]
-        rejected += update(x, v, bank.p3[f], idx, rows, book, bank, book.gates[f], cfg.cv, cfg.slide_var)
+        rejected += update(
+            x, v, bank.p3[f], idx, rows, book, bank, book.gates[f], cfg.cv, cfg.slide_var, cfg.misfit_frames > 0
+        )
         dirty = True
         if cfg.clip:
             for j in range(idx.shape[0]):
@@ -169,22 +173,47 @@ def mark_lost_digits(book, cfg) -> None:
     Such a digit is marked for re-initialisation by frame-wise least squares on its next frame,
     the same path as a digit back from a long occlusion.
     """
-    for d in range(book.digit_rows.shape[0]):
+    rows, valid, accepted = book.digit_rows, book.valid, book.accepted
+    lost, missing = book.digit_lost, book.digit_missing
+    for d in range(rows.shape[0]):
         present = 0
         gated = 0
-        for k in range(book.digit_rows.shape[1]):
-            r = book.digit_rows[d, k]
-            if r >= 0 and book.valid[r]:
+        for k in range(rows.shape[1]):
+            r = rows[d, k]
+            if r >= 0 and valid[r]:
                 present += 1
-                if not book.accepted[r]:
+                if not accepted[r]:
                     gated += 1
         if gated >= 2 and 2 * gated >= present:
-            book.digit_lost[d] += 1
+            lost[d] += 1
         else:
-            book.digit_lost[d] = 0
-        if cfg.lost_frames > 0 and book.digit_lost[d] >= cfg.lost_frames:
-            book.digit_missing[d] = cfg.reinit_frames
-            book.digit_lost[d] = 0
+            lost[d] = 0
+        if cfg.lost_frames > 0 and lost[d] >= cfg.lost_frames:
+            missing[d] = cfg.reinit_frames
+            lost[d] = 0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def mark_misfit_digits(book, cfg) -> None:
+    """A digit whose updated markers (2 or more) sit, RMS, farther from the model than its misfit distance
+    ``misfit_frames`` frames in a row is re-solved on its next frame, as a lost digit is. Gated markers
+    count: a digit stuck off its markers may fail the gate, or (wide calibrated noise) pass it."""
+    rows, resid2, limit = book.digit_rows, book.resid2, book.digit_misfit_mm
+    over, missing = book.digit_over, book.digit_missing
+    for d in range(rows.shape[0]):
+        total, n = 0.0, 0
+        for k in range(rows.shape[1]):
+            r = rows[d, k]
+            if r >= 0 and resid2[r] == resid2[r]:
+                total += resid2[r]
+                n += 1
+        if n >= 2 and np.sqrt(total / n) > limit[d]:
+            over[d] += 1
+        else:
+            over[d] = 0
+        if cfg.misfit_frames > 0 and over[d] >= cfg.misfit_frames:
+            missing[d] = cfg.reinit_frames
+            over[d] = 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -203,6 +232,7 @@ def frame_step(z, held, planned, tree, bank, book, cp, cfg) -> int:
     rejected = _update_all(x, v, tree, bank, book, cfg, active)
     coupling_step(x, v, bank, book, cp, cfg)
     mark_lost_digits(book, cfg)
+    mark_misfit_digits(book, cfg)
     return rejected
 
 

@@ -65,6 +65,9 @@ class TrackerOptions:
                        "(0: never)")  # fmt: skip
     lost_after_frames: int = _opt(3, "Lost after", "a digit whose markers fail the gate this many frames running is "
                                   "re-solved (0: never)", "frames")  # fmt: skip
+    misfit_after_frames: int = _opt(5, "Misfit after", "a digit whose markers sit far from the model (3x its "
+                                    "calibrated residual and 3 mm more) this many frames running is re-solved "
+                                    "(0: never)", "frames")  # fmt: skip
     joint_limits: bool = _opt(True, "Physiological limits", "keep joint angles within physiological ranges",
                               flag="--no-limits", basic=True)  # fmt: skip
     reinit_after_s: float = _opt(0.25, "Re-solve after", "a chain hidden this long is re-solved when it returns", "s")

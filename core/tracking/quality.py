@@ -22,6 +22,18 @@ MISFIT_MIN_MM = 3.0
 MISFIT_FRAMES = 3
 
 
+def misfit_distances(model: HandModel) -> np.ndarray:
+    """(D,) per digit the RMS distance of its markers from the model above which it misfits: ``MISFIT_FACTOR``
+    times its calibrated level (the calibration's residual, in the model) and ``MISFIT_MIN_MM`` above it."""
+    ms = model.marker_set
+    fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
+    out = []
+    for d in DIGITS:
+        level = float(np.mean([float(fit.get(ms.labels[r], 0.0)) for r in ms.digit_rows(d)]))
+        out.append(max(MISFIT_FACTOR * level, level + MISFIT_MIN_MM))
+    return np.array(out)
+
+
 class FrameQuality:
     """Per-frame fit error and flags for one model's marker set; frames come in order, in blocks."""
 
@@ -33,10 +45,7 @@ class FrameQuality:
         rows = [list(ms.digit_rows(d)) for d in DIGITS]
         width = max(len(r) for r in rows)
         self.digit_rows = np.array([r + [-1] * (width - len(r)) for r in rows], dtype=np.int64)
-        fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
-        level = np.array([float(fit.get(lab, 0.0)) for lab in self.labels])  # calibrated RMS distance per marker
-        self.misfit_mm = np.array([max(MISFIT_FACTOR * float(level[r].mean()), float(level[r].mean()) + MISFIT_MIN_MM)
-                                   for r in rows])  # fmt: skip
+        self.misfit_mm = misfit_distances(model)
         self._over = np.zeros(len(DIGITS), dtype=np.int64)
 
     def block(

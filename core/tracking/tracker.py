@@ -35,6 +35,7 @@ from handtrack.tracking.bundles import COAST, HOLD, RESET, FrameBook, FrameLog, 
 from handtrack.tracking.coupling import build_coupling
 from handtrack.tracking.filters import DEG, build_bank, filter_specs
 from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.quality import misfit_distances
 from handtrack.tracking.uncertainty import factors, sd_from_covariance
 
 _NO_HOLD = np.empty((0, N_STATES))
@@ -92,7 +93,7 @@ class Tracker:
         forget = 1.0 - 1.0 / (opts.coupling_memory_s * self.rate_hz)
         self.config = StepConfig(
             self.cv, self.dt, float(opts.gate), bool(opts.joint_limits), opts.skin_slide_sd_mm**2,
-            self.reinit_frames, lost, opts.missing == "extrapolate", False,
+            self.reinit_frames, lost, int(opts.misfit_after_frames), opts.missing == "extrapolate", False,
             forget, 0.5 * self.rate_hz, opts.coupling_min_sd_deg * DEG,
         )  # fmt: skip
         self.book = self._new_book()
@@ -120,6 +121,8 @@ class Tracker:
             mode=np.zeros(nf, dtype=np.int64), gates=np.zeros(nf), missing_run=np.zeros(nf, dtype=np.int64),
             coasting=np.zeros(nf, dtype=np.bool_), digit_rows=np.array(digit_rows, dtype=np.int64),
             digit_missing=np.zeros(len(DIGITS), dtype=np.int64), digit_lost=np.zeros(len(DIGITS), dtype=np.int64),
+            digit_misfit_mm=misfit_distances(self.model), digit_over=np.zeros(len(DIGITS), dtype=np.int64),
+            resid2=np.full(n, np.nan),
             target=np.full(N_STATES, np.nan), prev=np.zeros((2, N_STATES)), prior_x=np.zeros(N_STATES),
             prior_v=np.zeros(N_STATES), prior_p=np.zeros_like(self.bank.p3),
         )  # fmt: skip
@@ -202,7 +205,7 @@ class Tracker:
         b.x[:] = q
         b.v[:] = 0.0
         self.bank.p3[:] = self.bank.p0
-        for arr in (b.missing_run, b.digit_missing, b.digit_lost):
+        for arr in (b.missing_run, b.digit_missing, b.digit_lost, b.digit_over):
             arr[:] = 0
         b.coasting[:] = False
         b.prev[:] = q

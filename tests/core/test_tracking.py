@@ -437,3 +437,42 @@ def test_a_digit_forced_off_its_markers_is_back_within_10_frames(session, gate):
     assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
     if gate:
         assert any("reinit:I" in e for e in events[:10])
+
+
+def test_a_digit_stuck_off_its_markers_is_re_solved_when_it_misfits(session):
+    """No gate, and a filter slow to let the fingers move (40 deg/s, the default 250): thrown 40-60 deg off
+    with the filter sure of it, the index crawls back (still over 3 mm off 10 frames later without the misfit
+    rule). With it, its markers sitting far from the model for ``misfit_after_frames`` frames get the digit
+    re-solved and flagged: within 2 mm of the truth by frame 10, and from then on within 2 mm or within 1 mm
+    of an undisturbed run's error (this slow filter trails fast moments by more than 2 mm by itself)."""
+    from handtrack.model.layout import STATE_INDEX
+
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pos, _ = _truth(out, "pinch")
+    kin = HandKinematics(model)
+    tip, at = kin.n_markers + TIPS[1], 1200
+    result = {}
+    for misfit in (5, 0):
+        tracker = Tracker(
+            model, data.rate_hz, TrackerOptions(gate=0.0, finger_velocity_sd=40.0, misfit_after_frames=misfit)
+        )
+        err, events = [], []
+        for t in range(at + 40):
+            x = tracker.step(data.points[t])
+            if t == at:
+                for s, deg in (("I_MCP_flex", 50), ("I_PIP_flex", 60), ("I_DIP_flex", 40)):
+                    tracker.x[STATE_INDEX[s]] += np.radians(deg)
+                tracker.bank.p3[:] *= 1e-4
+            if t > at:
+                err.append(np.linalg.norm(kin.points(x)[tip] - pos[t, TIPS[1]]))
+                events += tracker.events
+        result[misfit] = (np.array(err), events)
+    stuck, _ = result[0]
+    assert stuck[0] > 30 and stuck[9] > 3.0, stuck.round(1)  # without the rule it is still off
+    err, events = result[5]
+    options = TrackerOptions(gate=0.0, finger_velocity_sd=40.0)
+    ref = track(model, data, options).positions(model)[at + 1 : at + 40, TIPS[1]]
+    ref_err = np.linalg.norm(ref - pos[at + 1 : at + 40, TIPS[1]], axis=1)
+    assert err[9] < 2.0 and "reinit:I" in events, (err.round(1), events)
+    assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
