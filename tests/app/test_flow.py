@@ -118,16 +118,19 @@ def _calibrated_window(qtbot, session):
 
 
 def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
-    """A 10 ms timer in the GUI thread keeps ticking while five trials track in the worker.
+    """A 10 ms timer in the GUI thread keeps ticking while eleven trials track in the workers.
 
     "During the batch": gaps that start before the worker reports its last progress. Drawing the
-    results afterwards is GUI-thread work done once (first paint of the plots, ~0.2 s).
+    results afterwards is GUI-thread work done once (first paint of the plots, ~0.2 s). The batch
+    must last long enough to say so (over 50 ticks): 4 trials took 0.45 s once the pool's workers
+    came with the kernels loaded, hence 10 copies.
     """
     window = _calibrated_window(qtbot, session)
     trk = window.tracking_page
-    for k in range(4):
+    copies = 10
+    for k in range(copies):
         shutil.copy(session / "pinch.c3d", session / f"copy{k}.c3d")
-    trk.add_trials([str(session / f"copy{k}.c3d") for k in range(4)])
+    trk.add_trials([str(session / f"copy{k}.c3d") for k in range(copies)])
     gaps = []  # (start of the gap, length) in ms
     clock = QElapsedTimer()
     clock.start()
@@ -144,7 +147,7 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     def progressed(event):  # the pool's per-trial events; the batch is done when every trial is
         if event[0] in ("done", "failed"):
             finished.append(event[1])
-        if len(finished) == 4 and done_at[0] is None:
+        if len(finished) == copies and done_at[0] is None:
             done_at[0] = clock.elapsed()
 
     timer = QTimer()
