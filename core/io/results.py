@@ -55,8 +55,16 @@ def angle_rows(
     fmt = ",".join(["%d", "%.6f"] + ["%.4f"] * states_rad.shape[1] + ["%d"])
     if fit_rms_mm is None:
         return _rows(table, fmt)
-    flags = flags if flags is not None else [""] * len(table)
-    return _rows(table, fmt, ["," + quality_cells(f, fl) for f, fl in zip(fit_rms_mm.tolist(), flags)])
+    # one format for the numbers and the fit; only rows with a NaN (not tracked, or no marker seen) need
+    # their "nan" cells emptied, the same text as quality_cells gives
+    table = np.column_stack([table, fit_rms_mm])
+    row_fmt = fmt + ",%.3f,"
+    lines = [row_fmt % row for row in map(tuple, table.tolist())]
+    for i in np.flatnonzero(~np.isfinite(table).all(axis=1)):
+        lines[i] = lines[i].replace("nan", "")
+    if flags is not None and any(flags):
+        lines = [line + fl for line, fl in zip(lines, flags)]
+    return "\n".join(lines) + "\n" if lines else ""
 
 
 def position_rows(first_frame: int, rate_hz: float, positions_mm: np.ndarray, precision: int = 4) -> str:

@@ -68,13 +68,10 @@ class FrameQuality:
         fit = np.empty(len(states))
         misfit = np.zeros((len(states), len(DIGITS)), dtype=np.bool_)
         _block_fit(points, z, tracked, self.n, self.digit_rows, self.misfit_mm, MISFIT_FRAMES, self._over, fit, misfit)
-        flags = []
-        for t in range(len(states)):
-            fl = list(events[t])
-            if tracked[t] and (misfit[t].any() or gated[t].any()):
-                fl += [f"misfit:{DIGITS[d]}" for d in np.flatnonzero(misfit[t])]
-                fl += [f"gated:{self.labels[r]}" for r in np.flatnonzero(gated[t])]
-            flags.append(";".join(fl))
+        flags = [";".join(e) for e in events]
+        for t in np.flatnonzero(tracked & (misfit.any(axis=1) | gated.any(axis=1))):  # few frames: spelt out
+            fl = list(events[t]) + [f"misfit:{DIGITS[d]}" for d in np.flatnonzero(misfit[t])]
+            flags[t] = ";".join(fl + [f"gated:{self.labels[r]}" for r in np.flatnonzero(gated[t])])
         return fit, flags
 
 

@@ -56,12 +56,14 @@ class RowSink:
         k = len(z)
         states = log.states
         tracked = np.isfinite(states).all(axis=1)
-        points = np.full((k, len(self.kin.point_names), 3), np.nan)
-        if tracked.any():
-            points[tracked] = self.kin.points_many(states[tracked])  # once, for the fit and the positions
+        if tracked.all():  # once, for the fit and the positions
+            points = self.kin.points_many(states)
+        else:
+            points = np.full((k, len(self.kin.point_names), 3), np.nan)
+            points[tracked] = self.kin.points_many(states[tracked])
         if self.angles is not None:
             missing = (~np.isfinite(z).all(axis=2)).sum(axis=1)
-            fit, flags = self.quality.block(states, z, log.gated, [events.get(t, []) for t in range(k)], points)
+            fit, flags = self.quality.block(states, z, log.gated, [events.get(t, ()) for t in range(k)], points)
             self.angles.write(angle_rows(first_frame, self.rate_hz, states, missing, fit, flags))
         if self.positions is not None:
             self.positions.write(position_rows(first_frame, self.rate_hz, points[:, self.kin.n_markers :]))
