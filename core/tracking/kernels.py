@@ -164,6 +164,16 @@ def _update_all(x, v, tree, bank, book, cfg, active) -> int:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _count_run(runs, d, bad, frames, missing, reinit_frames) -> None:
+    """Digit ``d``'s run of ``bad`` frames; after ``frames`` of them (0: never) it is re-solved on its next
+    frame (marked as back from a long occlusion) and the run starts again."""
+    runs[d] = runs[d] + 1 if bad else 0
+    if frames > 0 and runs[d] >= frames:
+        missing[d] = reinit_frames
+        runs[d] = 0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def mark_lost_digits(book, cfg) -> None:
     """A digit with half or more of its present markers (at least 2) gated out ``lost_frames`` frames
     in a row is lost.
@@ -184,13 +194,7 @@ def mark_lost_digits(book, cfg) -> None:
                 present += 1
                 if not accepted[r]:
                     gated += 1
-        if gated >= 2 and 2 * gated >= present:
-            lost[d] += 1
-        else:
-            lost[d] = 0
-        if cfg.lost_frames > 0 and lost[d] >= cfg.lost_frames:
-            missing[d] = cfg.reinit_frames
-            lost[d] = 0
+        _count_run(lost, d, gated >= 2 and 2 * gated >= present, cfg.lost_frames, missing, cfg.reinit_frames)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -207,13 +211,7 @@ def mark_misfit_digits(book, cfg) -> None:
             if r >= 0 and resid2[r] == resid2[r]:
                 total += resid2[r]
                 n += 1
-        if n >= 2 and np.sqrt(total / n) > limit[d]:
-            over[d] += 1
-        else:
-            over[d] = 0
-        if cfg.misfit_frames > 0 and over[d] >= cfg.misfit_frames:
-            missing[d] = cfg.reinit_frames
-            over[d] = 0
+        _count_run(over, d, n >= 2 and np.sqrt(total / n) > limit[d], cfg.misfit_frames, missing, cfg.reinit_frames)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -237,7 +235,8 @@ def frame_step(z, held, planned, tree, bank, book, cp, cfg) -> int:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _pack(p3, sizes, out) -> None:
+def pack_covariances(p3, sizes, out) -> None:
+    """Every filter's covariance block, one after another, into the flat ``out`` (the smoother's history)."""
     o = 0
     for f in range(sizes.shape[0]):
         for i in range(sizes[f]):
@@ -262,10 +261,10 @@ def log_frame(t, rejected, bank, book, cfg, log) -> None:
         log.kind[t] = 2
         log.hist_x[t, 0] = book.prior_x
         log.hist_v[t, 0] = book.prior_v
-        _pack(book.prior_p, bank.sizes, log.hist_p[t, 0])
+        pack_covariances(book.prior_p, bank.sizes, log.hist_p[t, 0])
         log.hist_x[t, 1] = x
         log.hist_v[t, 1] = v
-        _pack(bank.p3, bank.sizes, log.hist_p[t, 1])
+        pack_covariances(bank.p3, bank.sizes, log.hist_p[t, 1])
 
 
 @numba.njit(cache=True, nogil=True)

@@ -41,7 +41,6 @@ class RowSink:
         self.kin = self.quality.kin
         self.rate_hz = float(rate_hz)
         self.angles, self.positions, self.sd = angles, positions, sd
-        self.rows = 0
 
     def write(self, first_frame: int, log: FrameLog, z: np.ndarray, events: dict[int, list[str]]) -> None:
         """Rows for the frames of ``log`` (frames ``first_frame``, ``first_frame + 1``, ...); ``z`` (k, M, 3)
@@ -69,4 +68,3 @@ class RowSink:
             self.positions.write(position_rows(first_frame, self.rate_hz, points[:, self.kin.n_markers :]))
         if self.sd is not None:
             self.sd.write(sd_rows(first_frame, self.rate_hz, np.where(tracked[:, None], log.sd, np.nan)))
-        self.rows += k

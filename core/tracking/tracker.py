@@ -222,7 +222,7 @@ class Tracker:
             log.kind[t] = 1
             log.hist_x[t, 1] = q
             log.hist_v[t, 1] = 0.0
-            kernels._pack(self.bank.p3, self.bank.sizes, log.hist_p[t, 1])
+            kernels.pack_covariances(self.bank.p3, self.bank.sizes, log.hist_p[t, 1])
 
     def _plan(self, t: int, held: np.ndarray | None, log: FrameLog) -> None:
         """The plan of a frame the step could not run alone: re-solve what returns after a long absence,

@@ -10,6 +10,7 @@ marker 0.3 mm off its midline at a 10 mm radius reads as ~2-3 deg; see the closi
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -405,22 +406,20 @@ def test_a_hidden_digit_grows_wide_and_is_not_falsely_tight_when_it_returns(sess
     assert (err[stop : stop + 60] <= 1.96 * sd[stop : stop + 60]).mean() >= 0.9
 
 
-@pytest.mark.parametrize("gate", [21.1, 0.0], ids=["gated", "no-gate"])
-def test_a_digit_forced_off_its_markers_is_back_within_10_frames(session, gate):
-    """The index finger thrown 40-60 deg off its true pose, the filter sure of it: with the gate its markers
-    fail it, the digit is lost, re-solved and flagged; without, the updates pull it back. Either way its tip
-    is within 2 mm of the truth 10 frames later, and stays within 2 mm or within 1 mm of an undisturbed
-    run's error (which itself passes 2 mm at fast moments; the covariances were disturbed too)."""
+def _thrown_off(session, options: TrackerOptions, at: int = 1200, frames: int = 60):
+    """Track the pinch trial, throwing the index 40-60 deg off its pose at frame ``at`` with the filter sure of
+    it. Returns the index tip's error against the truth on the ``frames - 1`` frames after, the same for an
+    undisturbed run with these options, and the tracker's events of each frame after the throw."""
     from handtrack.model.layout import STATE_INDEX
 
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
     pos, _ = _truth(out, "pinch")
-    tracker = Tracker(model, data.rate_hz, TrackerOptions(gate=gate))
+    tracker = Tracker(model, data.rate_hz, options)
     kin = HandKinematics(model)
     tip = kin.n_markers + TIPS[1]
-    at, err, events = 1200, [], []
-    for t in range(at + 60):
+    err, events = [], []
+    for t in range(at + frames):
         x = tracker.step(data.points[t])
         if t == at:
             for s, deg in (("I_MCP_flex", 50), ("I_PIP_flex", 60), ("I_DIP_flex", 40)):
@@ -429,9 +428,18 @@ def test_a_digit_forced_off_its_markers_is_back_within_10_frames(session, gate):
         if t > at:
             err.append(np.linalg.norm(kin.points(x)[tip] - pos[t, TIPS[1]]))
             events.append(tracker.events)
-    err = np.array(err)
-    ref = track(model, data, TrackerOptions(gate=gate)).positions(model)[at + 1 : at + 60, TIPS[1]]
-    ref_err = np.linalg.norm(ref - pos[at + 1 : at + 60, TIPS[1]], axis=1)
+    ref = track(model, data, options).positions(model)[at + 1 : at + frames, TIPS[1]]
+    ref_err = np.linalg.norm(ref - pos[at + 1 : at + frames, TIPS[1]], axis=1)
+    return np.array(err), ref_err, events
+
+
+@pytest.mark.parametrize("gate", [21.1, 0.0], ids=["gated", "no-gate"])
+def test_a_digit_forced_off_its_markers_is_back_within_10_frames(session, gate):
+    """The index finger thrown 40-60 deg off its true pose, the filter sure of it: with the gate its markers
+    fail it, the digit is lost, re-solved and flagged; without, the updates pull it back. Either way its tip
+    is within 2 mm of the truth 10 frames later, and stays within 2 mm or within 1 mm of an undisturbed
+    run's error (which itself passes 2 mm at fast moments; the covariances were disturbed too)."""
+    err, ref_err, events = _thrown_off(session, TrackerOptions(gate=gate))
     assert err[0] > 30  # it really was off
     assert err[9] < 2.0, err[:12].round(1)
     assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
@@ -445,34 +453,9 @@ def test_a_digit_stuck_off_its_markers_is_re_solved_when_it_misfits(session):
     rule). With it, its markers sitting far from the model for ``misfit_after_frames`` frames get the digit
     re-solved and flagged: within 2 mm of the truth by frame 10, and from then on within 2 mm or within 1 mm
     of an undisturbed run's error (this slow filter trails fast moments by more than 2 mm by itself)."""
-    from handtrack.model.layout import STATE_INDEX
-
-    out, model = session
-    data = read_trial(out / "pinch.c3d").select()
-    pos, _ = _truth(out, "pinch")
-    kin = HandKinematics(model)
-    tip, at = kin.n_markers + TIPS[1], 1200
-    result = {}
-    for misfit in (5, 0):
-        tracker = Tracker(
-            model, data.rate_hz, TrackerOptions(gate=0.0, finger_velocity_sd=40.0, misfit_after_frames=misfit)
-        )
-        err, events = [], []
-        for t in range(at + 40):
-            x = tracker.step(data.points[t])
-            if t == at:
-                for s, deg in (("I_MCP_flex", 50), ("I_PIP_flex", 60), ("I_DIP_flex", 40)):
-                    tracker.x[STATE_INDEX[s]] += np.radians(deg)
-                tracker.bank.p3[:] *= 1e-4
-            if t > at:
-                err.append(np.linalg.norm(kin.points(x)[tip] - pos[t, TIPS[1]]))
-                events += tracker.events
-        result[misfit] = (np.array(err), events)
-    stuck, _ = result[0]
+    slow = TrackerOptions(gate=0.0, finger_velocity_sd=40.0)
+    stuck, _, _ = _thrown_off(session, replace(slow, misfit_after_frames=0), frames=40)
     assert stuck[0] > 30 and stuck[9] > 3.0, stuck.round(1)  # without the rule it is still off
-    err, events = result[5]
-    options = TrackerOptions(gate=0.0, finger_velocity_sd=40.0)
-    ref = track(model, data, options).positions(model)[at + 1 : at + 40, TIPS[1]]
-    ref_err = np.linalg.norm(ref - pos[at + 1 : at + 40, TIPS[1]], axis=1)
-    assert err[9] < 2.0 and "reinit:I" in events, (err.round(1), events)
+    err, ref_err, events = _thrown_off(session, slow, frames=40)
+    assert err[9] < 2.0 and any("reinit:I" in e for e in events), (err.round(1), events)
     assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
