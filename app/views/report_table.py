@@ -16,6 +16,7 @@ SECTIONS = {
     "links": "Link length",
     "wrist": "Wrist centre",
     "motion": "Range of motion",
+    "markers": "Off midline",
     "model": "Model fit",
 }
 

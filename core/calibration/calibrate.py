@@ -25,7 +25,9 @@ from handtrack.calibration.checks import (
     estimated_check,
     label_checks,
     model_checks,
+    offset_checks,
     plane_check,
+    provenance_notes,
     rom_checks,
     visibility_checks,
     wrist_checks,
@@ -180,9 +182,11 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
     ba, frames, keep = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
+    checks += offset_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6:])
     notes += widened
+    notes += provenance_notes(estimated)
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))

@@ -9,6 +9,9 @@ from handtrack.geometry.handedness import DIGIT_INDEX
 from handtrack.io.markerdata import MarkerData
 from handtrack.model.layout import DIGIT_NAMES, DIGITS, STATE_NAMES, MarkerSet, digit_marker_labels
 
+# a marker further than this off its digit's midline is worth a look (placement by eye: about 1 mm)
+OFFSET_PASS_MM = 2.5
+
 
 def digit_idx(d: str) -> list[int]:
     """A digit's 4 markers in the block of 20 digit markers."""
@@ -177,3 +180,35 @@ def model_checks(residual_mm: np.ndarray, palm: tuple[str, ...], geo, model) -> 
             )
             checks.append(Check("links", f"{name} (SD)", sd, "mm", v, hint))
     return checks
+
+
+def offset_checks(model) -> list[Check]:
+    """How far each digit's markers sit off its midline (the fitted offsets across the digit), largest per digit."""
+    checks = []
+    for d in DIGITS:
+        offsets = {lab: model.marker_lateral_mm.get(lab, 0.0) for lab in digit_marker_labels(d)}
+        lab = max(offsets, key=lambda k: abs(offsets[k]))
+        size = abs(offsets[lab])
+        v = "pass" if size <= OFFSET_PASS_MM else "warn"
+        hint = (
+            f"largest {lab}"
+            if v == "pass"
+            else f"{lab} sits {size:.1f} mm to the side of the {DIGIT_NAMES[d]}'s midline: re-place it on the "
+            "midline, or check its label"
+        )
+        checks.append(Check("markers", f"{DIGIT_NAMES[d]} markers off the midline", size, "mm", v, hint))
+    return checks
+
+
+def provenance_notes(estimated: list[str]) -> list[str]:
+    """Which of the model's parameters the trial determined and which came from a prior or the subject file."""
+    depth = "the caliper thicknesses in the subject file" + (
+        f" ({len(estimated)} of them estimated from hand size)" if estimated else ""
+    )
+    return [
+        "from the trial: each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame), "
+        "the wrist centre, and where each marker sits across its digit relative to the digit's other markers",
+        f"from priors: how deep the joint centres lie below the markers ({depth}, plus the marker height); "
+        "the part of the markers' offsets across a digit common to all four (the trial cannot tell it from "
+        "the digit's own position: held at zero, markers placed on the midline)",
+    ]

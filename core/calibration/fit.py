@@ -1,7 +1,8 @@
 """Refinement of the geometric calibration: a bundle adjustment of the whole hand model.
 
 Unknowns: the shared model parameters (wrist centre relative to the bracelet, digit bases,
-finger abduction axes, the thumb's rest frame, 15 link lengths) and, for each frame used,
+finger abduction axes, the thumb's rest frame, 15 link lengths, each digit marker's offset across its
+digit) and, for each frame used,
 the 23 wrist and digit angles. Residuals: the 20 digit markers (and any palm markers, whose
 palm-frame positions are then unknowns too) in canonical root coordinates. Solved with Levenberg-Marquardt on the normal equations, eliminating the
 per-frame angles with the Schur complement (per-frame Jacobians are the model's analytic
@@ -22,6 +23,17 @@ from handtrack.model.limits import CALIBRATION_MARGIN_DEG, state_bounds
 from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
 
 N_ANGLES = 23  # states 6..28
+# A marker's offset across its digit is fitted with a prior: markers are placed on the dorsal midline by eye,
+# about 1 mm either side (the population simulator's spread). The prior decides only what the trial cannot: a
+# common offset of all of a digit's markers is the same as moving the digit's base sideways, and the prior puts
+# it in the base (the smallest offsets that fit). Weighted as one coordinate of a marker with 0.5 mm noise.
+PLACEMENT_SD_MM = 1.0
+# Beyond this a marker is on the side of the digit (digits are 14-20 mm wide), or carries another marker's label:
+# the fit stops there rather than let one offset explain a wrong marker.
+LATERAL_MAX_MM = 4.0
+MARKER_NOISE_MM = 0.5
+LATERAL_STEP_MM = 1e-3
+LATERAL_START = 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15  # after the wrist, bases, finger axes, thumb frame and lengths
 _LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))
 
 
@@ -40,7 +52,12 @@ class Packing:
     thumb_rot0: np.ndarray
 
     def size(self) -> int:
-        return 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15 + 3 * len(self.template.palm_markers_mm)
+        return self.lateral.stop + 3 * len(self.template.palm_markers_mm)
+
+    @property
+    def lateral(self) -> slice:
+        """Where the digit markers' offsets across the digit sit in the vector (one per marker, observed order)."""
+        return slice(LATERAL_START, LATERAL_START + len(self.template.marker_set.digit_labels))
 
     def initial(self) -> np.ndarray:
         m = self.template
@@ -48,6 +65,7 @@ class Packing:
         x += [np.asarray(m.digits[d].base_mm) for d in ("T", "I", "R", "L")]
         x += [np.zeros(2)] * 4 + [np.zeros(3)]
         x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
+        x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in m.marker_set.digit_labels])]
         x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
         return np.concatenate(x)
 
@@ -70,6 +88,8 @@ class Packing:
         i += 3
         lengths = {d: x[i + 3 * k : i + 3 * k + 3] for k, d in enumerate(DIGITS)}
         i += 15
+        lateral = dict(zip(m.marker_set.digit_labels, map(float, x[self.lateral])))
+        i = self.lateral.stop
         palm = {lab: tuple(x[i + 3 * k : i + 3 * k + 3]) for k, lab in enumerate(m.palm_markers_mm)}
         for d in FINGERS:
             axis = rotvec_matrix([tilts[d][0], tilts[d][1], 0.0]) @ self.abd_axis0[d]
@@ -77,7 +97,14 @@ class Packing:
             digits[d] = DigitGeometry(tuple(bases[d]), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(lengths[d]))
         thumb = Rotation.from_rotvec(thumb_dr) * Rotation.from_matrix(self.thumb_rot0)
         digits["T"] = DigitGeometry(tuple(bases["T"]), tuple(thumb.as_rotvec()), tuple(lengths["T"]))
-        return replace(m, hand="right", bracelet_centre_mm=tuple(centre), digits=digits, palm_markers_mm=palm)
+        return replace(
+            m,
+            hand="right",
+            bracelet_centre_mm=tuple(centre),
+            digits=digits,
+            palm_markers_mm=palm,
+            marker_lateral_mm=lateral,
+        )
 
 
 def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
@@ -160,6 +187,9 @@ def bundle_adjust(
     n_r = 3 * len(rows)
     lam = 1e-2
     steps = np.full(n_p, 1e-4)
+    lat = packing.lateral
+    prior = np.zeros(n_p)  # quadratic prior weights (about zero), in the residuals' mm^2
+    prior[lat] = (MARKER_NOISE_MM / PLACEMENT_SD_MM) ** 2
 
     def residuals(xv: np.ndarray, av: np.ndarray) -> np.ndarray:
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]
@@ -183,15 +213,25 @@ def bundle_adjust(
         # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad
         b = np.empty((n_t, n_r, n_p))
         for i in range(n_p):
+            if lat.start <= i < lat.stop:
+                continue
             dx = np.zeros(n_p)
             dx[i] = steps[i]
             b[:, :, i] = ((residuals(x + dx, ang) - res) / steps[i] * sw).reshape(n_t, n_r)
+        # each marker's offset across its digit moves that marker alone: one evaluation gives them all
+        dx = np.zeros(n_p)
+        dx[lat] = LATERAL_STEP_MM
+        moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw  # (T, 20 + P, 3)
+        for k in range(lat.stop - lat.start):
+            col = np.zeros_like(moved)
+            col[:, k] = moved[:, k]
+            b[:, :, lat.start + k] = col.reshape(n_t, n_r)
         r = (res * sw).reshape(n_t, n_r)
         v = np.einsum("tki,tkj->tij", a, a)
         wm = np.einsum("tki,tkj->tij", b, a)  # (T, P, 23)
-        u = np.einsum("tki,tkj->ij", b, b)
+        u = np.einsum("tki,tkj->ij", b, b) + np.diag(prior)
         ga = np.einsum("tki,tk->ti", a, r)
-        gb = np.einsum("tki,tk->i", b, r)
+        gb = np.einsum("tki,tk->i", b, r) + prior * x
         while True:
             vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(N_ANGLES) + 1e-6 * np.eye(N_ANGLES))
             vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
@@ -199,12 +239,13 @@ def bundle_adjust(
             s = u + lam * (np.diag(np.diag(u)) + 1e-6 * np.eye(n_p)) - np.einsum("tpi,tiq->pq", wm, vinv_wt)
             rhs = gb - np.einsum("tpi,ti->p", wm, vinv_g)
             dx = -np.linalg.solve(s, rhs)
+            dx[lat] = np.clip(x[lat] + dx[lat], -LATERAL_MAX_MM, LATERAL_MAX_MM) - x[lat]
             da = -(vinv_g + np.einsum("tip,p->ti", vinv_wt, dx))
             da = np.clip(ang + da, _LO, _HI) - ang
             new_res = residuals(x + dx, ang + da)
             new_norms = np.linalg.norm(new_res, axis=2)
-            new_cost = float(np.sum(w * new_norms**2))
-            old_cost = float(np.sum(w * norms**2))
+            new_cost = float(np.sum(w * new_norms**2) + prior @ (x + dx) ** 2)
+            old_cost = float(np.sum(w * norms**2) + prior @ x**2)
             if new_cost < old_cost:
                 x, ang, res = x + dx, ang + da, new_res
                 lam = max(lam / 3, 1e-7)

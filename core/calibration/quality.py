@@ -14,6 +14,7 @@ flexion range per joint       >= 40 deg  >= 20 deg  a joint that hardly moved is
 abduction / thumb TM range    >= 10 deg  >= 5 deg   (TM: >= 20 / >= 10 deg)
 marker visibility             >= 90 %    >= 70 %    a marker too often hidden
 label order along each digit  >= 90 %    >= 75 %    of frames with MCP < PIP < DIP < TIP from the base
+marker off the midline        <= 2.5 mm  else warn  the fitted offset across the digit (at most 4 mm)
 ============================  =========  =========  ==============================================
 
 (*) per-frame lengths from the geometric method, whose base-joint estimate ignores that joint's
@@ -30,7 +31,7 @@ VERDICTS = ("pass", "warn", "fail")
 
 @dataclass(frozen=True)
 class Check:
-    section: str  # digits | links | wrist | motion | visibility | labels | model
+    section: str  # digits | links | wrist | motion | visibility | labels | markers | model
     item: str  # e.g. "index", "index PIP-DIP", "I_TIP"
     value: float
     unit: str
@@ -74,7 +75,7 @@ class QualityReport:
         titles = {
             "subject": "Subject entries", "labels": "Marker labels", "visibility": "Marker visibility", "digits": "Digit plane fit",
             "links": "Link lengths (per-frame SD; model length)", "wrist": "Wrist centre", "motion": "Range of motion covered",
-            "model": "Model fit",
+            "markers": "Markers off the digit's midline (fitted)", "model": "Model fit",
         }  # fmt: skip
         out = [f"Calibration quality: {self.verdict.upper()}"]
         for sec, title in titles.items():

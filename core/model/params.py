@@ -66,6 +66,9 @@ class HandModel:
     palm_markers_mm: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     # Each digit's markers when they are not the protocol's four (MarkerSet.digits); empty: the protocol.
     digit_markers: tuple[tuple[DigitMarker, ...], ...] = ()
+    # Each digit marker's placement across its digit: the offset (mm) along its segment's flexion axis
+    # (the frame's x), off the dorsal midline. Calibration fits it; missing labels sit on the midline.
+    marker_lateral_mm: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
@@ -103,6 +106,8 @@ class HandModel:
         d = asdict(self)
         if not self.digit_markers:
             del d["digit_markers"]  # the protocol's: files stay as they were
+        if not self.marker_lateral_mm:
+            del d["marker_lateral_mm"]  # every marker on the midline: files stay as they were
         d["schema"] = MODEL_SCHEMA
         d["protocol"] = PROTOCOL
         return d
@@ -136,6 +141,7 @@ class HandModel:
                 root_markers_mm=None if root is None else {k: tuple(map(float, v)) for k, v in root.items()},
                 palm_markers_mm={k: tuple(map(float, v)) for k, v in d.get("palm_markers_mm", {}).items()},
                 digit_markers=tuple(tuple(DigitMarker(**m) for m in dm) for dm in d.get("digit_markers", ())),
+                marker_lateral_mm={k: float(v) for k, v in d.get("marker_lateral_mm", {}).items()},
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: malformed model file ({exc})") from exc

@@ -174,14 +174,15 @@ def build_tree(model: HandModel) -> KinematicTree:
             )
         for m in model.marker_set.digit_markers(d):
             r = model.marker_radius_mm(m.label)
+            c = float(model.marker_lateral_mm.get(m.label, 0.0))  # off the midline, along the flexion axis
             if m.joint >= 0:  # skin-stretch marker: turns about the joint by half the joint's flexion
                 parent, offset, st = joints[m.joint]
                 b.frame(f"mk_{m.label}", parent, trans0=offset, axis=-_X, state=st, scale=0.5)
-                marker_frames[m.label] = (f"mk_{m.label}", (0.0, 0.0, r))
+                marker_frames[m.label] = (f"mk_{m.label}", (c, 0.0, r))
             elif m.segment == 2 and m.along == 1.0:  # over the fingertip centre (the nail marker)
-                marker_frames[m.label] = (f"{d}_tip", (0.0, 0.0, r))
+                marker_frames[m.label] = (f"{d}_tip", (c, 0.0, r))
             else:  # rigid on a segment, dorsal of a point along it
-                marker_frames[m.label] = (segments[m.segment], (0.0, m.along * g.lengths_mm[m.segment], r))
+                marker_frames[m.label] = (segments[m.segment], (c, m.along * g.lengths_mm[m.segment], r))
     ms = model.marker_set
     for lab, corner in zip(ms.root, model.root_template_mm()):
         marker_frames[lab] = ("hand", tuple(corner))

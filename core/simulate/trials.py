@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from handtrack.model.fk import points_many
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import (
     FINGERS,
@@ -253,6 +254,21 @@ def grasp_trajectory(rng: np.random.Generator, reps: int = 1, rate_hz: float = R
     return q
 
 
+def placement_shift(kin: HandKinematics, q: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(T, M, 3) where markers placed ``offsets`` (M, 3) off their model positions go, as a shift of each marker.
+
+    The offsets are fixed on the skin: in each marker's own frame (x across the digit, y along it, z dorsal),
+    so they turn with the segment the marker rides.
+    """
+    if not np.any(offsets):
+        return np.zeros((len(q), kin.n_markers, 3))
+    local = kin.arrays.point_local.copy()
+    local[: kin.n_markers] += offsets
+    out = np.empty((len(q), len(local), 3))
+    points_many(np.ascontiguousarray(q, dtype=np.float64), kin.arrays._replace(point_local=local), out)
+    return out[:, : kin.n_markers] - kin.points_many(q)[:, : kin.n_markers]
+
+
 def observe(
     kin: HandKinematics,
     q: np.ndarray,
@@ -263,7 +279,7 @@ def observe(
     clear_start: int = 12,
     truth: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """What a camera system records: markers + fixed placement offsets + noise, with occlusion bursts.
+    """What a camera system records: markers + placement offsets fixed on the skin + noise, with occlusion bursts.
 
     Returns (markers (T, M, 3) with NaN for occluded samples, true points (T, M + 21, 3)); M is
     the model's marker count (24 for the protocol). Occlusions come in bursts of 6-48 frames on
@@ -276,7 +292,7 @@ def observe(
     obs = truth[:, :n_markers].copy()
     offsets = rng.normal(0.0, offset_mm, (n_markers, 3))
     offsets[:k] = 0.0  # the bracelet is a rigid, known rectangle (other root markers: learned as placed)
-    obs += offsets[None] + rng.normal(0.0, noise_mm, obs.shape)
+    obs += placement_shift(kin, q, offsets) + rng.normal(0.0, noise_mm, obs.shape)
     if occlusion > 0:
         mean_len = 27.0
         for m in range(n_markers):

@@ -180,3 +180,30 @@ def test_left_and_right_built_in_any_order_keep_their_own_jacobians(rng):
             kin = HandKinematics(make_subject(9, hand=hand))
             _, jac = kin.markers_and_jacobian(q)
             _assert_jacobian_close(jac.copy(), _fd_jacobian(lambda x, kin=kin: kin.points(x)[:24], q))
+
+
+def test_a_marker_off_the_midline_sits_across_its_segment_and_is_saved(tmp_path, rng):
+    """A marker's offset across the digit moves it along its segment's flexion axis, whatever the pose, and the
+    model file keeps it (a model without offsets is written as before, with no such key)."""
+    from dataclasses import replace
+
+    from handtrack.model.params import HandModel
+
+    base = make_subject(3)
+    moved = replace(base, marker_lateral_mm={"I_DIP": 1.5, "T_IP": -0.8})
+    k0, k1 = HandKinematics(base), HandKinematics(moved)
+    for _ in range(5):
+        q = rng.normal(0.0, 0.4, N_STATES)
+        p0, p1 = k0.points(q), k1.points(q)
+        shift = p1 - p0
+        moving = {POINT_NAMES.index("I_DIP"): 1.5, POINT_NAMES.index("T_IP"): 0.8}
+        for i, size in moving.items():
+            assert abs(np.linalg.norm(shift[i]) - size) < 1e-9
+        others = [i for i in range(len(shift)) if i not in moving]
+        assert np.abs(shift[others]).max() < 1e-9
+        # across the segment: perpendicular to the middle phalanx (PIP -> DIP centre) the I_DIP marker rides
+        seg = p0[POINT_NAMES.index("I_DIP", 24)] - p0[POINT_NAMES.index("I_PIP", 24)]
+        assert abs(shift[POINT_NAMES.index("I_DIP")] @ seg) < 1e-9
+    moved.save(tmp_path / "m.json")
+    assert HandModel.load(tmp_path / "m.json").marker_lateral_mm == {"I_DIP": 1.5, "T_IP": -0.8}
+    assert "marker_lateral_mm" not in base.to_dict()

@@ -1,0 +1,63 @@
+"""Calibration and tracking on the population simulator: hands whose markers sit off the digit's midline.
+
+A fast subset of ``benchmarks/eval_population.py`` (which runs 20 subjects, both hands): the first two
+population subjects, right and left, calibrated from their own 30 s trial. The tolerance is the
+generalisation issue's acceptance figure for the worst subject.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.subject import Subject
+from handtrack.io import read_trial
+from handtrack.io.results import read_positions_csv
+from handtrack.model.layout import POSITION_POINTS
+from handtrack.simulate.population import OFFSET_MM
+from handtrack.simulate.session import simulate_session
+from handtrack.tracking.api import track
+from handtrack.tracking.options import TrackerOptions
+
+TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
+CASES = [(0, "right"), (1, "left")]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=lambda c: f"seed{c[0]}-{c[1]}")
+def population_case(request, tmp_path_factory):
+    seed, hand = request.param
+    out = tmp_path_factory.mktemp(f"pop{seed}{hand}")
+    simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True)
+    cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+    return seed, hand, out, cal
+
+
+def _truth_offsets(seed: int, hand: str) -> np.ndarray:
+    """The simulator's offsets across the digit (core.simulate.population.lateral_offsets draws one per digit
+    marker, in marker order, along cross(segment, dorsal): the frame's x on a right hand, -x on a mirrored one)."""
+    rng = np.random.default_rng(seed + 77)
+    draws = np.array([rng.normal(0.0, OFFSET_MM) for _ in range(20)])
+    return draws if hand == "right" else -draws
+
+
+def test_marker_offsets_across_the_digit_are_recovered(population_case):
+    """Within each digit, the fitted offsets follow the true ones; their common part is the digit's base
+    (the same markers either way), so it is compared after removing each digit's mean."""
+    seed, hand, _, cal = population_case
+    fitted = np.array(list(cal.model.marker_lateral_mm.values()))
+    truth = _truth_offsets(seed, hand)
+    f = fitted.reshape(5, 4) - fitted.reshape(5, 4).mean(axis=1, keepdims=True)
+    t = truth.reshape(5, 4) - truth.reshape(5, 4).mean(axis=1, keepdims=True)
+    assert np.sqrt(np.mean((f - t) ** 2)) < 0.4 * np.sqrt(np.mean(t**2)), (f.round(2), t.round(2))
+
+
+def test_fingertips_within_1_5_mm_on_markers_placed_off_the_midline(population_case):
+    """Without the offsets in the model these subjects' worst tips were 2.2 and 1.8 mm (thumb)."""
+    _, _, out, cal = population_case
+    pos = read_positions_csv(out / "truth" / "pinch_positions.csv")
+    res = track(cal.model, read_trial(out / "pinch.c3d").select(), TrackerOptions())
+    err = np.linalg.norm(res.positions(cal.model)[:, TIPS] - pos[:, TIPS], axis=2)
+    rmse = np.sqrt(np.nanmean(err**2, axis=0))
+    assert rmse.max() <= 1.5, rmse.round(2)
+    assert np.isfinite(res.states[res.init_frame :]).all()
