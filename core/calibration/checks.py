@@ -9,8 +9,8 @@ from handtrack.geometry.handedness import DIGIT_INDEX
 from handtrack.io.markerdata import MarkerData
 from handtrack.model.layout import DIGIT_NAMES, DIGITS, STATE_NAMES, MarkerSet, digit_marker_labels
 
-# a marker further than this off its digit's midline is worth a look (placement by eye: about 1 mm)
-OFFSET_PASS_MM = 2.5
+# a marker further than this off its digit's midline is worth a look (placement by eye: about 1 mm SD; 3 SD)
+OFFSET_PASS_MM = 3.0
 
 
 def digit_idx(d: str) -> list[int]:

@@ -28,9 +28,11 @@ N_ANGLES = 23  # states 6..28
 # common offset of all of a digit's markers is the same as moving the digit's base sideways, and the prior puts
 # it in the base (the smallest offsets that fit). Weighted as one coordinate of a marker with 0.5 mm noise.
 PLACEMENT_SD_MM = 1.0
-# Beyond this a marker is on the side of the digit (digits are 14-20 mm wide), or carries another marker's label:
-# the fit stops there rather than let one offset explain a wrong marker.
+# Beyond this a marker is on the side of the digit (digits are 14-20 mm wide), or carries another marker's label,
+# or the model misfits there (a palm that arches, a thumb base that moves): a steep wall stops the offset there
+# rather than let it explain what is not a placement, and the residual shows the misfit.
 LATERAL_MAX_MM = 4.0
+WALL = 1e4  # weight of (|offset| - LATERAL_MAX_MM)^2 beyond it, in the residuals' mm^2
 MARKER_NOISE_MM = 0.5
 LATERAL_STEP_MM = 1e-3
 LATERAL_START = 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15  # after the wrist, bases, finger axes, thumb frame and lengths
@@ -105,6 +107,17 @@ class Packing:
             palm_markers_mm=palm,
             marker_lateral_mm=lateral,
         )
+
+
+def _overshoot(x: np.ndarray, lat: slice) -> np.ndarray:
+    """How far each marker offset is beyond LATERAL_MAX_MM (0 inside, and for every other parameter)."""
+    out = np.zeros_like(x)
+    out[lat] = np.maximum(np.abs(x[lat]) - LATERAL_MAX_MM, 0.0)
+    return out
+
+
+def _prior_cost(x: np.ndarray, prior: np.ndarray, lat: slice) -> float:
+    return float(prior @ x**2 + WALL * np.sum(_overshoot(x, lat) ** 2))
 
 
 def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
@@ -229,9 +242,11 @@ def bundle_adjust(
         r = (res * sw).reshape(n_t, n_r)
         v = np.einsum("tki,tkj->tij", a, a)
         wm = np.einsum("tki,tkj->tij", b, a)  # (T, P, 23)
-        u = np.einsum("tki,tkj->ij", b, b) + np.diag(prior)
+        beyond = np.zeros(n_p)
+        beyond[lat] = np.abs(x[lat]) > LATERAL_MAX_MM
+        u = np.einsum("tki,tkj->ij", b, b) + np.diag(prior + WALL * beyond)
         ga = np.einsum("tki,tk->ti", a, r)
-        gb = np.einsum("tki,tk->i", b, r) + prior * x
+        gb = np.einsum("tki,tk->i", b, r) + prior * x + WALL * _overshoot(x, lat) * np.sign(x)
         while True:
             vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(N_ANGLES) + 1e-6 * np.eye(N_ANGLES))
             vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
@@ -239,13 +254,12 @@ def bundle_adjust(
             s = u + lam * (np.diag(np.diag(u)) + 1e-6 * np.eye(n_p)) - np.einsum("tpi,tiq->pq", wm, vinv_wt)
             rhs = gb - np.einsum("tpi,ti->p", wm, vinv_g)
             dx = -np.linalg.solve(s, rhs)
-            dx[lat] = np.clip(x[lat] + dx[lat], -LATERAL_MAX_MM, LATERAL_MAX_MM) - x[lat]
             da = -(vinv_g + np.einsum("tip,p->ti", vinv_wt, dx))
             da = np.clip(ang + da, _LO, _HI) - ang
             new_res = residuals(x + dx, ang + da)
             new_norms = np.linalg.norm(new_res, axis=2)
-            new_cost = float(np.sum(w * new_norms**2) + prior @ (x + dx) ** 2)
-            old_cost = float(np.sum(w * norms**2) + prior @ x**2)
+            new_cost = float(np.sum(w * new_norms**2) + _prior_cost(x + dx, prior, lat))
+            old_cost = float(np.sum(w * norms**2) + _prior_cost(x, prior, lat))
             if new_cost < old_cost:
                 x, ang, res = x + dx, ang + da, new_res
                 lam = max(lam / 3, 1e-7)

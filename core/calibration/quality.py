@@ -14,7 +14,7 @@ flexion range per joint       >= 40 deg  >= 20 deg  a joint that hardly moved is
 abduction / thumb TM range    >= 10 deg  >= 5 deg   (TM: >= 20 / >= 10 deg)
 marker visibility             >= 90 %    >= 70 %    a marker too often hidden
 label order along each digit  >= 90 %    >= 75 %    of frames with MCP < PIP < DIP < TIP from the base
-marker off the midline        <= 2.5 mm  else warn  the fitted offset across the digit (at most 4 mm)
+marker off the midline        <= 3 mm    else warn  the fitted offset across the digit (at most 4 mm)
 ============================  =========  =========  ==============================================
 
 (*) per-frame lengths from the geometric method, whose base-joint estimate ignores that joint's

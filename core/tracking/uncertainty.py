@@ -33,21 +33,22 @@ GROUPS: dict[str, tuple[str, ...]] = {
 
 # (k, c_deg) per group, forward and smoothed: printed by benchmarks/fit_uncertainty.py
 # fitted on seeds 100-119, both hands, pinch and grasp (40 subject-hands); raw coverage was 80 % (MCP) and
-# 99-99.9 % (PIP, DIP, thumb): the MCP error is mostly a per-trial bias, the others' SDs carry the wide skin slide
+# 99-99.9 % (PIP, DIP, thumb) before the calibration fitted the markers' offsets across the digit (then MCP c was
+# 1.5 deg); now 95 % (MCP) and 99.6-99.9 %: the MCP error is mostly a per-trial bias, the others' SDs carry the wide skin slide
 CALIBRATION: dict[str, dict[str, tuple[float, float]]] = {
     "forward": {
-        "finger MCP": (0.45, 1.5),
-        "finger PIP": (0.55, 0.3),
-        "finger DIP": (0.6, 0.4),
-        "thumb MCP": (0.7, 0.3),
-        "thumb IP": (0.7, 0.4),
+        "finger MCP": (0.5, 0.6),
+        "finger PIP": (0.6, 0.0),
+        "finger DIP": (0.55, 0.7),
+        "thumb MCP": (0.6, 0.2),
+        "thumb IP": (0.65, 0.1),
     },
     "smoothed": {
-        "finger MCP": (0.3, 1.5),
-        "finger PIP": (0.5, 0.3),
-        "finger DIP": (0.45, 0.8),
-        "thumb MCP": (0.75, 0.0),
-        "thumb IP": (0.75, 0.4),
+        "finger MCP": (0.55, 0.5),
+        "finger PIP": (0.55, 0.0),
+        "finger DIP": (0.55, 0.6),
+        "thumb MCP": (0.55, 0.3),
+        "thumb IP": (0.65, 0.2),
     },
 }
 
