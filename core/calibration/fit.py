@@ -12,6 +12,7 @@ are down-weighted (Huber), so a few glitches cannot drag the model.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -56,10 +57,14 @@ class Packing:
     def size(self) -> int:
         return self.lateral.stop + 3 * len(self.template.palm_markers_mm)
 
+    @functools.cached_property
+    def digit_labels(self) -> tuple[str, ...]:
+        return self.template.marker_set.digit_labels
+
     @property
     def lateral(self) -> slice:
         """Where the digit markers' offsets across the digit sit in the vector (one per marker, observed order)."""
-        return slice(LATERAL_START, LATERAL_START + len(self.template.marker_set.digit_labels))
+        return slice(LATERAL_START, LATERAL_START + len(self.digit_labels))
 
     def initial(self) -> np.ndarray:
         m = self.template
@@ -67,7 +72,7 @@ class Packing:
         x += [np.asarray(m.digits[d].base_mm) for d in ("T", "I", "R", "L")]
         x += [np.zeros(2)] * 4 + [np.zeros(3)]
         x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
-        x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in m.marker_set.digit_labels])]
+        x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in self.digit_labels])]
         x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
         return np.concatenate(x)
 
@@ -90,7 +95,7 @@ class Packing:
         i += 3
         lengths = {d: x[i + 3 * k : i + 3 * k + 3] for k, d in enumerate(DIGITS)}
         i += 15
-        lateral = dict(zip(m.marker_set.digit_labels, map(float, x[self.lateral])))
+        lateral = dict(zip(self.digit_labels, map(float, x[self.lateral])))
         i = self.lateral.stop
         palm = {lab: tuple(x[i + 3 * k : i + 3 * k + 3]) for k, lab in enumerate(m.palm_markers_mm)}
         for d in FINGERS:
@@ -235,23 +240,25 @@ def bundle_adjust(
         dx = np.zeros(n_p)
         dx[lat] = LATERAL_STEP_MM
         moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw  # (T, 20 + P, 3)
-        for k in range(lat.stop - lat.start):
-            col = np.zeros_like(moved)
-            col[:, k] = moved[:, k]
-            b[:, :, lat.start + k] = col.reshape(n_t, n_r)
+        b[:, :, lat] = 0.0
+        for k in range(lat.stop - lat.start):  # marker k's rows are 3k..3k+2
+            b[:, 3 * k : 3 * k + 3, lat.start + k] = moved[:, k]
         r = (res * sw).reshape(n_t, n_r)
-        v = np.einsum("tki,tkj->tij", a, a)
-        wm = np.einsum("tki,tkj->tij", b, a)  # (T, P, 23)
+        at = a.transpose(0, 2, 1)
+        v = at @ a  # (T, 23, 23); batched products run on BLAS, einsum would not
+        wm = b.transpose(0, 2, 1) @ a  # (T, P, 23)
         beyond = np.zeros(n_p)
         beyond[lat] = np.abs(x[lat]) > LATERAL_MAX_MM
-        u = np.einsum("tki,tkj->ij", b, b) + np.diag(prior + WALL * beyond)
-        ga = np.einsum("tki,tk->ti", a, r)
-        gb = np.einsum("tki,tk->i", b, r) + prior * x + WALL * _overshoot(x, lat) * np.sign(x)
+        flat = b.reshape(-1, n_p)
+        u = flat.T @ flat + np.diag(prior + WALL * beyond)
+        ga = (at @ r[..., None])[..., 0]
+        gb = flat.T @ r.reshape(-1) + prior * x + WALL * _overshoot(x, lat) * np.sign(x)
         while True:
             vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(N_ANGLES) + 1e-6 * np.eye(N_ANGLES))
             vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
             vinv_g = np.linalg.solve(vd, ga[..., None])[..., 0]  # (T, 23)
-            s = u + lam * (np.diag(np.diag(u)) + 1e-6 * np.eye(n_p)) - np.einsum("tpi,tiq->pq", wm, vinv_wt)
+            schur = wm.transpose(1, 0, 2).reshape(n_p, -1) @ vinv_wt.reshape(-1, n_p)  # sum over frames
+            s = u + lam * (np.diag(np.diag(u)) + 1e-6 * np.eye(n_p)) - schur
             rhs = gb - np.einsum("tpi,ti->p", wm, vinv_g)
             dx = -np.linalg.solve(s, rhs)
             da = -(vinv_g + np.einsum("tip,p->ti", vinv_wt, dx))

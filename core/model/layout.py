@@ -6,6 +6,7 @@ instead of spelling labels out again.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 DIGITS: tuple[str, ...] = ("T", "I", "M", "R", "L")
@@ -111,8 +112,9 @@ class DigitMarker:
         return self.joint > joint if self.joint >= 0 else self.segment >= joint
 
 
+@functools.cache
 def protocol_digit_markers(digit: str) -> tuple[DigitMarker, ...]:
-    """The protocol's four: one over each joint, one on the nail."""
+    """The protocol's four: one over each joint, one on the nail (built once per digit: it is asked for often)."""
     labels = digit_marker_labels(digit)
     return tuple(DigitMarker(lab, k) for k, lab in enumerate(labels[:3])) + (DigitMarker(labels[3], -1, 2, 1.0),)
 
