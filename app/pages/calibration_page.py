@@ -98,8 +98,13 @@ class CalibrationPage(QWidget):
         )
         self.forced_label = QLabel("")
         self.forced_label.setWordWrap(True)
+        # the report's notes: what came from the trial and what from priors, limits widened, frames left out
+        self.notes_label = QLabel("")
+        self.notes_label.setWordWrap(True)
+        self.notes_label.setStyleSheet("color: #444;")
         rv.addWidget(self.cards, 1)
         rv.addWidget(self.table, 1)
+        rv.addWidget(self.notes_label)
         rv.addWidget(self.forced_label)
         rv.addWidget(self.details_button)
         lower.addWidget(review)
@@ -172,6 +177,7 @@ class CalibrationPage(QWidget):
             self.table.setRowCount(0)
             self.cards.set_report(QualityReport(()))
             self.forced_label.setText("")
+            self.notes_label.setText("")
         notes = "".join(f"\nNote: {n.split(': ', 1)[-1]}" for n in trial.notices)  # e.g. a forearm marker not exported
         self.trial_label.setText(
             f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz{notes}"
@@ -199,6 +205,7 @@ class CalibrationPage(QWidget):
         self.run_button.setEnabled(True)
         self.table.set_report(result.report)
         self.cards.set_report(result.report)
+        self.notes_label.setText("\n".join(f"• {n[0].upper()}{n[1:]}" for n in result.report.notes))
         self.view.set_model(result.model, self.trial.labels if self.trial is not None else None)
         self.forced_label.setText("")
         colour = {"pass": "#2e7d32", "warn": "#ef6c00", "fail": "#c62828"}[result.report.verdict]

@@ -47,6 +47,9 @@ def test_cards_summarise_and_a_failing_model_is_accepted_with_a_reason(qtbot, tm
     shown = {w.title.text(): w for w in cal.cards.cards if not w.isHidden()}
     assert len(shown) == 6 and any("Little" in t and "redo" in t for t in shown)
     assert cal.table.isHidden()  # the full table is behind the details toggle
+    # the report's notes are shown, among them where the model's parameters came from
+    notes = cal.notes_label.text()
+    assert notes.count("•") == len(report.notes) and "From priors" in notes and "From the trial" in notes
     cal.details_button.click()
     assert not cal.table.isHidden() and cal.table.rowCount() == len(report.checks) and cal.cards.isHidden()
     assert cal.accept_button.text() == "Accept anyway…" and cal.accept_button.isEnabled()
