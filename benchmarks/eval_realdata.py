@@ -12,9 +12,12 @@ show why that fails. Each trial is then tracked with its placement's model (defa
 Per trial it prints: frames tracked; per digit the RMS distance of the model's predicted markers
 from the measured ones; the share of frames inside the physiological ranges of
 ``core.model.limits`` when tracked *without* the joint-limit constraint (with it, every frame is
-inside by construction); the flexion range of the moving digit's joints; the angle SD of the
-resting digits; and the correlation of the tracked PIP/DIP (thumb MCP/IP) flexion with the plain
-geometric angle between the marker-to-marker lines around the joint.
+inside by construction); the flexion range of the moving digit's joints; the flexion SD of the
+resting digits' joints, each against the SD of its own marker-line angle (the joint furthest over is shown);
+and the correlation of the tracked MCP/PIP/DIP (thumb MCP/IP) flexion with the plain geometric angle
+between the marker-to-marker lines around the joint: the study's wrist-MCP-PIP-DIP-tip lines (not the thumb TM,
+a joint of three angles), the wrist
+midway between the styloid markers RS and US (trials without both: PIP/DIP, thumb MCP/IP only).
 """
 
 from __future__ import annotations
@@ -60,6 +63,13 @@ def digit_states(d: str) -> list[str]:
     return [f"{d}_MCP_flex", f"{d}_MCP_abd", f"{d}_PIP_flex", f"{d}_DIP_flex"]
 
 
+def wrist_point(points: np.ndarray, labels: tuple[str, ...]) -> np.ndarray | None:
+    """The wrist end of the study's marker lines: midway between the styloid markers (RS, US), or None."""
+    if "RS" in labels and "US" in labels:
+        return 0.5 * (points[:, labels.index("RS")] + points[:, labels.index("US")])
+    return None
+
+
 def evaluate(model, data, task: str, hand: str) -> dict:
     res = track(model, data)
     free = track(model, data, replace(TrackerOptions(), joint_limits=False))
@@ -85,16 +95,15 @@ def evaluate(model, data, task: str, hand: str) -> dict:
     for s in digit_states(moving):
         lo, hi = np.percentile(deg[:, STATE_INDEX[s]], [1, 99])
         ranges[s] = (float(lo), float(hi))
+    wrist = wrist_point(data.points[ok], data.labels)
     rest_sd = {}
     for d in DIGITS:
-        if d != moving:
-            sds = {s: float(np.std(deg[:, STATE_INDEX[s]])) for s in digit_states(d)}
-            worst = max(sds, key=sds.get)
-            geo_sd = max(
-                float(np.nanstd(g)) for g in marker_flexion_deg(data.points[ok], data.labels, d, hand).values()
-            )
-            rest_sd[d] = (worst, sds[worst], geo_sd)
-    geo = marker_flexion_deg(data.points[ok], data.labels, moving, hand)
+        if d != moving:  # each flexion against its own marker-line angle; the joint furthest over 2x is shown
+            lines = marker_flexion_deg(data.points[ok], data.labels, d, hand, wrist)
+            pairs = {s: (float(np.std(deg[:, STATE_INDEX[s]])), float(np.nanstd(g))) for s, g in lines.items()}
+            worst = max(pairs, key=lambda s: pairs[s][0] / max(pairs[s][1], 1e-9))
+            rest_sd[d] = (worst, *pairs[worst])
+    geo = marker_flexion_deg(data.points[ok], data.labels, moving, hand, wrist)
     corr = {}
     for s, g in geo.items():
         t = deg[:, STATE_INDEX[s]]
@@ -195,7 +204,7 @@ def main() -> int:
                 + ", ".join(f"{s} {lo:.0f}..{hi:.0f}" for s, (lo, hi) in r["ranges"].items())
             )
             print(
-                "   resting digits, largest tracked angle SD (deg) [largest geometric SD]: "
+                "   resting digits, flexion SD (deg) [its marker-line SD], the joint furthest over: "
                 + ", ".join(f"{d} {s} {v:.1f} [{g:.1f}]" for d, (s, v, g) in r["rest_sd"].items())
             )
             print(

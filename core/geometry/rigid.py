@@ -138,10 +138,14 @@ def digit_geometry(
     return DigitFrames(centres, normal, rms, lengths, vis)
 
 
-def marker_flexion_deg(points: np.ndarray, labels: tuple[str, ...], d: str, hand: str) -> dict[str, np.ndarray]:
+def marker_flexion_deg(
+    points: np.ndarray, labels: tuple[str, ...], d: str, hand: str, wrist: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Signed angle (deg) between the marker lines before and after each middle joint of digit ``d``.
 
-    Only markers, no model. Sign: a finger flexes palmar, so the turn from the proximal to the
+    Only markers, no model. With ``wrist`` (T, 3), a wrist point (e.g. midway between the styloid markers),
+    a finger's MCP too: the angle between the wrist-to-MCP line and the next one, as the study's
+    wrist-MCP-PIP-DIP-tip lines (not the thumb's TM, a joint of three angles). Sign: a finger flexes palmar, so the turn from the proximal to the
     distal line is about the radial direction (index MCP marker minus little MCP marker) for a
     right hand and the ulnar one for a left; the thumb flexes towards the palm, so a positive
     angle bends its distal line towards the middle of the middle and ring MCP markers.
@@ -149,6 +153,9 @@ def marker_flexion_deg(points: np.ndarray, labels: tuple[str, ...], d: str, hand
     idx = {lab: i for i, lab in enumerate(labels)}
     m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]
     names = ["T_MCP_flex", "T_IP_flex"] if d == "T" else [f"{d}_PIP_flex", f"{d}_DIP_flex"]
+    if wrist is not None and d != "T":  # the thumb's TM is no hinge: the wrist-TM-MCP angle mixes its three angles
+        m = [np.asarray(wrist, float)] + m
+        names = [f"{d}_MCP_flex"] + names
     radial = points[:, idx["I_MCP"]] - points[:, idx["L_MCP"]]
     palm = 0.5 * (points[:, idx["M_MCP"]] + points[:, idx["R_MCP"]])
     out = {}

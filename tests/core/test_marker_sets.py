@@ -155,16 +155,20 @@ def test_topology_cache_tells_marker_sets_apart():
 
 @pytest.mark.parametrize("hand", ["right", "left"])
 def test_marker_line_angles_follow_the_true_flexion(hand):
-    """The model-free check used on real data: signed marker-line angles track the simulator's joint angles."""
+    """The model-free check used on real data: signed marker-line angles (wrist-MCP-PIP-DIP-tip) track the
+    simulator's joint angles."""
     from handtrack.geometry.rigid import marker_flexion_deg
 
     model = make_subject(61, hand)
     kin = HandKinematics(model)
     rng = np.random.default_rng(62)
     q = calibration_trajectory(rng, 20.0, wrist_s=4.0)
-    obs, _ = observe(kin, q, rng, occlusion=0.0)
+    obs, truth = observe(kin, q, rng, occlusion=0.0)
+    wrist = truth[:, kin.n_markers]  # the simulator has no styloid markers: the wrist centre stands in
     for d in DIGITS:
-        for joint, angle in marker_flexion_deg(obs, kin.marker_labels, d, hand).items():
+        lines = marker_flexion_deg(obs, kin.marker_labels, d, hand, wrist)
+        assert ("T_TM_flex" not in lines) if d == "T" else (f"{d}_MCP_flex" in lines)  # the TM is no hinge
+        for joint, angle in lines.items():
             truth = np.degrees(q[:, STATE_INDEX[joint]])
             assert np.corrcoef(angle, truth)[0, 1] > 0.97, joint
             slope = np.polyfit(truth, angle, 1)[0]
