@@ -15,9 +15,9 @@ from the measured ones; the share of frames inside the physiological ranges of
 inside by construction); the flexion range of the moving digit's joints; the flexion SD of the
 resting digits' joints, each against the SD of its own marker-line angle (the joint furthest over is shown);
 and the correlation of the tracked MCP/PIP/DIP (thumb MCP/IP) flexion with the plain geometric angle
-between the marker-to-marker lines around the joint: the study's wrist-MCP-PIP-DIP-tip lines (not the thumb TM,
-a joint of three angles), the wrist
-midway between the styloid markers RS and US (trials without both: PIP/DIP, thumb MCP/IP only).
+between the marker-to-marker lines around the joint: the study's wrist-MCP-PIP-DIP-tip lines (not the thumb
+TM, a joint of three angles), the wrist midway between the styloid markers RS and US (trials without both:
+PIP/DIP only).
 """
 
 from __future__ import annotations

@@ -145,10 +145,12 @@ def marker_flexion_deg(
 
     Only markers, no model. With ``wrist`` (T, 3), a wrist point (e.g. midway between the styloid markers),
     a finger's MCP too: the angle between the wrist-to-MCP line and the next one, as the study's
-    wrist-MCP-PIP-DIP-tip lines (not the thumb's TM, a joint of three angles). Sign: a finger flexes palmar, so the turn from the proximal to the
-    distal line is about the radial direction (index MCP marker minus little MCP marker) for a
-    right hand and the ulnar one for a left; the thumb flexes towards the palm, so a positive
-    angle bends its distal line towards the middle of the middle and ring MCP markers.
+    wrist-MCP-PIP-DIP-tip lines (not the thumb's TM, a joint of three angles).
+
+    Sign: a finger flexes palmar, so the turn from the proximal to the distal line is about the radial
+    direction (index MCP marker minus little MCP marker) for a right hand and the ulnar one for a left; the
+    thumb flexes towards the palm, so a positive angle bends its distal line towards the middle of the middle
+    and ring MCP markers.
     """
     idx = {lab: i for i, lab in enumerate(labels)}
     m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]

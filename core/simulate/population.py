@@ -92,6 +92,17 @@ def true_points(kin: HandKinematics, q: np.ndarray, dev_offset_mm: float) -> np.
     return out
 
 
+def placement_rng(seed: int) -> np.random.Generator:
+    """The generator of subject ``seed``'s placement errors across the digit (its own stream, not the trials')."""
+    return np.random.default_rng(seed + 77)
+
+
+def lateral_sizes(rng: np.random.Generator, n_markers: int, sd_mm: float) -> np.ndarray:
+    """(n_markers,) the signed offset of each digit marker across its digit, digit markers in marker order, along
+    ``cross(segment, dorsal)``: the marker frame's x on a right hand, -x on a mirrored (left) one."""
+    return rng.normal(0.0, sd_mm, n_markers)
+
+
 def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Generator, sd_mm: float) -> np.ndarray:
     """(T, M, 3) fixed placement errors of the digit markers across the digit (off its dorsal line), in the lab.
 
@@ -102,6 +113,7 @@ def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Gener
     n = kin.n_markers
     ms = kin.marker_set
     out = np.zeros((truth.shape[0], n, 3))
+    sizes = iter(lateral_sizes(rng, len(ms.digit_labels), sd_mm))
     for d in "TIMRL":
         rows = ms.digit_rows(d)
         joints = [n + POSITION_POINTS.index(f"{d}_{j}") for j in (("TM", "MCP", "IP", "tip") if d == "T"
@@ -112,5 +124,5 @@ def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Gener
             dorsal = truth[:, r] - truth[:, joints[k]]
             lateral = np.cross(seg, dorsal)
             lateral /= np.linalg.norm(lateral, axis=1, keepdims=True)
-            out[:, r] = rng.normal(0.0, sd_mm) * lateral
+            out[:, r] = next(sizes) * lateral
     return out

@@ -13,7 +13,7 @@ from handtrack.io.markerdata import MarkerData
 from handtrack.io.results import write_angles_csv, write_positions_csv
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import MARKER_LABELS, N_MARKERS
-from handtrack.simulate.population import lateral_offsets, population_subject, true_points
+from handtrack.simulate.population import lateral_offsets, placement_rng, population_subject, true_points
 from handtrack.simulate.subject import make_subject
 from handtrack.simulate.trials import (
     RATE_HZ,
@@ -108,7 +108,7 @@ def simulate_session(
         if population:  # placement errors across the digit, fixed on the skin; the hand may be outside the model
             truth = true_points(kin, q, dev_offset)
             obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=0.0, occlusion=occlusion, truth=truth)
-            obs += lateral_offsets(kin, truth, np.random.default_rng(seed + 77), offset_mm)
+            obs += lateral_offsets(kin, truth, placement_rng(seed), offset_mm)
         else:
             obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion)
         n_missing = (~np.isfinite(obs).all(axis=2)).sum(axis=1)

@@ -254,11 +254,13 @@ def grasp_trajectory(rng: np.random.Generator, reps: int = 1, rate_hz: float = R
     return q
 
 
-def placement_shift(kin: HandKinematics, q: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+def placement_shift(
+    kin: HandKinematics, q: np.ndarray, offsets: np.ndarray, base: np.ndarray | None = None
+) -> np.ndarray:
     """(T, M, 3) where markers placed ``offsets`` (M, 3) off their model positions go, as a shift of each marker.
 
     The offsets are fixed on the skin: in each marker's own frame (x across the digit, y along it, z dorsal),
-    so they turn with the segment the marker rides.
+    so they turn with the segment the marker rides. ``base``: ``kin.points_many(q)`` when the caller has it.
     """
     if not np.any(offsets):
         return np.zeros((len(q), kin.n_markers, 3))
@@ -266,7 +268,8 @@ def placement_shift(kin: HandKinematics, q: np.ndarray, offsets: np.ndarray) -> 
     local[: kin.n_markers] += offsets
     out = np.empty((len(q), len(local), 3))
     points_many(np.ascontiguousarray(q, dtype=np.float64), kin.arrays._replace(point_local=local), out)
-    return out[:, : kin.n_markers] - kin.points_many(q)[:, : kin.n_markers]
+    base = kin.points_many(q) if base is None else base
+    return out[:, : kin.n_markers] - base[:, : kin.n_markers]
 
 
 def observe(
@@ -286,13 +289,14 @@ def observe(
     digit (and palm) markers (``occlusion`` is the expected fraction of missing samples) and rarely
     on one root (bracelet) marker at a time; the first ``clear_start`` frames are kept complete.
     """
-    truth = kin.points_many(q) if truth is None else truth  # or the points of a hand outside the model family
+    model_pts = kin.points_many(q) if truth is None else None
+    truth = model_pts if truth is None else truth  # or the points of a hand outside the model family
     n = len(q)
     n_markers, k = kin.n_markers, len(kin.marker_set.root)
     obs = truth[:, :n_markers].copy()
     offsets = rng.normal(0.0, offset_mm, (n_markers, 3))
     offsets[:k] = 0.0  # the bracelet is a rigid, known rectangle (other root markers: learned as placed)
-    obs += placement_shift(kin, q, offsets) + rng.normal(0.0, noise_mm, obs.shape)
+    obs += placement_shift(kin, q, offsets, model_pts) + rng.normal(0.0, noise_mm, obs.shape)
     if occlusion > 0:
         mean_len = 27.0
         for m in range(n_markers):

@@ -15,7 +15,7 @@ from handtrack.calibration.subject import Subject
 from handtrack.io import read_trial
 from handtrack.io.results import read_positions_csv
 from handtrack.model.layout import POSITION_POINTS
-from handtrack.simulate.population import OFFSET_MM
+from handtrack.simulate.population import OFFSET_MM, lateral_sizes, placement_rng
 from handtrack.simulate.session import simulate_session
 from handtrack.tracking.api import track
 from handtrack.tracking.options import TrackerOptions
@@ -34,11 +34,9 @@ def population_case(request, tmp_path_factory):
 
 
 def _truth_offsets(seed: int, hand: str) -> np.ndarray:
-    """The simulator's offsets across the digit (core.simulate.population.lateral_offsets draws one per digit
-    marker, in marker order, along cross(segment, dorsal): the frame's x on a right hand, -x on a mirrored one)."""
-    rng = np.random.default_rng(seed + 77)
-    draws = np.array([rng.normal(0.0, OFFSET_MM) for _ in range(20)])
-    return draws if hand == "right" else -draws
+    """The simulator's signed offsets across the digit, in the model's terms (its frame's x; mirrored on a left)."""
+    sizes = lateral_sizes(placement_rng(seed), 20, OFFSET_MM)
+    return sizes if hand == "right" else -sizes
 
 
 def test_marker_offsets_across_the_digit_are_recovered(population_case):
