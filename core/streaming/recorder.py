@@ -94,7 +94,11 @@ class Recorder:
         rows = np.empty((k, self.width))
         rows[:, 0] = timestamps
         rows[:, 1:] = np.asarray(points_mm, dtype=float).reshape(k, -1)
-        _write_all(self._fh, rows.tobytes())  # unbuffered: in the OS as soon as this returns
+        try:
+            _write_all(self._fh, rows.tobytes())  # unbuffered: in the OS as soon as this returns
+        except OSError:  # a full disk mid-block: the whole rows that reached it are kept (and recovered)
+            self.samples = os.fstat(self._fh.fileno()).st_size // (8 * self.width)
+            raise
         self.samples += k
         now = time.monotonic()
         if now - self._last_sync > _FSYNC_EVERY_S:

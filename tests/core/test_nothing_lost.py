@@ -235,3 +235,18 @@ def test_live_record_onto_a_full_disk_stops_cleanly_and_keeps_every_sample(loopi
     assert_run_of_source(got.points, data.points)
     rows = read_angles_csv(next(small_disk.glob("a.recovered-*.csv")))
     np.testing.assert_array_equal(rows[:, 0], np.arange(len(rows)))
+
+
+def test_a_block_cut_short_by_a_full_disk_counts_the_rows_that_reached_it(small_disk):
+    """One append larger than the disk: the rows written before it filled are what recovery keeps, and the
+    recorder's count (the one the error message reports) says so, not the count before the block."""
+    from handtrack.streaming.recorder import Recorder, read_partial
+
+    labels = tuple(f"M{i}" for i in range(24))
+    rec = Recorder(small_disk / "r.c3d", labels, 120.0)
+    k = 2000  # 2000 rows of 73 float64: 1.17 MB, twice the 600 kB disk
+    with pytest.raises(OSError):
+        rec.append(np.arange(k) / 120.0, np.ones((k, 24, 3)))
+    rec.close_for_recovery()
+    _, stamps, _ = read_partial(rec.dir)
+    assert rec.samples == len(stamps) > 0
