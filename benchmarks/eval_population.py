@@ -1,7 +1,8 @@
 """Accuracy over a population of simulated subjects (core.simulate.population), both hands: the worst subject
 and the spread, never one seed.
 
-Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--workers K]   (default 20)
+Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--workers K]   (default 20)
+``--arch``: subjects whose palm arches (issue 15); without it, how many rigid palms calibration gave an arch.
 Each subject (seeds 0..N-1, right and left) is calibrated by the library from its own 30 s trial, then its
 pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
 hand), then min / median / 90th percentile / max over subjects:
@@ -36,11 +37,11 @@ COVERAGE_GROUPS = {
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
-def evaluate(seed: int, hand: str, limits: bool) -> dict:
+def evaluate(seed: int, hand: str, limits: bool, arch: bool = False) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
-    from handtrack.io.results import read_angles_csv, read_positions_csv
+    from handtrack.io.results import read_angles_csv, read_arch_angles, read_positions_csv
     from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels
     from handtrack.simulate.population import OFFSET_MM
     from handtrack.simulate.session import read_contacts, simulate_session
@@ -51,10 +52,13 @@ def evaluate(seed: int, hand: str, limits: bool) -> dict:
     out_row: dict = {"seed": seed, "hand": hand}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True)
+        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch)
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
         model, opts = cal.model, TrackerOptions(joint_limits=limits)
         out_row["verdict"] = cal.report.verdict
+        out_row["arch_fitted"] = model.arch is not None
+        out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
+            model.arch is not None) else 0.0  # fmt: skip
         for trial in ("pinch", "grasp"):
             data = read_trial(out / f"{trial}.c3d").select()
             pos = read_positions_csv(out / "truth" / f"{trial}_positions.csv")
@@ -70,6 +74,11 @@ def evaluate(seed: int, hand: str, limits: bool) -> dict:
                 flex = [np.sqrt(np.nanmean((np.degrees(res.states[:, STATE_INDEX[n]]) - ang[:, STATE_INDEX[n]]) ** 2))
                         for n in FLEX]  # fmt: skip
                 out_row[f"{trial}_{name}_flex"] = np.array(flex)
+                true_arch = read_arch_angles(out / "truth" / f"{trial}_angles.csv")
+                if true_arch is not None:  # CMC4 and CMC5 flexion RMSE (deg): a rigid model's is the truth's RMS
+                    est_arch = (np.degrees(res.states[:, STATE_INDEX["L_CMC_flex"]])[:, None]
+                                * np.array([model.arch.ratio, 1.0]) if model.arch is not None else 0.0)  # fmt: skip
+                    out_row[f"{trial}_{name}_arch"] = np.sqrt(np.nanmean((est_arch - true_arch) ** 2, axis=0))
                 hidden = []
                 for k, d in enumerate("TIMRL"):
                     miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
@@ -115,13 +124,30 @@ def spread(values: list[float], rows: list[dict]) -> str:
     )
 
 
-def main(n: int, limits: bool, workers: int) -> None:
-    jobs = [(s, h, limits) for s in range(n) for h in ("right", "left")]
+def main(n: int, limits: bool, workers: int, arch: bool = False) -> None:
+    jobs = [(s, h, limits, arch) for s in range(n) for h in ("right", "left")]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
-    print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}")
+    print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}, "
+          f"palm {'arching' if arch else 'rigid'}")  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
+    fitted = [r for r in rows if r["arch_fitted"]]
+    print(
+        f"palm arch fitted on {len(fitted)} of {len(rows)}"
+        + (
+            f"; its calibration range (2-98th pct) {spread([r['arch_cal_range'] for r in fitted], fitted)}"
+            if fitted
+            else ""
+        )
+    )
+    if arch:
+        for trial in ("pinch", "grasp"):
+            for name in ("fwd", "sm"):
+                for k, j in enumerate(("CMC4", "CMC5")):
+                    print(
+                        f"{trial} {name} {j} flexion RMSE deg {spread([r[f'{trial}_{name}_arch'][k] for r in rows], rows)}"
+                    )
     for trial in ("pinch", "grasp"):
         for name, label in (("fwd", "forward"), ("sm", "smoothed")):
             print(f"{trial} {label}:")
@@ -162,4 +188,4 @@ if __name__ == "__main__":
     k = sys.argv.index("--workers") + 1 if "--workers" in sys.argv else None
     workers = int(sys.argv[k]) if k else (os.cpu_count() or 1)
     n = int(next((a for a in args if not k or a != sys.argv[k]), 20))
-    main(n, "--no-limits" not in sys.argv, workers)
+    main(n, "--no-limits" not in sys.argv, workers, "--arch" in sys.argv)

@@ -39,7 +39,7 @@ from handtrack.geometry.rootframe import placement_groups  # noqa: E402
 from handtrack.io.labels import load_label_map  # noqa: E402
 from handtrack.io.trial import read_trial  # noqa: E402
 from handtrack.model.kinematics import HandKinematics  # noqa: E402
-from handtrack.model.layout import DIGITS, STATE_INDEX  # noqa: E402
+from handtrack.model.layout import ARCH, DIGITS, STATE_INDEX  # noqa: E402
 from handtrack.model.limits import LIMITS_DEG  # noqa: E402
 from handtrack.tracking.api import track  # noqa: E402
 from handtrack.tracking.options import TrackerOptions  # noqa: E402
@@ -110,7 +110,11 @@ def evaluate(model, data, task: str, hand: str) -> dict:
         fin = np.isfinite(g)
         if fin.sum() > 10 and np.ptp(np.percentile(g[fin], [2, 98])) >= CORR_MIN_RANGE_DEG:  # the marker lines move
             corr[s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
+    arch = np.percentile(deg[:, ARCH], [1, 99]) if model.arch is not None else (0.0, 0.0)
+    l_mcp = free_deg[:, STATE_INDEX["L_MCP_flex"]]
     return {
+        "arch": tuple(map(float, arch)),
+        "l_mcp_free": (float(l_mcp.min()), float(l_mcp.max())),
         "frames": data.n_frames,
         "tracked": int(ok.sum()),
         "rms": rms,
@@ -144,11 +148,11 @@ def calibrate_group(trials: list, group: list[int], hand: str = "right"):
 MORE = ROOT.parent / "shared" / "realdata" / "qualisys-hand-flexion-more"
 
 
-def summary_of_all(hand: str) -> int:
+def summary_of_all(hand: str, only: str = "") -> int:
     """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each
     calibrated on itself with estimated thicknesses, against the generalisation issue's real-data criteria."""
     mapping = load_label_map(LABEL_MAP)
-    files = sorted(DATA.glob("*_trial0.csv")) + sorted(MORE.glob("*.csv"))
+    files = [f for f in sorted(DATA.glob("*_trial0.csv")) + sorted(MORE.glob("*.csv")) if only in f.name]
     refused, lost, over_3mm, weak_corr, corr_n, rest_bad, rest_n = [], 0, [], [], 0, [], 0
     for f in files:
         task = f.stem.rsplit("_trial", 1)[0]
@@ -165,8 +169,10 @@ def summary_of_all(hand: str) -> int:
         weak_corr += [f"{f.stem} {s} {v:.2f}" for s, v in r["corr"].items() if v < 0.9]
         rest_n += len(r["rest_sd"])
         rest_bad += [f"{f.stem} {d} {s} {v:.1f} vs {2 * g:.1f}" for d, (s, v, g) in r["rest_sd"].items() if v > 2 * g]
+        arch = "-" if model.arch is None else f"{r['arch'][0]:.0f}..{r['arch'][1]:.0f}"
         print(f"{f.stem}: RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
-              + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-"), flush=True)  # fmt: skip
+              + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
+              + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}", flush=True)  # fmt: skip
     print(f"\n{len(files)} trials; refused {len(refused)}: {refused or ''}; frames lost {lost}")
     print(f"digits with predicted-marker RMS over 3 mm: {len(over_3mm)}: {', '.join(over_3mm)}")
     print(f"moving hinges (>= {CORR_MIN_RANGE_DEG:g} deg) correlating below 0.9 with the marker-line angle: "
@@ -180,9 +186,10 @@ def main() -> int:
     ap.add_argument("--together", action="store_true", help="one model from all six trials")
     ap.add_argument("--all", action="store_true", help="all 18 trials, each calibrated on itself: the summary")
     ap.add_argument("--hand", default="right")
+    ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
     args = ap.parse_args()
     if args.all:
-        return summary_of_all(args.hand)
+        return summary_of_all(args.hand, args.only)
     files, trials = load_trials()
     groups = placement_groups_of(trials, args.together)
     print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))

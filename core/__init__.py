@@ -10,7 +10,7 @@ The names below are the public API; everything else is reachable through the sub
     calibration = ht.read_trial("sample_data/calibration.c3d").select()  # the 24 protocol markers
     model = ht.calibrate(subject, [calibration]).model
     result = ht.track(model, ht.read_trial("sample_data/pinch.c3d").select())
-    angles_deg = np.degrees(result.states[:, 6:])  # (frames, 23) joint angles
+    angles_deg = np.degrees(result.states[:, 6:29])  # (frames, 23) joint angles; [:, 29]: the palm arch, if any
 """
 
 from __future__ import annotations

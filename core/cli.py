@@ -27,9 +27,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         hand=args.hand,
         noise_mm=args.noise_mm,
         occlusion=args.occlusion,
-        offset_mm=args.offset_mm if args.offset_mm is not None else (1.0 if args.population else 0.3),
+        offset_mm=args.offset_mm if args.offset_mm is not None else (1.0 if args.population or args.arch else 0.3),
         compact=args.compact,
-        population=args.population,
+        population=args.population or args.arch,
+        arch=args.arch,
     )
     print(
         f"simulated subject seed {args.seed} ({args.hand} hand) in {Path(args.outdir)}: "
@@ -52,6 +53,11 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
         "--population",
         action="store_true",
         help="a subject of the population simulator (wider variation, some wrists outside the model)",
+    )
+    p.add_argument(
+        "--arch",
+        action="store_true",
+        help="a population subject whose palm arches (4th/5th CMC flexion; implies --population)",
     )
     p.add_argument("--compact", action="store_true", help="gzip the angle truth and omit the positions truth")
     p.set_defaults(func=_cmd_simulate)

@@ -48,6 +48,14 @@ def _splinted_session(folder: Path) -> None:
     subject_of(model).save(folder / "subject.json")
 
 
+def _arched_session(folder: Path) -> None:
+    """Population subject 0 with a palm that arches (its pinch and grasp trials to track)."""
+    from handtrack.simulate.population import OFFSET_MM
+    from handtrack.simulate.session import simulate_session
+
+    simulate_session(folder, 0, offset_mm=OFFSET_MM, population=True, arch=True)
+
+
 def main() -> None:
     out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "resources" / "screenshots"
     out.mkdir(parents=True, exist_ok=True)
@@ -122,6 +130,16 @@ def main() -> None:
     later(3000, lambda: window.calibration_page.live_dialog.start_recording())
     later(5500, lambda: shoot("step3b_record_live.png"))
     later(100, lambda: (window.calibration_page.live_dialog.close(), stop.set()))
+    # a population subject whose palm arches: calibration fits the arch, the ring and little plots carry it
+    arched = tmp / "ARCH00"
+    later(500, lambda: _arched_session(arched))
+    later(100, lambda: window.open_session(arched))
+    later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
+    later(12000, lambda: shoot("step3d_review_arch.png"))
+    later(100, lambda: window.calibration_page.accept())
+    later(300, lambda: window.tracking_page.run())
+    later(14000, lambda: window.tracking_page.plots.set_cursor(20.0) or window.tracking_page._cursor(20.0))
+    later(800, lambda: shoot("step4b_tracking_arch.png"))
     # a calibration whose little finger never moved (a splint): the review says so on its card
     failing = tmp / "SPLINT"
     later(500, lambda: _splinted_session(failing))

@@ -237,7 +237,8 @@ class CalibrationPage(QWidget):
             k = int(np.argmin(np.abs(fi - frame)))  # the nearest frame the model was fitted on
             kin = HandKinematics(self.result.model)
             q = root_from_markers(kin, np.nan_to_num(self.trial.points[fi[k]]), self.trial.visible()[fi[k]])
-            q[6:] = self.result.angles_rad[k]
+            angles = self.result.angles_rad[k]  # 23, or 24 with the palm arch
+            q[6 : 6 + len(angles)] = angles
             pts = kin.points(q)
             joints, predicted = pts[kin.n_markers :], pts[: kin.n_markers]
             frame = int(fi[k])

@@ -238,6 +238,7 @@ class TrackingPage(QWidget):
         result = self.results.get(path)
         if result is None:
             return
+        self.plots.set_arch(self.kin.model.arch_ratio)
         self.plots.set_states(result.states, result.rate_hz, result.first_frame, result.fit_rms_mm, result.sd)
         trial = self.trials[path]
         self.raster.set_visibility(trial.visible(), result.rate_hz, labels=trial.labels, first_frame=result.first_frame)
@@ -270,8 +271,9 @@ class TrackingPage(QWidget):
             stem = Path(path).stem
             a, p, m = folder / f"{stem}_angles.csv", folder / f"{stem}_positions.csv", folder / f"{stem}_angles.mot"
             write_angles_csv(
-                a, result.states, result.rate_hz, result.n_missing, result.first_frame, result.fit_rms_mm, result.flags
-            )
+                a, result.states, result.rate_hz, result.n_missing, result.first_frame, result.fit_rms_mm,
+                result.flags, self.kin.model.arch_ratio,
+            )  # fmt: skip
             write_positions_csv(p, self.positions[path], result.rate_hz, result.first_frame)
             angles_csv_to_mot(a, m, stem)  # for OpenSim
             written += [a, p, m]

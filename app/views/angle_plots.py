@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Signal
+from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QGraphicsItem
 
-from handtrack.model.layout import DIGIT_NAMES, STATE_NAMES
+from handtrack.model.layout import ARCH, DIGIT_NAMES, STATE_NAMES
 
 GROUPS = {"wrist": [6, 7]} | {
-    DIGIT_NAMES[d]: [i for i, n in enumerate(STATE_NAMES) if n.startswith(f"{d}_")] for d in "TIMRL"
+    DIGIT_NAMES[d]: [i for i, n in enumerate(STATE_NAMES) if n.startswith(f"{d}_") and i != ARCH] for d in "TIMRL"
 }
+ARCH_PLOTS = {"ring": ("CMC4 (arch)", True), "little": ("CMC5 (arch)", False)}  # label, scaled by the ratio
 PENS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00"]
 
 
@@ -31,6 +32,9 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
         self.bands: dict[int, tuple] = {}  # channel -> (lower, upper, fill) of its +-1.96 SD band
         self.cursors: list[pg.InfiniteLine] = []
         self.plots: list[pg.PlotItem] = []
+        self.arch_ratio: float | None = None
+        self.arch_curves: dict[str, pg.PlotDataItem] = {}  # the palm arch's, in the ring and little plots
+        self.legends: dict[str, pg.LegendItem] = {}
         first = None
         rows = list(GROUPS.items()) + [("fit", [])]
         for row, (group, idx) in enumerate(rows):
@@ -41,6 +45,7 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
             plot.setClipToView(True)
             legend = pg.LegendItem(labelTextSize="7pt", verSpacing=-6)
             self.addItem(legend, row=row, col=1)  # beside the plot, not over its curves
+            self.legends[group] = legend
             if first is None:
                 first = plot
             else:
@@ -67,6 +72,29 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
         self.plots[-1].setLabel("bottom", "time", "s")
         self.scene().sigMouseClicked.connect(self._clicked)
 
+    def set_arch(self, ratio: float | None) -> None:
+        """The model's palm arch (CMC4 / CMC5 ratio), or None for a rigid palm: its two angles are drawn with the
+        ring and little fingers' (dashed) only when the model has it."""
+        self.arch_ratio = ratio
+        if ratio is not None and not self.arch_curves:
+            for group, (label, _) in ARCH_PLOTS.items():
+                plot = self.plots[list(GROUPS).index(group)]
+                curve = plot.plot(pen=pg.mkPen("#455a64", width=1, style=Qt.PenStyle.DashLine))
+                curve.setClipToView(True)
+                self.legends[group].addItem(curve, label)
+                self.arch_curves[group] = curve
+        for curve in self.arch_curves.values():
+            curve.setVisible(ratio is not None)
+            if ratio is None:
+                curve.setData([], [])
+
+    def _arch_data(self, t: np.ndarray, states_rad: np.ndarray, connect: str) -> None:
+        if self.arch_ratio is None:
+            return
+        cmc5 = np.degrees(states_rad[:, ARCH])
+        for group, (_, scaled) in ARCH_PLOTS.items():
+            self.arch_curves[group].setData(t, cmc5 * (self.arch_ratio if scaled else 1.0), connect=connect)
+
     def set_states(
         self,
         states_rad: np.ndarray,
@@ -88,6 +116,7 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
                 low, high, _ = self._band(i, curve)
                 low.setData(t, y - half, connect="finite")
                 high.setData(t, y + half, connect="finite")
+        self._arch_data(t, states_rad, "finite")
         if fit_rms_mm is not None:
             self.fit_curve.setData(t, fit_rms_mm, connect="finite")
         self.plots[0].setXRange(t[0], t[-1], padding=0.01)

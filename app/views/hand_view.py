@@ -29,6 +29,11 @@ CHAINS = [
     ]
     for d in DIGITS
 ]
+# with the palm arch the model's points are 23: the 4th and 5th CMC centres follow, and the ring and little
+# fingers' chains run wrist - CMC - MCP (the metacarpal that folds)
+ARCH_CHAINS = [
+    c if d not in "RL" else [0, len(POSITION_POINTS) + "RL".index(d)] + c[1:] for d, c in zip(DIGITS, CHAINS)
+]
 FIT_RANGE_MM = (0.0, 4.0)  # marker colour: green at 0 mm from the model, amber at 2, red from 4
 PRESETS = ("dorsal", "radial", "palmar")
 
@@ -161,10 +166,11 @@ class HandViewWidget(QVTKRenderWindowInteractor):
         have_joints = joints is not None and np.isfinite(joints).all()
         if have_joints:
             # spheres at half the joint's thickness radius, tubes thinner: the markers on the skin stay in sight
-            self._joint_glyph.SetInputData(_polydata(joints, 0.5 * self.radii))
-            poly = _polydata(joints, 0.3 * self.radii)
+            radii = np.r_[self.radii, np.full(len(joints) - len(self.radii), 6.0)]  # the arch's CMC centres
+            self._joint_glyph.SetInputData(_polydata(joints, 0.5 * radii))
+            poly = _polydata(joints, 0.3 * radii)
             lines = vtkCellArray()
-            for chain in CHAINS:
+            for chain in CHAINS if len(joints) == len(POSITION_POINTS) else ARCH_CHAINS:
                 for a, b in zip(chain, chain[1:]):
                     lines.InsertNextCell(2)
                     lines.InsertCellPoint(a)

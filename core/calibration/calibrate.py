@@ -50,6 +50,7 @@ from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import (
     DIGITS,
     FINGERS,
+    N_STATES,
     STATE_NAMES,
     MarkerSet,
     digit_marker_labels,
@@ -68,7 +69,7 @@ class CalibrationResult:
     frames_used: int
     frames_total: int
     frame_index: np.ndarray  # frames of the (concatenated) trials used in the model fit
-    angles_rad: np.ndarray  # (frames_used, 23) fitted wrist and digit angles at those frames
+    angles_rad: np.ndarray  # (frames_used, 23; 24 with the palm arch) fitted wrist, digit (and arch) angles
     subject: Subject | None = None  # the subject as used (estimated thicknesses filled in)
 
 
@@ -180,11 +181,12 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     geo = _digit_geometry(subject, dig, checks)
     wrist_c, ref = _wrist_centre(dig, root.fallback_wrist, checks, notes)
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
-    ba, frames, keep = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
+    ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
+    ba = _palm_arch(packing, ba, obs, ms, notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += offset_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
-    limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6:])
+    limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])
     notes += widened
     notes += provenance_notes(estimated)
     used = frames[keep]
@@ -330,7 +332,7 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
             f"only {len(frames)} frames have every digit marker; the trial needs more visible frames"
         )
     obs = dig[frames]
-    angles0, _ = fit.solve_angles(model0, obs, np.zeros(fit.N_ANGLES))
+    angles0, _ = fit.solve_angles(model0, obs, np.zeros(fit.n_angles(model0)))
     if ms.palm:  # palm markers: first guess from the digit-only angles, then unknowns of the fit
         palm_mm = _palm_positions(model0, angles0, palm_obs[frames], ms.palm)
         missing = [lab for lab in ms.palm if lab not in palm_mm]
@@ -345,8 +347,74 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
     if not keep.all():
         notes.append(f"{int((~keep).sum())} outlying frames left out of the model fit")
-        ba = fit.bundle_adjust(_repack(packing, ba), obs[keep], ba.angles[keep], iterations=8)
-    return ba, frames, keep
+        packing = _repack(packing, ba)
+        ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8)
+    return ba, frames, keep, packing, obs[keep]
+
+
+# The palm arch is fitted when the trial shows it: over the frames used it moves at least ARCH_MIN_RANGE_DEG (2nd
+# to 98th percentile: a rigid hand's arch fit wanders about 1-2 deg on marker noise) and it makes the ring and
+# little fingers' markers fit ARCH_MIN_GAIN better (RMS). Its zero is the flattest the palm was in the trial
+# (ARCH_ZERO_PERCENTILE of its angle): "0 = flat palm as calibrated" (interfaces.md).
+ARCH_MIN_RANGE_DEG = 5.0
+ARCH_MIN_GAIN = 0.15
+ARCH_ZERO_PERCENTILE = 5.0
+
+
+def _ring_little_rows(ms: MarkerSet) -> np.ndarray:
+    """Columns of the fit's residuals (digit markers, then palm markers) that are ring or little markers."""
+    labels = ms.digit_labels + ms.palm
+    return np.array([k for k, lab in enumerate(labels) if lab[:2] in ("R_", "L_")], dtype=int)
+
+
+def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: MarkerSet, notes: list[str]):
+    """The rigid palm's fit ``ba``, or the fit with the palm arch where the trial shows one (see ARCH_MIN_*)."""
+    rl = _ring_little_rows(ms)
+    start = _repack(packing, ba, arch=True)
+    arched = fit.bundle_adjust(start, obs, np.c_[ba.angles, np.zeros(len(ba.angles))], iterations=20)
+    theta = arched.angles[:, -1]
+    zero = float(np.percentile(theta, ARCH_ZERO_PERCENTILE))
+    regauged = _arch_zero(arched.model, zero)
+    arched = fit.bundle_adjust(
+        _repack(start, replace(arched, model=regauged, params=np.empty(0)), arch=True),
+        obs,
+        np.c_[arched.angles[:, :-1], theta - zero],
+        iterations=8,
+    )
+    theta_deg = np.degrees(arched.angles[:, -1])
+    lo, hi = np.percentile(theta_deg, [2, 98])
+    before = float(np.sqrt(np.nanmean(ba.residual_mm[:, rl] ** 2)))
+    after = float(np.sqrt(np.nanmean(arched.residual_mm[:, rl] ** 2)))
+    gain = 1.0 - after / before if before > 0 else 0.0
+    a = arched.model.arch
+    if hi - lo >= ARCH_MIN_RANGE_DEG and gain >= ARCH_MIN_GAIN:
+        notes.append(
+            f"palm arch fitted: the 5th carpometacarpal joint moved {lo:.0f} to {hi:.0f} deg (the 4th "
+            f"{a.ratio:.2f} times that, axis {np.degrees(fit.arch_obliquity(a)):.0f} deg oblique), and the ring and "
+            f"little fingers' markers fit {before:.2f} -> {after:.2f} mm RMS; joint centres from anatomy "
+            f"({fit.ARCH_CENTRE_FRACTION:g} of the way from the wrist centre to the MCPs)"
+        )
+        return arched
+    notes.append(
+        f"palm kept rigid: an arch would move {hi - lo:.1f} deg and fit the ring and little fingers' markers "
+        f"{before:.2f} -> {after:.2f} mm RMS (needs {ARCH_MIN_RANGE_DEG:g} deg and {100 * ARCH_MIN_GAIN:.0f} % better)"
+    )
+    return ba
+
+
+def _arch_zero(model: HandModel, zero_rad: float) -> HandModel:
+    """The same hand with the arch's zero moved to ``zero_rad``: the ring and little fingers' bases and rest
+    frames turned to where that angle put them (the fit then settles the centres, which follow the bases)."""
+    a = model.arch
+    digits = dict(model.digits)
+    for d, scale in (("R", a.ratio), ("L", 1.0)):
+        turn = Rotation.from_rotvec(-np.asarray(a.axis) * scale * zero_rad)
+        g = model.digits[d]
+        c = np.asarray(a.centre_mm[d])
+        base = c + turn.apply(np.asarray(g.base_mm) - c)
+        rest = turn * Rotation.from_rotvec(g.base_rotvec)
+        digits[d] = DigitGeometry(tuple(base), tuple(rest.as_rotvec()), g.lengths_mm)
+    return replace(model, digits=digits)
 
 
 def _palm_positions(
@@ -354,8 +422,8 @@ def _palm_positions(
 ) -> dict[str, tuple]:
     """Median palm-frame position of each palm marker ``labels`` (canonical root coordinates in, (T, P, 3))."""
     probe = replace(model, palm_markers_mm={"_o": (0, 0, 0), "_x": (1, 0, 0), "_y": (0, 1, 0), "_z": (0, 0, 1)})
-    q = np.zeros((len(angles), 29))
-    q[:, 6:] = angles
+    q = np.zeros((len(angles), N_STATES))
+    q[:, 6 : 6 + angles.shape[1]] = angles
     pts = HandKinematics(probe).points_many(q)[:, list(probe.marker_set.palm_rows)] - np.asarray(
         model.bracelet_centre_mm
     )
@@ -368,12 +436,10 @@ def _palm_positions(
     return out
 
 
-def _repack(packing: fit.Packing, ba: fit.BundleResult) -> fit.Packing:
-    """A packing whose initial point is the previous solution (same gauge references)."""
-    x = ba.params
-    model = packing.model(x)
+def _repack(packing: fit.Packing, ba: fit.BundleResult, arch: bool | None = None) -> fit.Packing:
+    """A packing whose initial point is the previous solution (same gauge references); with ``arch`` the
+    palm arch's parameters are (or are not) unknowns too (default: as in ``packing``)."""
+    model = ba.model
     rot_t = Rotation.from_rotvec(model.digits["T"].base_rotvec).as_matrix()
-    axes = {}
-    for d in FINGERS:
-        axes[d] = Rotation.from_rotvec(model.digits[d].base_rotvec).as_matrix()[:, 2]
-    return fit.Packing(model, axes, rot_t)
+    # the abduction axes keep their reference (the palm's normal: their prior is about it)
+    return fit.Packing(model, packing.abd_axis0, rot_t, packing.arch if arch is None else arch)

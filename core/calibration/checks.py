@@ -7,7 +7,7 @@ import numpy as np
 from handtrack.calibration.quality import Check, grade
 from handtrack.geometry.handedness import DIGIT_INDEX
 from handtrack.io.markerdata import MarkerData
-from handtrack.model.layout import DIGIT_NAMES, DIGITS, STATE_NAMES, MarkerSet, digit_marker_labels
+from handtrack.model.layout import ARCH_STATE, DIGIT_NAMES, DIGITS, STATE_NAMES, MarkerSet, digit_marker_labels
 
 # a marker further than this off its digit's midline is worth a look (placement by eye: about 1 mm SD; 3 SD)
 OFFSET_PASS_MM = 3.0
@@ -42,7 +42,9 @@ _ROM_THRESHOLDS = {"flex": (40, 20), "abd": (10, 5), "rot": (20, 10), "wrist_dev
 
 def rom_checks(angles_deg: np.ndarray) -> list[Check]:
     checks = []
-    for k, name in enumerate(STATE_NAMES[6:]):
+    for k, name in enumerate(STATE_NAMES[6 : 6 + angles_deg.shape[1]]):
+        if name == ARCH_STATE:  # the palm's arch need not move: calibration keeps the palm rigid if it does not
+            continue
         lo, hi = np.percentile(angles_deg[:, k], [2, 98])
         rom = float(hi - lo)
         if name == "wrist_dev":

@@ -19,11 +19,21 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from handtrack.model.kinematics import HandKinematics, rotvec_matrix
-from handtrack.model.layout import DIGITS, FINGERS
+from handtrack.model.layout import DIGITS, FINGERS, N_STATES
 from handtrack.model.limits import CALIBRATION_MARGIN_DEG, state_bounds
-from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
+from handtrack.model.params import DigitGeometry, HandModel, PalmArch, finger_rest_rotation
 
-N_ANGLES = 23  # states 6..28
+N_ANGLES = 23  # states 6..28; 24 with the palm arch (its state, 29, is last)
+# The palm arch (params.PalmArch). Its joint centres are not identifiable from a trial: moving a CMC centre along
+# its metacarpal trades the lever against the angle. They come from anatomy: the 4th and 5th CMC joints sit at
+# the metacarpal bases, beyond the distal carpal row, about 0.3 of the way from the wrist's centre (in the head
+# of the capitate) to the MCP centres (metacarpals IV-V are about 0.7 of that distance). The axis's obliquity in
+# the palm plane (0: along the palm's x, the MCP line: a pure flexion of the metacarpals; 90: along the palm's y, a
+# roll of the ulnar palm about the hand's long axis) and CMC4/CMC5 are fitted about broad priors: the published
+# axes are oblique, and the real Qualisys hands' fits came out 50-90 deg, which no narrower prior would hold.
+ARCH_CENTRE_FRACTION = 0.3
+ARCH_RATIO0, ARCH_RATIO_SD = 0.5, 0.15  # CMC4 moves about half as much as CMC5
+ARCH_OBLIQUITY0, ARCH_OBLIQUITY_SD = np.radians(45.0), np.radians(30.0)
 # A marker's offset across its digit is fitted with a prior: markers are placed on the dorsal midline by eye,
 # about 1 mm either side (the population simulator's spread). The prior decides only what the trial cannot: a
 # common offset of all of a digit's markers is the same as moving the digit's base sideways, and the prior puts
@@ -37,7 +47,29 @@ WALL = 1e4  # weight of (|offset| - LATERAL_MAX_MM)^2 beyond it, in the residual
 MARKER_NOISE_MM = 0.5
 LATERAL_STEP_MM = 1e-3
 LATERAL_START = 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15  # after the wrist, bases, finger axes, thumb frame and lengths
-_LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))
+TILTS = slice(16, 24)  # each finger's abduction axis, tilted from the palm's normal (two angles, rad)
+# The abduction axis is held near the palm's normal (SD 10 deg) where the trial does not show it: its tilt about the
+# flexion axis moves the finger's zero flexion (the wrist-MCP line projected on the plane normal to it) and nothing
+# else while the finger does not abduct, so a trial flexing one finger would leave that finger's MCP zero to noise
+# (a real little finger's MCP read -48 deg at rest where its marker lines read -11).
+ABD_TILT_SD = np.radians(10.0)
+_LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))  # (24,): slice [:n] for 23
+
+
+def n_angles(model: HandModel) -> int:
+    """Per-frame angles of the fit: the wrist and digits' 23, and the arch's with the arch."""
+    return N_ANGLES + (model.arch is not None)
+
+
+def arch_of(bases: dict[str, np.ndarray], obliquity: float, ratio: float) -> PalmArch:
+    """The palm arch of a hand with these MCP centres (palm frame, the wrist centre at the origin)."""
+    centre = {d: tuple(float(v) for v in ARCH_CENTRE_FRACTION * np.asarray(bases[d], float)) for d in ("R", "L")}
+    return PalmArch(centre, (float(np.cos(obliquity)), float(-np.sin(obliquity)), 0.0), float(ratio))
+
+
+def arch_obliquity(arch: PalmArch) -> float:
+    """The angle of the arch's axis from the palm's x in the palm plane (positive: its ulnar end proximal)."""
+    return float(np.arctan2(-arch.axis[1], arch.axis[0]))
 
 
 def observed_rows(model: HandModel) -> np.ndarray:
@@ -53,9 +85,15 @@ class Packing:
     template: HandModel
     abd_axis0: dict[str, np.ndarray]
     thumb_rot0: np.ndarray
+    arch: bool = False  # the palm arch's obliquity and ratio (less their priors' centres) are the vector's last two
 
     def size(self) -> int:
-        return self.lateral.stop + 3 * len(self.template.palm_markers_mm)
+        return self.lateral.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
+
+    @property
+    def arch_params(self) -> slice:
+        n = self.size()
+        return slice(n - 2, n) if self.arch else slice(n, n)
 
     @functools.cached_property
     def digit_labels(self) -> tuple[str, ...]:
@@ -70,10 +108,16 @@ class Packing:
         m = self.template
         x = [np.asarray(m.bracelet_centre_mm), [m.digits["M"].base_mm[1]]]
         x += [np.asarray(m.digits[d].base_mm) for d in ("T", "I", "R", "L")]
-        x += [np.zeros(2)] * 4 + [np.zeros(3)]
+        x += [
+            _tilt(self.abd_axis0[d], Rotation.from_rotvec(m.digits[d].base_rotvec).as_matrix()[:, 2]) for d in FINGERS
+        ]
+        x += [np.zeros(3)]
         x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
         x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in self.digit_labels])]
         x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
+        if self.arch:
+            a = m.arch
+            x += [np.zeros(2) if a is None else np.array([arch_obliquity(a) - ARCH_OBLIQUITY0, a.ratio - ARCH_RATIO0])]
         return np.concatenate(x)
 
     def model(self, x: np.ndarray) -> HandModel:
@@ -104,6 +148,10 @@ class Packing:
             digits[d] = DigitGeometry(tuple(bases[d]), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(lengths[d]))
         thumb = Rotation.from_rotvec(thumb_dr) * Rotation.from_matrix(self.thumb_rot0)
         digits["T"] = DigitGeometry(tuple(bases["T"]), tuple(thumb.as_rotvec()), tuple(lengths["T"]))
+        arch = None
+        if self.arch:
+            oblique, dratio = x[self.arch_params]
+            arch = arch_of(bases, ARCH_OBLIQUITY0 + float(oblique), ARCH_RATIO0 + float(dratio))
         return replace(
             m,
             hand="right",
@@ -111,7 +159,20 @@ class Packing:
             digits=digits,
             palm_markers_mm=palm,
             marker_lateral_mm=lateral,
+            arch=arch,
         )
+
+
+def _tilt(axis0: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(tx, ty): the rotation vector (tx, ty, 0) that turns ``axis0`` (the palm's normal, z) onto ``axis``."""
+    if not np.allclose(axis0, (0.0, 0.0, 1.0)):
+        raise ValueError("abduction axes are tilted from the palm's normal")
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    s = float(np.hypot(a[0], a[1]))
+    if s < 1e-12:
+        return np.zeros(2)
+    angle = float(np.arctan2(s, a[2]))
+    return angle * np.array([-a[1], a[0]]) / s
 
 
 def _overshoot(x: np.ndarray, lat: slice) -> np.ndarray:
@@ -126,9 +187,9 @@ def _prior_cost(x: np.ndarray, prior: np.ndarray, lat: slice) -> float:
 
 
 def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
-    """Digit (and palm) markers (T, 20 + P, 3) in canonical root coordinates for per-frame angles (T, 23)."""
-    q = np.zeros((len(angles), 29))
-    q[:, 6:] = angles
+    """Digit (and palm) markers (T, 20 + P, 3) in canonical root coordinates for per-frame angles (T, 23 or 24)."""
+    q = np.zeros((len(angles), N_STATES))
+    q[:, 6 : 6 + angles.shape[1]] = angles
     pts = HandKinematics(model).points_many(q)[:, observed_rows(model)]
     return pts - np.asarray(model.bracelet_centre_mm)
 
@@ -139,14 +200,16 @@ def solve_angles(
     """Frame-wise least-squares inverse kinematics (LM), warm-started frame to frame.
 
     ``observed`` (T, 20 + P, 3) canonical root coordinates, NaN where missing. Returns the angles
-    (T, 23) and the RMS marker residual per frame (T,).
+    (T, 23; 24 with the arch) and the RMS marker residual per frame (T,).
     """
     kin = HandKinematics(model)
     rows = observed_rows(model)
     centre = np.asarray(model.bracelet_centre_mm)
-    q = np.zeros(29)
-    q[6:] = start
-    out = np.empty((len(observed), N_ANGLES))
+    na = n_angles(model)
+    lo, hi = _LO[:na], _HI[:na]
+    q = np.zeros(N_STATES)
+    q[6 : 6 + na] = start
+    out = np.empty((len(observed), na))
     rms = np.empty(len(observed))
     for t, obs in enumerate(observed):
         ok = np.isfinite(obs).all(axis=1)
@@ -155,11 +218,11 @@ def solve_angles(
         r = (pts[rows] - centre - obs)[ok].reshape(-1)
         cost = float(r @ r)
         for _ in range(iterations):
-            a = jac[rows][ok][:, :, 6:].reshape(-1, N_ANGLES)
+            a = jac[rows][ok][:, :, 6 : 6 + na].reshape(-1, na)
             h = a.T @ a
             step = np.linalg.solve(h + lam * np.diag(np.diag(h) + 1e-9), -(a.T @ r))
             trial = q.copy()
-            trial[6:] = np.clip(q[6:] + step, _LO, _HI)
+            trial[6 : 6 + na] = np.clip(q[6 : 6 + na] + step, lo, hi)
             pts, jac_t = kin.markers_and_jacobian(trial)
             r_t = (pts[rows] - centre - obs)[ok].reshape(-1)
             cost_t = float(r_t @ r_t)
@@ -173,7 +236,7 @@ def solve_angles(
                 pts, jac = kin.markers_and_jacobian(q)
                 if lam > 1e6:
                     break
-        out[t] = q[6:]
+        out[t] = q[6 : 6 + na]
         rms[t] = np.sqrt(cost / ok.sum()) if ok.any() else np.nan
     return out, rms
 
@@ -182,7 +245,7 @@ def solve_angles(
 class BundleResult:
     params: np.ndarray
     model: HandModel  # right-hand (canonical) model
-    angles: np.ndarray  # (T, 23) per frame used
+    angles: np.ndarray  # (T, 23; 24 with the arch) per frame used
     residual_mm: np.ndarray  # (T, 20 + P) marker residual norms (NaN missing)
     iterations: int
 
@@ -206,8 +269,12 @@ def bundle_adjust(
     lam = 1e-2
     steps = np.full(n_p, 1e-4)
     lat = packing.lateral
+    na = ang.shape[1]
+    lo, hi = _LO[:na], _HI[:na]
     prior = np.zeros(n_p)  # quadratic prior weights (about zero), in the residuals' mm^2
     prior[lat] = (MARKER_NOISE_MM / PLACEMENT_SD_MM) ** 2
+    prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
+    prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
 
     def residuals(xv: np.ndarray, av: np.ndarray) -> np.ndarray:
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]
@@ -222,12 +289,12 @@ def bundle_adjust(
         w = np.where(norms > huber_mm, huber_mm / np.maximum(norms, 1e-12), 1.0) * vis  # (T, 20 + P)
         sw = np.sqrt(w)[..., None]
         # per-frame analytic Jacobians (T, 3 rows, 23)
-        a = np.empty((n_t, n_r, N_ANGLES))
-        q = np.zeros(29)
+        a = np.empty((n_t, n_r, na))
+        q = np.zeros(N_STATES)
         for t in range(n_t):
-            q[6:] = ang[t]
+            q[6 : 6 + na] = ang[t]
             _, jac = kin.markers_and_jacobian(q)
-            a[t] = (jac[rows, :, 6:] * sw[t][:, :, None]).reshape(n_r, N_ANGLES)
+            a[t] = (jac[rows, :, 6 : 6 + na] * sw[t][:, :, None]).reshape(n_r, na)
         # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad
         b = np.empty((n_t, n_r, n_p))
         for i in range(n_p):
@@ -254,7 +321,7 @@ def bundle_adjust(
         ga = (at @ r[..., None])[..., 0]
         gb = flat.T @ r.reshape(-1) + prior * x + WALL * _overshoot(x, lat) * np.sign(x)
         while True:
-            vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(N_ANGLES) + 1e-6 * np.eye(N_ANGLES))
+            vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(na) + 1e-6 * np.eye(na))
             vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
             vinv_g = np.linalg.solve(vd, ga[..., None])[..., 0]  # (T, 23)
             schur = wm.transpose(1, 0, 2).reshape(n_p, -1) @ vinv_wt.reshape(-1, n_p)  # sum over frames
@@ -262,7 +329,7 @@ def bundle_adjust(
             rhs = gb - np.einsum("tpi,ti->p", wm, vinv_g)
             dx = -np.linalg.solve(s, rhs)
             da = -(vinv_g + np.einsum("tip,p->ti", vinv_wt, dx))
-            da = np.clip(ang + da, _LO, _HI) - ang
+            da = np.clip(ang + da, lo, hi) - ang
             new_res = residuals(x + dx, ang + da)
             new_norms = np.linalg.norm(new_res, axis=2)
             new_cost = float(np.sum(w * new_norms**2) + _prior_cost(x + dx, prior, lat))

@@ -13,16 +13,24 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from handtrack.disk.atomic import atomic_path
-from handtrack.model.layout import ANGLE_COLUMNS
+from handtrack.model.layout import ANGLE_COLUMNS, ARCH_COLUMNS
 
 MOT_COLUMNS = ("time",) + ANGLE_COLUMNS[2:-1]  # frame and n_missing are not coordinates
 
 
-def write_mot_rows(path: str | Path, rows: Iterable[list[str]], n_rows: int, name: str = "HandTrack") -> None:
-    """Write ``n_rows`` rows of text cells (time, then the 29 angle columns; "" = missing) as a .mot, atomically."""
+def mot_columns(arch: bool) -> tuple[str, ...]:
+    """The .mot's columns: time, the angle columns, the palm arch's two where the joint-angle CSV has them."""
+    return MOT_COLUMNS + (ARCH_COLUMNS if arch else ())
+
+
+def write_mot_rows(
+    path: str | Path, rows: Iterable[list[str]], n_rows: int, name: str = "HandTrack", arch: bool = False
+) -> None:
+    """Write ``n_rows`` rows of text cells (time, then the angle columns; "" = missing) as a .mot, atomically."""
+    columns = mot_columns(arch)
     with atomic_path(path) as tmp, tmp.open("w", newline="\n") as fh:
-        fh.write(f"{name}\nversion=1\nnRows={n_rows}\nnColumns={len(MOT_COLUMNS)}\ninDegrees=yes\nendheader\n")
-        fh.write("\t".join(MOT_COLUMNS) + "\n")
+        fh.write(f"{name}\nversion=1\nnRows={n_rows}\nnColumns={len(columns)}\ninDegrees=yes\nendheader\n")
+        fh.write("\t".join(columns) + "\n")
         written = 0
         for cells in rows:
             fh.write("\t".join(c if c else "NaN" for c in cells) + "\n")
@@ -39,7 +47,8 @@ def angles_csv_to_mot(angles_csv: str | Path, mot_path: str | Path, name: str | 
         n_rows = sum(1 for line in fh if line.strip())
     if tuple(header[: len(ANGLE_COLUMNS)]) != ANGLE_COLUMNS:
         raise ValueError(f"{angles_csv}: not a joint-angle CSV (columns are not those of interfaces.md)")
-    keep = [header.index(c if c != "time" else "time_s") for c in MOT_COLUMNS]
+    arch = set(ARCH_COLUMNS) <= set(header)
+    keep = [header.index(c if c != "time" else "time_s") for c in mot_columns(arch)]
 
     def rows():
         with angles_csv.open() as fh:
@@ -49,7 +58,7 @@ def angles_csv_to_mot(angles_csv: str | Path, mot_path: str | Path, name: str | 
                     cells = line.rstrip("\n").split(",")
                     yield [cells[i] for i in keep]
 
-    write_mot_rows(mot_path, rows(), n_rows, name or angles_csv.stem)
+    write_mot_rows(mot_path, rows(), n_rows, name or angles_csv.stem, arch)
     return n_rows
 
 

@@ -1,4 +1,4 @@
-"""Forward kinematics and Jacobians of the 29-DoF hand model, for one :class:`HandModel`.
+"""Forward kinematics and Jacobians of the hand model (29 DoF, 30 with the palm arch), for one :class:`HandModel`.
 
 The hand is a tree of frames (:mod:`core.model.tree`); the compiled kernels that pose it live in
 :mod:`core.model.fk`. :class:`HandKinematics` is the Python face: points and Jacobians of a state,
@@ -34,6 +34,9 @@ class HandKinematics:
         self.marker_set = model.marker_set
         self.marker_labels = self.marker_set.labels
         self.n_markers = len(self.marker_labels)
+        self.has_arch = model.arch is not None
+        # the states that move anything: the paper's 29, and the arch's where the model has it
+        self.active_states = np.array([0, 1, 2] + sorted({int(k) for k in self.arrays.state if k >= 0}), dtype=np.int64)
         self._pts = np.empty((len(self.point_names), 3))
         self._jac = np.empty((self.n_markers, 3, N_STATES))
 

@@ -29,29 +29,48 @@ N_MARKERS = len(MARKER_LABELS)  # 24
 MARKER_INDEX: dict[str, int] = {lab: i for i, lab in enumerate(MARKER_LABELS)}
 THICKNESS_LABELS: tuple[str, ...] = MARKER_LABELS[4:]  # one caliper thickness per digit marker
 
-# State vector, in the order of the joint-angle CSV (interfaces.md). Internally radians / mm.
-STATE_NAMES: tuple[str, ...] = (
+# The paper's 29 states, in the order of the joint-angle CSV (interfaces.md). Internally radians / mm.
+PAPER_STATE_NAMES: tuple[str, ...] = (
     ("root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz", "wrist_flex", "wrist_dev")
     + tuple(f"{d}_{j}" for d in FINGERS for j in ("MCP_flex", "MCP_abd", "PIP_flex", "DIP_flex"))
     + ("T_TM_flex", "T_TM_abd", "T_TM_rot", "T_MCP_flex", "T_IP_flex")
 )
-N_STATES = len(STATE_NAMES)  # 29
+N_PAPER_STATES = len(PAPER_STATE_NAMES)  # 29
+# The optional palm arch (core.model.params.PalmArch): one state, the 5th carpometacarpal joint's flexion; the
+# 4th flexes by the model's ratio times it. Every state vector has it (30 states); a model without the arch
+# never moves it, and no output shows it.
+ARCH_STATE = "L_CMC_flex"
+STATE_NAMES: tuple[str, ...] = PAPER_STATE_NAMES + (ARCH_STATE,)
+N_STATES = len(STATE_NAMES)  # 30
 STATE_INDEX: dict[str, int] = {s: i for i, s in enumerate(STATE_NAMES)}
+ARCH = STATE_INDEX[ARCH_STATE]  # 29
 ANGLE_COLUMNS: tuple[str, ...] = (
     ("frame", "time_s")
-    + tuple(s + ("_mm" if s in ("root_tx", "root_ty", "root_tz") else "_deg") for s in STATE_NAMES)
+    + tuple(s + ("_mm" if s in ("root_tx", "root_ty", "root_tz") else "_deg") for s in PAPER_STATE_NAMES)
     + ("n_missing",)
 )
+ARCH_COLUMNS: tuple[str, ...] = ("R_CMC_flex_deg", "L_CMC_flex_deg")  # after n_missing, with the arch only
 
-# Points of the positions CSV, in order.
+# Points of the positions CSV, in order; the arch's joint centres follow them when the model has it.
 POSITION_POINTS: tuple[str, ...] = ("wrist",) + tuple(
     f"{d}_{j}" for d in DIGITS for j in (("TM", "MCP", "IP", "tip") if d == "T" else ("MCP", "PIP", "DIP", "tip"))
 )
+ARCH_POINTS: tuple[str, ...] = ("R_CMC", "L_CMC")
 POSITION_COLUMNS: tuple[str, ...] = ("frame", "time_s") + tuple(f"{p}_{a}_mm" for p in POSITION_POINTS for a in "xyz")
+ARCH_POSITION_COLUMNS: tuple[str, ...] = tuple(f"{p}_{a}_mm" for p in ARCH_POINTS for a in "xyz")
+
+
+def angle_columns(arch: bool) -> tuple[str, ...]:
+    """The joint-angle CSV's columns up to the quality columns: the arch's two after ``n_missing`` if present."""
+    return ANGLE_COLUMNS + (ARCH_COLUMNS if arch else ())
+
+
+def position_columns(arch: bool) -> tuple[str, ...]:
+    return POSITION_COLUMNS + (ARCH_POSITION_COLUMNS if arch else ())
 
 
 def finger_state_slice(digit: str) -> slice:
-    """Indices of a digit's states in the 29-state vector."""
+    """Indices of a digit's states in the state vector (the arch is no digit's)."""
     if digit == "T":
         return slice(24, 29)
     base = 8 + 4 * FINGERS.index(digit)
@@ -199,8 +218,9 @@ class MarkerSet:
         idx = self.index
         return tuple(idx[m.label] for d in digits for m in self.digit_markers(d))
 
-    def subchains(self) -> tuple[SubChain, ...]:
-        """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist).
+    def subchains(self, arch: bool = False) -> tuple[SubChain, ...]:
+        """The paper's four sub-filters; palm markers join index-middle-wrist (they see the wrist); the palm
+        arch, if the model has it, joins ring-little (only the ring and little fingers' markers see it).
 
         Markers are listed in the order the filters take them in (see ``core.tracking.ekf.update``): palm
         markers before the fingers, each digit proximal to distal.
@@ -209,7 +229,9 @@ class MarkerSet:
             SubChain("root", tuple(range(0, 6)), self.root_rows, "lab"),
             SubChain("index_middle_wrist", tuple(range(6, 16)), self.palm_rows + self.digit_rows("I", "M"), "root"),
             SubChain("thumb", tuple(range(24, 29)), self.digit_rows("T"), "palm"),
-            SubChain("ring_little", tuple(range(16, 24)), self.digit_rows("R", "L"), "palm"),
+            SubChain(
+                "ring_little", tuple(range(16, 24)) + ((ARCH,) if arch else ()), self.digit_rows("R", "L"), "palm"
+            ),
         )
 
 

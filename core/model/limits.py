@@ -20,6 +20,8 @@ LIMITS_DEG: dict[str, tuple[float, float]] = {
     **{f"{d}_PIP_flex": (-10, 115) for d in FINGERS}, **{f"{d}_DIP_flex": (-20, 90) for d in FINGERS},
     "T_TM_flex": (-60, 80), "T_TM_abd": (-60, 80), "T_TM_rot": (-60, 60),
     "T_MCP_flex": (-30, 90), "T_IP_flex": (-30, 100),
+    # the 5th CMC: active flexion about 25 deg, passive up to about 44 (issue 15's sources); a little extension
+    "L_CMC_flex": (-10, 45),
 }  # fmt: skip
 
 

@@ -47,8 +47,26 @@ class DigitGeometry:
 
 
 @dataclass(frozen=True)
+class PalmArch:
+    """The palm's arch: flexion of the 4th and 5th carpometacarpal (CMC) joints, one coordinate.
+
+    The state ``L_CMC_flex`` turns the 5th metacarpal (carrying the little finger) about ``axis``
+    through ``centre_mm["L"]``; the 4th (the ring finger) turns about the same axis direction through
+    ``centre_mm["R"]`` by ``ratio`` times that angle. Both in the palm frame (right-hand canonical);
+    flexion turns about ``-axis``, as a finger's flexion turns about its rest frame's ``-x``, so positive
+    flexion folds the ulnar palm palmar (cupping). One coordinate, not two: CMC4 and CMC5 move together
+    (CMC5 about twice CMC4), and a calibration trial cannot separate two coordinates that move the same
+    two markers (R_MCP, L_MCP) in nearly the same direction.
+    """
+
+    centre_mm: dict[str, tuple[float, float, float]]  # keys R, L
+    axis: tuple[float, float, float]  # unit, palm frame
+    ratio: float = 0.5  # CMC4 flexion / CMC5 flexion
+
+
+@dataclass(frozen=True)
 class HandModel:
-    """A subject-specific 29-DoF hand model (lengths mm)."""
+    """A subject-specific hand model (lengths mm): the paper's 29 DoF, and optionally the palm's arch."""
 
     hand: str
     bracelet_length_mm: float
@@ -69,6 +87,8 @@ class HandModel:
     # Each digit marker's placement across its digit: the offset (mm) along its segment's flexion axis
     # (the frame's x), off the dorsal midline. Calibration fits it; missing labels sit on the midline.
     marker_lateral_mm: dict[str, float] = field(default_factory=dict)
+    # The palm's arch (4th/5th CMC flexion), where calibration found the trial needs it; None: a rigid palm.
+    arch: PalmArch | None = None
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
@@ -84,6 +104,11 @@ class HandModel:
     def tip_radius_mm(self, digit: str) -> float:
         """Radius of the fingertip sphere (half the tip thickness)."""
         return 0.5 * float(self.thickness_mm[f"{digit}_TIP"])
+
+    @property
+    def arch_ratio(self) -> float | None:
+        """CMC4 / CMC5 flexion of the palm arch; None for a rigid palm (the outputs' switch for its columns)."""
+        return None if self.arch is None else float(self.arch.ratio)
 
     @property
     def marker_set(self) -> MarkerSet:
@@ -108,6 +133,8 @@ class HandModel:
             del d["digit_markers"]  # the protocol's: files stay as they were
         if not self.marker_lateral_mm:
             del d["marker_lateral_mm"]  # every marker on the midline: files stay as they were
+        if self.arch is None:
+            del d["arch"]  # a rigid palm: files stay as they were
         d["schema"] = MODEL_SCHEMA
         d["protocol"] = PROTOCOL
         return d
@@ -128,6 +155,15 @@ class HandModel:
                 for k, v in d["digits"].items()
             }
             root = d.get("root_markers_mm")
+            arch = d.get("arch")
+            if arch is not None:
+                arch = PalmArch(
+                    centre_mm={k: tuple(map(float, v)) for k, v in arch["centre_mm"].items()},
+                    axis=tuple(map(float, arch["axis"])),
+                    ratio=float(arch["ratio"]),
+                )
+                if set(arch.centre_mm) != {"R", "L"} or len(arch.axis) != 3:
+                    raise ValueError("the palm arch needs centres R and L and a 3-vector axis")
             return cls(
                 hand=d["hand"],
                 bracelet_length_mm=float(d["bracelet_length_mm"] if root is None else d.get("bracelet_length_mm", 0)),
@@ -142,6 +178,7 @@ class HandModel:
                 palm_markers_mm={k: tuple(map(float, v)) for k, v in d.get("palm_markers_mm", {}).items()},
                 digit_markers=tuple(tuple(DigitMarker(**m) for m in dm) for dm in d.get("digit_markers", ())),
                 marker_lateral_mm={k: float(v) for k, v in d.get("marker_lateral_mm", {}).items()},
+                arch=arch,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: malformed model file ({exc})") from exc
@@ -160,13 +197,15 @@ class HandModel:
 def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.ndarray:
     """The rest frame of a finger in the palm frame, by the zero-angle convention.
 
-    ``z`` is the MCP abduction axis (dorsal); ``y`` (zero abduction, zero flexion) points along
-    the line from the wrist centre to the MCP centre, projected on the plane normal to ``z``;
-    ``x = y x z``. So MCP flexion is the elevation of the proximal phalanx out of that plane and
-    abduction its angle from the wrist-MCP line. Returns a rotation matrix (3, 3).
+    ``y`` (zero abduction, zero flexion) points along the line from the wrist centre to the MCP
+    centre; ``z`` is the MCP abduction axis (dorsal) made normal to it; ``x = y x z``. So a finger
+    in line with the wrist-MCP line has zero MCP flexion and abduction whatever its abduction axis:
+    that axis's tilt about ``x`` (which a trial flexing the finger alone cannot show) does not move
+    the zero. Returns a rotation matrix (3, 3).
     """
-    z = np.asarray(abduction_axis, float)
-    z = z / np.linalg.norm(z)
-    y = np.asarray(base_mm, float) - np.dot(base_mm, z) * z
+    y = np.asarray(base_mm, float)
     y = y / np.linalg.norm(y)
+    z = np.asarray(abduction_axis, float)
+    z = z - np.dot(z, y) * y
+    z = z / np.linalg.norm(z)
     return np.column_stack([np.cross(y, z), y, z])

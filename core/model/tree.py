@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from handtrack.model.layout import DIGITS, POSITION_POINTS, STATE_INDEX
+from handtrack.model.layout import ARCH_POINTS, ARCH_STATE, DIGITS, POSITION_POINTS, STATE_INDEX
 from handtrack.model.params import HandModel
 
 _X, _Y, _Z = np.eye(3)
@@ -71,15 +71,15 @@ class _TreeBuilder:
         topo = _TOPOLOGY.get(key)
         if topo is None:
             topo = _TOPOLOGY[key] = self._topology()
-        parent, state, axis, scale, anc, point_frame = topo
+        parent, state, anc, point_frame = topo
         rot0 = np.array([f[2] for f in self.frames])
         arrays = TreeArrays(
             parent=parent,
             rot0=rot0,
             trans0=np.array([f[3] for f in self.frames]),
-            axis=axis,
+            axis=np.array([f[4] for f in self.frames]),  # axes and scales are geometry (the arch's are fitted)
             state=state,
-            scale=scale,
+            scale=np.array([f[6] for f in self.frames]),
             det0=np.sign(np.linalg.det(rot0)),  # geometry, not topology: -1 below a left hand's mirror
             point_frame=point_frame,
             point_local=np.array([p[2] for p in self.points]),
@@ -107,10 +107,8 @@ class _TreeBuilder:
         anc = -np.ones((n, depth), np.int64)
         for k, c in enumerate(chains):
             anc[k, : len(c)] = c
-        axis = np.array([f[4] for f in self.frames])
-        scale = np.array([f[6] for f in self.frames])
         point_frame = np.array([p[1] for p in self.points], np.int64)
-        return parent, state, axis, scale, anc, point_frame
+        return parent, state, anc, point_frame
 
 
 _TOPOLOGY: dict[tuple, tuple] = {}
@@ -128,7 +126,9 @@ def rotvec_matrix(rotvec) -> np.ndarray:
 
 
 def build_tree(model: HandModel) -> KinematicTree:
-    """Lay the model out as a frame tree; points: the model's markers, then :data:`POSITION_POINTS`."""
+    """Lay the model out as a frame tree; points: the model's markers, then :data:`POSITION_POINTS` (and, with
+    the palm arch, :data:`ARCH_POINTS`). The arch's two frames sit between the palm and the ring and little
+    fingers' rest frames: the finger's base hangs on its metacarpal, which turns about the CMC joint."""
     b = _TreeBuilder()
     b.frame("root_t", None)  # origin = root translation state (handled in the kernel)
     b.frame("root_rx", "root_t", axis=_X, state="root_rx")
@@ -139,12 +139,23 @@ def build_tree(model: HandModel) -> KinematicTree:
     b.frame("palm", "wrist_flex", axis=_Z, state="wrist_dev")
     marker_frames: dict[str, tuple[str, tuple[float, float, float]]] = {}
     joint_frames: dict[str, str] = {}
+    carrier = {d: ("palm", np.zeros(3)) for d in DIGITS}  # the frame a digit's base hangs on, and its origin
+    arch = model.arch
+    if arch is not None:
+        axis = -np.asarray(arch.axis, float) / np.linalg.norm(arch.axis)
+        for d, scale in (("R", arch.ratio), ("L", 1.0)):
+            c = np.asarray(arch.centre_mm[d], float)
+            b.frame(f"{d}_CMC", "palm", trans0=c, axis=axis, state=ARCH_STATE, scale=scale)
+            carrier[d] = (f"{d}_CMC", c)
+            joint_frames[f"{d}_CMC"] = f"{d}_CMC"
     for d in DIGITS:
         g = model.digits[d]
         r0 = rotvec_matrix(g.base_rotvec)
         l1, l2, l3 = g.lengths_mm
+        on, origin = carrier[d]
+        base = np.asarray(g.base_mm, float) - origin
         if d == "T":
-            b.frame("T_abd", "palm", rot0=r0, trans0=g.base_mm, axis=_Z, state="T_TM_abd")
+            b.frame("T_abd", on, rot0=r0, trans0=base, axis=_Z, state="T_TM_abd")
             b.frame("T_rot", "T_abd", axis=_Y, state="T_TM_rot")
             b.frame("T_TM", "T_rot", axis=-_X, state="T_TM_flex")
             b.frame("T_MCP", "T_TM", trans0=(0, l1, 0), axis=-_X, state="T_MCP_flex")
@@ -158,7 +169,7 @@ def build_tree(model: HandModel) -> KinematicTree:
             segments = ("T_TM", "T_MCP", "T_IP")
             joint_frames.update({"T_TM": "T_abd", "T_MCP": "T_MCP", "T_IP": "T_IP", "T_tip": "T_tip"})
         else:
-            b.frame(f"{d}_abd", "palm", rot0=r0, trans0=g.base_mm, axis=_Z, state=f"{d}_MCP_abd")
+            b.frame(f"{d}_abd", on, rot0=r0, trans0=base, axis=_Z, state=f"{d}_MCP_abd")
             b.frame(f"{d}_MCP", f"{d}_abd", axis=-_X, state=f"{d}_MCP_flex")
             b.frame(f"{d}_PIP", f"{d}_MCP", trans0=(0, l1, 0), axis=-_X, state=f"{d}_PIP_flex")
             b.frame(f"{d}_DIP", f"{d}_PIP", trans0=(0, l2, 0), axis=-_X, state=f"{d}_DIP_flex")
@@ -191,6 +202,6 @@ def build_tree(model: HandModel) -> KinematicTree:
     for lab in ms.labels:
         b.point(lab, *marker_frames[lab])
     b.point("wrist", "palm")
-    for name in POSITION_POINTS[1:]:
+    for name in POSITION_POINTS[1:] + (ARCH_POINTS if arch is not None else ()):
         b.point(name, joint_frames[name])
     return b.build()

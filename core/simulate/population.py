@@ -9,7 +9,11 @@ Per subject (seeded, uniform ranges; the issue that asked for it lists them):
   with its segment (the sample session: 0.3 mm per axis, fixed in the lab);
 - the bracelet 20-25 mm dorsal and 3-7 mm proximal of the wrist centre, lateral +-2 mm;
 - in one subject of three, the wrist's deviation axis 4-6 mm distal of its flexion axis. The hand
-  model has one wrist centre, so such a hand is not in the model family: the tracker must cope.
+  model has one wrist centre, so such a hand is not in the model family: the tracker must cope;
+- with ``arch``: a palm that arches (4th/5th CMC flexion, ``PalmArch``): the CMC centres 0.25-0.35 of the way
+  from the wrist centre to the MCPs (calibration assumes 0.3), the axis 30-90 deg oblique in the palm plane (the
+  real Qualisys hands' fits came out 50-90), CMC4 0.35-0.65 times CMC5. Its draws have their own generator: a
+  subject with the arch is otherwise the same hand as without.
 
 Right and left hands of one seed are mirror images of the same subject.
 """
@@ -22,15 +26,18 @@ from scipy.spatial.transform import Rotation
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import POSITION_POINTS, STATE_INDEX, THICKNESS_LABELS
 from handtrack.model.nominal import NOMINAL_THICKNESS_MM
-from handtrack.model.params import DigitGeometry, HandModel, finger_rest_rotation
+from handtrack.model.params import DigitGeometry, HandModel, PalmArch, finger_rest_rotation
 from handtrack.simulate.subject import _NOMINAL_DIGITS
 
 OFFSET_MM = 1.0  # marker placement off the dorsal line, SD per axis
 _WRIST, _M_MCP = POSITION_POINTS.index("wrist"), POSITION_POINTS.index("M_MCP")
 
 
-def population_subject(seed: int, hand: str = "right", marker_height_mm: float = 2.0) -> tuple[HandModel, float]:
-    """(true model, wrist deviation-axis offset in mm: 0 or 4-6) of population subject ``seed``."""
+def population_subject(
+    seed: int, hand: str = "right", marker_height_mm: float = 2.0, arch: bool = False
+) -> tuple[HandModel, float]:
+    """(true model, wrist deviation-axis offset in mm: 0 or 4-6) of population subject ``seed`` (with ``arch``: a
+    palm that arches)."""
     rng = np.random.default_rng(10_000 + seed)
     size = float(rng.uniform(0.90, 1.10))
     thickness = {lab: round(NOMINAL_THICKNESS_MM[lab] * size * rng.uniform(0.95, 1.05), 1) for lab in THICKNESS_LABELS}
@@ -48,6 +55,14 @@ def population_subject(seed: int, hand: str = "right", marker_height_mm: float =
             ln = ln * rng.uniform(0.92, 1.08, 3)
         digits[d] = DigitGeometry(tuple(b), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(ln))
     bracelet = (float(rng.uniform(-2.0, 2.0)), float(-rng.uniform(3.0, 7.0)), float(rng.uniform(20.0, 25.0)))
+    palm_arch = None
+    if arch:
+        arng = arch_rng(seed)
+        centre = {d: tuple(float(v) for v in arng.uniform(0.25, 0.35) * np.asarray(digits[d].base_mm)) for d in "RL"}
+        oblique = np.radians(arng.uniform(30.0, 90.0))
+        palm_arch = PalmArch(
+            centre, (float(np.cos(oblique)), float(-np.sin(oblique)), 0.0), float(arng.uniform(0.35, 0.65))
+        )
     dev_offset = float(rng.uniform(4.0, 6.0)) if rng.uniform() < 1 / 3 else 0.0
     model = HandModel(
         hand=hand,
@@ -59,6 +74,7 @@ def population_subject(seed: int, hand: str = "right", marker_height_mm: float =
         marker_height_mm=marker_height_mm,
         subject=f"POP{seed:03d}",
         meta={"source": "population simulator", "seed": seed, "wrist_deviation_axis_offset_mm": dev_offset},
+        arch=palm_arch,
     )
     return model, dev_offset
 
@@ -90,6 +106,11 @@ def true_points(kin: HandKinematics, q: np.ndarray, dev_offset_mm: float) -> np.
     out = pts.copy()
     out[:, distal] += shift[:, None]
     return out
+
+
+def arch_rng(seed: int) -> np.random.Generator:
+    """The generator of subject ``seed``'s palm arch, its geometry and its motion (its own stream)."""
+    return np.random.default_rng(seed + 555)
 
 
 def placement_rng(seed: int) -> np.random.Generator:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +13,19 @@ from handtrack.io.c3d import write_c3d
 from handtrack.io.markerdata import MarkerData
 from handtrack.io.results import write_angles_csv, write_positions_csv
 from handtrack.model.kinematics import HandKinematics
-from handtrack.model.layout import MARKER_LABELS, N_MARKERS
-from handtrack.simulate.population import lateral_offsets, placement_rng, population_subject, true_points
+from handtrack.model.layout import ARCH, MARKER_LABELS, N_MARKERS, POSITION_POINTS
+from handtrack.simulate.population import (
+    arch_rng,
+    lateral_offsets,
+    placement_rng,
+    population_subject,
+    true_points,
+)
 from handtrack.simulate.subject import make_subject
 from handtrack.simulate.trials import (
     RATE_HZ,
     Contact,
+    arch_motion,
     calibration_trajectory,
     grasp_trajectory,
     observe,
@@ -73,6 +81,7 @@ def simulate_session(
     compact: bool = False,
     offset_mm: float = 0.3,
     population: bool = False,
+    arch: bool = False,
 ) -> dict[str, Path]:
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
 
@@ -90,7 +99,7 @@ def simulate_session(
     truth_dir.mkdir(parents=True, exist_ok=True)
     dev_offset = 0.0
     if population:  # core.simulate.population: wider variation, some hands outside the model family
-        model, dev_offset = population_subject(seed, hand)
+        model, dev_offset = population_subject(seed, hand, arch=arch)
     else:
         model = make_subject(seed, hand)
     kin = HandKinematics(model)
@@ -104,6 +113,10 @@ def simulate_session(
         "grasp": grasp_trajectory(rng),
     }
     written = {"subject": out / "subject.json"}
+    if model.arch is not None:  # the palm cups with the ring and little fingers (its own draws)
+        arng = arch_rng(seed)
+        for q in trajectories.values():
+            q[:, ARCH] = arch_motion(q, arng)
     for name, q in trajectories.items():
         if population:  # placement errors across the digit, fixed on the skin; the hand may be outside the model
             truth = true_points(kin, q, dev_offset)
@@ -115,9 +128,19 @@ def simulate_session(
         data = MarkerData(MARKER_LABELS, RATE_HZ, obs, str(out / f"{name}.c3d"))
         write_c3d(data, out / f"{name}.c3d")
         suffix = ".csv.gz" if compact else ".csv"
-        write_angles_csv(truth_dir / f"{name}_angles{suffix}", q, RATE_HZ, n_missing)
+        write_angles_csv(truth_dir / f"{name}_angles{suffix}", q, RATE_HZ, n_missing, arch_ratio=kin.model.arch_ratio)
         if not compact:
             write_positions_csv(truth_dir / f"{name}_positions.csv", truth[:, N_MARKERS:], RATE_HZ, precision=6)
         written[name] = out / f"{name}.c3d"
+        if name == "pinch" and model.arch is not None:
+            # the postures were solved on a flat palm; the arch added since moves the ring and little tips off
+            # each other: the truth is the distance the hand then really holds (mean over the contact)
+            tips = [N_MARKERS + POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
+            contacts = [
+                replace(c, distance_mm=float(np.mean(np.linalg.norm(
+                    truth[c.start_frame : c.end_frame, tips[0]] - truth[c.start_frame : c.end_frame, tips["TIMRL".index(c.digit)]],
+                    axis=1))))
+                for c in contacts
+            ]  # fmt: skip
     write_contacts(truth_dir / "pinch_contacts.csv", contacts, RATE_HZ)
     return written

@@ -17,10 +17,10 @@ import numpy as np
 
 from handtrack.geometry.handedness import CalibrationError
 from handtrack.io.markerdata import MarkerData
-from handtrack.io.results import QUALITY_COLUMNS, SD_COLUMNS
+from handtrack.io.results import QUALITY_COLUMNS, sd_columns
 from handtrack.io.unfinished import PARTIAL, hold
 from handtrack.model.kinematics import HandKinematics
-from handtrack.model.layout import ANGLE_COLUMNS, N_STATES, POSITION_COLUMNS
+from handtrack.model.layout import ARCH, N_PAPER_STATES, N_STATES, angle_columns, position_columns
 from handtrack.model.params import HandModel
 from handtrack.streaming.channels import protocol_index
 from handtrack.streaming.lsl import angles_outlet, local_clock
@@ -129,11 +129,13 @@ class LiveTracker:
         self.index = protocol_index(tuple(stream_labels), self.labels, label_map or {}, source)
         self.rate_hz = float(rate_hz)
         self.tracker = Tracker(model, rate_hz, options)
-        self.angles = RowWriter(angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS) if angles_csv else None
-        self.sd = RowWriter(sd_csv, SD_COLUMNS) if sd_csv else None
-        self.positions = RowWriter(positions_csv, POSITION_COLUMNS) if positions_csv else None
+        arch = model.arch is not None
+        self._arch_ratio = model.arch_ratio
+        self.angles = RowWriter(angles_csv, angle_columns(arch) + QUALITY_COLUMNS) if angles_csv else None
+        self.sd = RowWriter(sd_csv, sd_columns(arch)) if sd_csv else None
+        self.positions = RowWriter(positions_csv, position_columns(arch)) if positions_csv else None
         self.sink = RowSink(model, rate_hz, self.angles, self.positions, self.sd)
-        self.outlet = angles_outlet(publish, ANGLE_COLUMNS[2:], rate_hz) if publish else None
+        self.outlet = angles_outlet(publish, angle_columns(arch)[2:], rate_hz) if publish else None
         # display rows: time_s, 29 states (deg/mm), then one visibility flag per marker (24 for the protocol)
         self.display = RingBuffer(max(64, int(display_s * rate_hz)), 1 + N_STATES + n_markers)
         cap = 1 << 20
@@ -205,7 +207,10 @@ class LiveTracker:
                 out[_N_LINEAR:] = np.degrees(out[_N_LINEAR:])
                 self.tracked += 1
                 if self.outlet is not None:
-                    self.outlet.push_sample(np.r_[out, n_missing].astype(np.float32), ts)
+                    sample = np.r_[out[:N_PAPER_STATES], n_missing]  # the CSV's columns after time_s
+                    if self._arch_ratio is not None:
+                        sample = np.r_[sample, self._arch_ratio * out[ARCH], out[ARCH]]
+                    self.outlet.push_sample(sample.astype(np.float32), ts)
             lat[i] = (local_clock() - ts) * 1e3
             self.sink.write(frame, self.tracker.last_log, z[None], {0: self.tracker.events})
             disp[i, 0] = time_s

@@ -46,11 +46,11 @@ class TrackingResult:
         return float(np.median(valid)) if len(valid) else float("nan")
 
     def positions(self, model: HandModel) -> np.ndarray:
-        """(T, 21, 3) points of the positions CSV (NaN where not tracked)."""
+        """(T, 21, 3) points of the positions CSV (NaN where not tracked); (T, 23, 3) with the palm arch's."""
         ok = np.isfinite(self.states).all(axis=1)
-        out = np.full((len(self.states), 21, 3), np.nan)
+        kin = HandKinematics(model)
+        out = np.full((len(self.states), len(kin.point_names) - kin.n_markers, 3), np.nan)
         if ok.any():
-            kin = HandKinematics(model)
             out[ok] = kin.points_many(self.states[ok])[:, kin.n_markers :]
         return out
 

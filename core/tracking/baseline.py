@@ -93,7 +93,7 @@ def _cost(q, z, valid, rows, pts, jac, tree):
 
 
 class FramewiseSolver:
-    """Frame-wise least squares over all 29 states, warm-started from the previous frame."""
+    """Frame-wise least squares over all the model's states, warm-started from the previous frame."""
 
     def __init__(
         self, kin: HandKinematics, lo: np.ndarray, hi: np.ndarray, iterations: int = 20, tol: float = 1e-6
@@ -101,7 +101,7 @@ class FramewiseSolver:
         self.kin = kin
         self.lo, self.hi = lo, hi
         self.iterations, self.tol = iterations, tol
-        self.all_states = np.arange(N_STATES, dtype=np.int64)
+        self.all_states = kin.active_states  # the arch's state only where the model has it
         self.all_rows = np.arange(kin.n_markers, dtype=np.int64)
 
     def solve(

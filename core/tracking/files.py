@@ -78,12 +78,13 @@ def track_to_files(model: HandModel, job: TrackJob, options: TrackerOptions, lab
     data = read_trial(job.trial, rate_hz=job.rate_hz).select(model.marker_set.labels, label_map=label_map)
     result = track(model, data, options, smooth=True)
     write_angles_csv(
-        job.angles, result.states, result.rate_hz, result.n_missing, result.first_frame, result.fit_rms_mm, result.flags
-    )
+        job.angles, result.states, result.rate_hz, result.n_missing, result.first_frame, result.fit_rms_mm,
+        result.flags, model.arch_ratio,
+    )  # fmt: skip
     if job.positions:
         write_positions_csv(job.positions, result.positions(model), result.rate_hz, result.first_frame)
     if job.sd:  # the smoother's SDs
-        write_sd_csv(job.sd, result.sd, result.rate_hz, result.first_frame)
+        write_sd_csv(job.sd, result.sd, result.rate_hz, result.first_frame, model.arch_ratio)
     _write_mot(job)
     return [f"notice: {n}" for n in data.notices] + [result.summary()]
 

@@ -1,7 +1,7 @@
 """The filter bank of a tracker: which states and markers each filter owns, its noise and limits.
 
 Cascade (the paper): root -> index-middle-wrist -> thumb, ring-little, each on its own markers;
-full: one 29-state filter on every marker. Built once per tracker into a
+full: one filter of every state (29, or 30 with the palm arch) on every marker. Built once per tracker into a
 :class:`~core.tracking.bundles.FilterBank` that the compiled step reads.
 """
 
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handtrack.model.layout import DIGITS, N_STATES, STATE_INDEX, MarkerSet
+from handtrack.model.layout import ARCH, DIGITS, N_PAPER_STATES, N_STATES, STATE_INDEX, MarkerSet
 from handtrack.model.params import HandModel
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
@@ -42,6 +42,7 @@ def state_sd(opts: TrackerOptions, accel: bool) -> np.ndarray:
     sd[6:8] = g["wrist"] * DEG
     sd[8:24] = g["finger"] * DEG
     sd[24:29] = g["thumb"] * DEG
+    sd[ARCH] = g["finger"] * DEG  # the arch moves with the ring and little fingers' flexion
     return sd
 
 
@@ -79,11 +80,13 @@ def marker_variances(model: HandModel, marker_sd_mm: float) -> np.ndarray:
     return sd**2
 
 
-def filter_specs(ms: MarkerSet, scheme: str, cv: bool) -> list[FilterSpec]:
+def filter_specs(ms: MarkerSet, scheme: str, cv: bool, arch: bool = False) -> list[FilterSpec]:
+    """The filters of a scheme; with ``arch`` the palm arch's state is one of them (ring-little's in the cascade)."""
     if scheme == "cascade":
-        parts = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in ms.subchains()]
+        parts = [(c.name, c.states, c.markers, _STAGES[c.name]) for c in ms.subchains(arch)]
     else:  # root, palm, then the digits proximal to distal (the update's order)
-        parts = [("full", tuple(range(N_STATES)), ms.root_rows + ms.palm_rows + ms.digit_rows(*DIGITS), 0)]
+        states = tuple(range(N_PAPER_STATES)) + ((ARCH,) if arch else ())
+        parts = [("full", states, ms.root_rows + ms.palm_rows + ms.digit_rows(*DIGITS), 0)]
     return [
         FilterSpec(name, np.array(s, dtype=np.int64), np.array(r, dtype=np.int64), st, len(s) * (2 if cv else 1))
         for name, s, r, st in parts

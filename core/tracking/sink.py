@@ -40,6 +40,7 @@ class RowSink:
         self.quality = FrameQuality(model)
         self.kin = self.quality.kin
         self.rate_hz = float(rate_hz)
+        self.arch_ratio = model.arch_ratio
         self.angles, self.positions, self.sd = angles, positions, sd
 
     def write(self, first_frame: int, log: FrameLog, z: np.ndarray, events: dict[int, list[str]]) -> None:
@@ -63,8 +64,10 @@ class RowSink:
         if self.angles is not None:
             missing = (~np.isfinite(z).all(axis=2)).sum(axis=1)
             fit, flags = self.quality.block(states, z, log.gated, [events.get(t, ()) for t in range(k)], points)
-            self.angles.write(angle_rows(first_frame, self.rate_hz, states, missing, fit, flags))
+            self.angles.write(angle_rows(first_frame, self.rate_hz, states, missing, fit, flags, self.arch_ratio))
         if self.positions is not None:
             self.positions.write(position_rows(first_frame, self.rate_hz, points[:, self.kin.n_markers :]))
         if self.sd is not None:
-            self.sd.write(sd_rows(first_frame, self.rate_hz, np.where(tracked[:, None], log.sd, np.nan)))
+            self.sd.write(
+                sd_rows(first_frame, self.rate_hz, np.where(tracked[:, None], log.sd, np.nan), self.arch_ratio)
+            )

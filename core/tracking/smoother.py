@@ -102,5 +102,8 @@ def smooth_trial(make_tracker: Callable[[], object], points: np.ndarray) -> tupl
                 smoothed_sd[:, f.idx] = sd[:, f.idx]
                 held[:, f.idx] = result[:, f.idx]
         stage += 1
-        if stage == len(stages):
+        if stage == len(stages):  # a state no filter owns (a rigid palm's arch) keeps the forward value, 0
+            owned = np.concatenate([f.idx for f in tracker.filters])
+            rest = np.setdiff1d(np.arange(N_STATES), owned)
+            smoothed[:, rest] = np.where(np.isfinite(smoothed[:, owned]).all(axis=1, keepdims=True), 0.0, np.nan)
             return smoothed, smoothed_sd, first

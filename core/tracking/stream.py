@@ -19,8 +19,8 @@ from handtrack.disk.atomic import atomic_path
 from handtrack.io import read_trial
 from handtrack.io.c3d_stream import iter_chunks, layout
 from handtrack.io.markerdata import MarkerData, TrialFormatError
-from handtrack.io.results import QUALITY_COLUMNS, SD_COLUMNS
-from handtrack.model.layout import ANGLE_COLUMNS, POSITION_COLUMNS, ROLES
+from handtrack.io.results import QUALITY_COLUMNS, sd_columns
+from handtrack.model.layout import ROLES, angle_columns, position_columns
 from handtrack.model.params import HandModel
 from handtrack.tracking.api import check_model_fits_trial, summary_line
 from handtrack.tracking.options import TrackerOptions
@@ -115,9 +115,10 @@ def track_file(
     per_frame_us = []
     t = tracked = 0
     with ExitStack() as stack:
-        angles = _open_atomic(stack, angles_csv, ANGLE_COLUMNS + QUALITY_COLUMNS)
-        positions = _open_atomic(stack, positions_csv, POSITION_COLUMNS) if positions_csv else None
-        sd = _open_atomic(stack, sd_csv, SD_COLUMNS) if sd_csv else None
+        arch = model.arch is not None
+        angles = _open_atomic(stack, angles_csv, angle_columns(arch) + QUALITY_COLUMNS)
+        positions = _open_atomic(stack, positions_csv, position_columns(arch)) if positions_csv else None
+        sd = _open_atomic(stack, sd_csv, sd_columns(arch)) if sd_csv else None
         sink = RowSink(model, rate, angles, positions, sd)
         for block in chunks():
             log = tracker.log(len(block))

@@ -86,7 +86,7 @@ class Tracker:
         bounds = state_bounds(model)  # the subject's limits where calibration learned them
         self.solver = FramewiseSolver(self.kin, *bounds)
         self.reinit_frames = max(1, int(round(opts.reinit_after_s * self.rate_hz)))
-        self.filters = filter_specs(ms, opts.scheme, self.cv)
+        self.filters = filter_specs(ms, opts.scheme, self.cv, self.kin.has_arch)
         self.bank = build_bank(model, opts, self.filters, self.dt, bounds)
         self.coupling = build_coupling(ms, [f.idx for f in self.filters], self.rate_hz, opts.coupling)
         lost = int(opts.lost_after_frames) if opts.gate > 0 else 0
@@ -97,6 +97,8 @@ class Tracker:
             forget, 0.5 * self.rate_hz, opts.coupling_min_sd_deg * DEG,
         )  # fmt: skip
         self.book = self._new_book()
+        # a digit's states, re-solved when it comes back or misfits; the arch is none of them (it moves two
+        # digits): ring-little's filter re-solves it when that whole filter returns
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
         self.last_log = new_log(1, self.n_markers, self.bank.sizes, history=False)  # what step() logged
         self._entry = None  # the compiled frame loop's entry point for this tracker's argument types

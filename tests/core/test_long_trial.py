@@ -56,6 +56,6 @@ def test_streamed_output_equals_in_memory_tracking(model, tmp_path):
     track_file(model, SAMPLE / "grasp.c3d", tmp_path / "a.csv", chunk=500)  # chunk edges inside the trial
     streamed = read_angles_csv(tmp_path / "a.csv")
     in_memory = track(model, data)
-    np.testing.assert_allclose(streamed[:, 8:-1], np.degrees(in_memory.states[:, 6:]), atol=5e-5)
+    np.testing.assert_allclose(streamed[:, 8:-1], np.degrees(in_memory.states[:, 6:29]), atol=5e-5)
     np.testing.assert_allclose(streamed[:, 2:5], in_memory.states[:, :3], atol=5e-5)
     assert (streamed[:, -1] == in_memory.n_missing).all()

@@ -221,7 +221,7 @@ def test_live_tracking_matches_offline_and_publishes(pinch, model, tmp_path):
     online = read_angles_csv(tmp_path / "a.csv")
     assert online.shape[0] == pinch.n_frames and live.tracked == pinch.n_frames
     ok = np.isfinite(offline.states).all(axis=1)
-    deg = np.degrees(offline.states[ok, 3:])
+    deg = np.degrees(offline.states[ok, 3:29])  # a rigid palm: the arch's state is in no output
     # the same filter on the same samples; only float32 transport of the markers differs
     assert np.abs(online[ok, 5:31] - deg).max() < 0.05
     published = np.concatenate(got)

@@ -129,7 +129,7 @@ def test_full_filter_and_baseline(session):
     vis = data.visible()
     z = np.where(vis[..., None], data.points, 0.0)
     q = track(model, MarkerData(data.labels, data.rate_hz, data.points[:1], "first")).states[0]
-    states = np.empty((data.n_frames, 29))
+    states = np.empty((data.n_frames, len(q)))
     for t in range(data.n_frames):
         q, _ = solver.solve(q, z[t], vis[t])
         states[t] = q
@@ -379,7 +379,7 @@ def test_the_sd_csv_holds_the_trackers_sd_of_every_frame(session, tmp_path):
     expected = np.full((400, 29), np.nan)
     for t in range(400):
         if tracker.step(data.points[t]) is not None:
-            expected[t] = tracker.state_sd(degrees=True)
+            expected[t] = tracker.state_sd(degrees=True)[:29]  # a rigid palm: the arch's state is not written
     assert np.isfinite(expected).all(axis=1).sum() > 350
     np.testing.assert_array_equal(rows[:400, 0], np.arange(400) + data.first_frame)
     np.testing.assert_allclose(rows[:400, 2:], expected, atol=0.6e-4)  # the CSV's 4 decimals

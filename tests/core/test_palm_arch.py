@@ -1,0 +1,162 @@
+"""The palm's arch (4th/5th carpometacarpal flexion, issue 15): kinematics, calibration's decision, outputs, and
+the real little finger it was built for.
+
+A fast subset of ``benchmarks/eval_population.py --arch`` (20 subjects, both hands) and of
+``benchmarks/eval_realdata.py --all``: population subject 0 (the first, not picked), right hand with an arching palm,
+and the real Pinky trial bundled with the tests. Tolerances are issue 15's acceptance figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.subject import Subject
+from handtrack.calibration.thickness import with_estimated_thicknesses
+from handtrack.cli import main
+from handtrack.io import read_trial
+from handtrack.io.labels import load_label_map
+from handtrack.io.results import read_arch_angles, read_positions_csv
+from handtrack.model.kinematics import HandKinematics
+from handtrack.model.layout import ARCH, ARCH_COLUMNS, N_STATES, POSITION_POINTS, STATE_INDEX
+from handtrack.model.limits import LIMITS_DEG
+from handtrack.model.params import HandModel
+from handtrack.simulate.population import OFFSET_MM, population_subject
+from handtrack.simulate.session import simulate_session
+from handtrack.tracking.api import track
+from handtrack.tracking.options import TrackerOptions
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "tests" / "data" / "realdata"
+QUALISYS_MAP = ROOT / "resources" / "label_maps" / "qualisys-ganguly-2021.json"
+
+TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
+
+
+def _fd(f, x, h=1e-6):
+    cols = []
+    for i in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[i] = h
+        cols.append((f(x + dx) - f(x - dx)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_the_arch_folds_the_ulnar_palm_palmar_and_its_jacobian_is_exact(hand, rng):
+    model, _ = population_subject(3, hand, arch=True)
+    kin = HandKinematics(model)
+    assert list(kin.active_states) == list(range(N_STATES))
+    q = np.zeros(N_STATES)
+    flat = kin.points(q)
+    q[ARCH] = np.radians(20.0)
+    cupped = kin.points(q)
+    n = kin.n_markers
+    i_mcp, r_mcp, l_mcp = (n + POSITION_POINTS.index(f"{d}_MCP") for d in "IRL")
+    cmc = [n + len(POSITION_POINTS) + k for k in range(2)]  # R_CMC, L_CMC follow the positions' points
+    dorsal = np.array([0.0, 0.0, 1.0])  # the root frame's z at zero root states, either hand
+    drop = (flat - cupped) @ dorsal
+    assert drop[l_mcp] > drop[r_mcp] > 2.0 and abs(drop[i_mcp]) < 1e-9  # the little MCP folds most, index none
+    np.testing.assert_allclose(cupped[cmc], flat[cmc], atol=1e-9)  # the joint centres stay on the palm
+    seg = np.linalg.norm(cupped[l_mcp] - cupped[cmc[1]]), np.linalg.norm(flat[l_mcp] - flat[cmc[1]])
+    assert abs(seg[0] - seg[1]) < 1e-9  # the metacarpal turns rigidly about its CMC joint
+    for _ in range(5):
+        q = rng.normal(0.0, 0.4, N_STATES)
+        q[:3] = rng.normal(0.0, 200.0, 3)
+        _, jac = kin.markers_and_jacobian(q)
+        analytic = jac.copy()
+        numeric = _fd(lambda x: kin.points(x)[:n], q)
+        scale = np.maximum(np.linalg.norm(numeric.reshape(-1, N_STATES), axis=0), 1.0)
+        assert (np.linalg.norm((analytic - numeric).reshape(-1, N_STATES), axis=0) / scale).max() < 1e-6
+
+
+def test_a_rigid_palm_model_never_moves_the_arch_state():
+    model, _ = population_subject(3, "right")
+    kin = HandKinematics(model)
+    assert model.arch is None and ARCH not in kin.active_states
+    q = np.zeros(N_STATES)
+    before = kin.points(q)
+    q[ARCH] = 0.5
+    np.testing.assert_array_equal(kin.points(q), before)
+
+
+def test_a_model_with_the_arch_is_saved_and_read_back(tmp_path):
+    model, _ = population_subject(4, "left", arch=True)
+    model.save(tmp_path / "m.json")
+    back = HandModel.load(tmp_path / "m.json")
+    assert back.arch == model.arch
+    rigid, _ = population_subject(4, "left")
+    assert "arch" not in rigid.to_dict()  # a rigid palm's file is as it was
+
+
+@pytest.fixture(scope="module")
+def arched(tmp_path_factory):
+    out = tmp_path_factory.mktemp("arch0")
+    simulate_session(out, 0, hand="right", offset_mm=OFFSET_MM, population=True, arch=True)
+    cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+    return out, cal
+
+
+def test_calibration_fits_the_arch_a_trial_shows_and_tracking_follows_it(arched, tmp_path):
+    """Arch angle RMSE <= 2 deg (CMC4 and CMC5), ring and little tips <= 1.5 mm; the CSVs carry the arch."""
+    out, cal = arched
+    model = cal.model
+    assert model.arch is not None
+    assert any(n.startswith("palm arch fitted") for n in cal.report.notes)
+    res = track(model, read_trial(out / "pinch.c3d").select(), TrackerOptions())
+    truth = read_arch_angles(out / "truth" / "pinch_angles.csv")
+    assert truth is not None and truth[:, 1].max() > 8.0  # the simulated palm really cups
+    est = np.degrees(res.states[:, ARCH])[:, None] * np.array([model.arch.ratio, 1.0])
+    rmse = np.sqrt(np.nanmean((est - truth) ** 2, axis=0))
+    assert rmse.max() <= 2.0, rmse.round(2)
+    pos = read_positions_csv(out / "truth" / "pinch_positions.csv")
+    err = np.linalg.norm(res.positions(model)[:, TIPS] - pos[:, TIPS], axis=2)
+    tips = np.sqrt(np.nanmean(err**2, axis=0))
+    assert tips[3:].max() <= 1.5 and tips.max() <= 1.5, tips.round(2)
+    # the command line writes the arch's columns where interfaces.md puts them
+    model.save(tmp_path / "m.json")
+    angles, positions = tmp_path / "a.csv", tmp_path / "p.csv"
+    assert main(["track", str(tmp_path / "m.json"), str(out / "pinch.c3d"), "-o", str(angles),
+                 "--positions", str(positions)]) == 0  # fmt: skip
+    header = angles.read_text().splitlines()[0].split(",")
+    assert header[header.index("n_missing") + 1 : header.index("n_missing") + 3] == list(ARCH_COLUMNS)
+    assert header[-2:] == ["fit_rms_mm", "flags"]
+    written = read_arch_angles(angles)
+    np.testing.assert_allclose(written, est, atol=2e-3)
+    assert positions.read_text().splitlines()[0].split(",")[-6:] == [
+        f"{p}_{a}_mm" for p in ("R_CMC", "L_CMC") for a in "xyz"
+    ]
+
+
+def test_calibration_keeps_a_rigid_palm_rigid(tmp_path):
+    out = tmp_path / "rigid"
+    simulate_session(out, 0, hand="right", offset_mm=OFFSET_MM, population=True)
+    cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+    assert cal.model.arch is None
+    assert any(n.startswith("palm kept rigid") for n in cal.report.notes)
+    assert read_arch_angles(out / "truth" / "pinch_angles.csv") is None
+
+
+def test_the_real_little_finger_fits_with_the_arch():
+    """Pinky_flexion_trial0: the rigid palm left the little finger 3.8 mm RMS from its markers; with the arch it
+    fits within 3 mm, and its MCP stays within the physiological range without joint limits."""
+    data = read_trial(DATA / "qualisys-hand-flexion" / "Pinky_flexion_trial0.csv").select(
+        label_map=load_label_map(QUALISYS_MAP)
+    )
+    cal = calibrate(with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data]), [data])
+    model = cal.model
+    assert model.arch is not None
+    free = track(model, data, replace(TrackerOptions(), joint_limits=False))
+    assert np.isfinite(free.states).all()
+    kin = HandKinematics(model)
+    err = np.linalg.norm(kin.points_many(free.states)[:, : kin.n_markers] - data.points, axis=2)
+    for d in "RL":
+        rms = float(np.sqrt(np.nanmean(err[:, list(model.marker_set.digit_rows(d))] ** 2)))
+        assert rms <= 3.0, (d, rms)
+    lo, hi = LIMITS_DEG["L_MCP_flex"]
+    mcp = np.degrees(free.states[:, STATE_INDEX["L_MCP_flex"]])
+    assert lo <= mcp.min() and mcp.max() <= hi, (mcp.min(), mcp.max())
