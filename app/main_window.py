@@ -125,6 +125,7 @@ class MainWindow(QMainWindow):
         chosen = [Path(p) for p in (self.state.calibration_trials or [])] or cal
         if chosen and chosen[0].exists():
             self.calibration_page.load_trial(chosen[0])
+        self.tracking_page.clear()  # the previous session's trials and model are another subject's
         self.tracking_page.add_trials([str(t) for t in session.trials if t not in chosen])
         if session.model_path is not None:
             try:

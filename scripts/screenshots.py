@@ -86,6 +86,13 @@ def main() -> None:
 
     steps = []
 
+    def calibrated() -> bool:
+        page = window.calibration_page
+        return page.result is not None and page.run_button.isEnabled()
+
+    def tracked(folder: str = "SIM01"):
+        return lambda: any(folder in str(p) for p in window.tracking_page.results)
+
     def later(ms, fn):
         steps.append((ms, fn))
 
@@ -97,11 +104,11 @@ def main() -> None:
     later(300, lambda: window.subject_page.fields["I_PIP"].setFocus())  # the field being edited, on the diagram
     later(600, lambda: shoot("step2_thicknesses.png"))
     later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
-    later(9000, lambda: window.calibration_page.scrubber.setValue(1500))
+    later(calibrated, lambda: window.calibration_page.scrubber.setValue(1500))
     later(800, lambda: shoot("step3_calibration_review.png"))
     later(100, lambda: window.calibration_page.accept())
     later(300, lambda: window.tracking_page.run())
-    later(12000, lambda: window.tracking_page.plots.set_cursor(12.0) or window.tracking_page._cursor(12.0))
+    later(tracked(), lambda: window.tracking_page.plots.set_cursor(12.0) or window.tracking_page._cursor(12.0))
     later(800, lambda: shoot("step4_tracking.png"))
     for preset in ("dorsal", "radial", "palmar"):  # the 3-D hand from the three presets, the panel alone
         later(
@@ -135,23 +142,26 @@ def main() -> None:
     later(500, lambda: _arched_session(arched))
     later(100, lambda: window.open_session(arched))
     later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
-    later(12000, lambda: shoot("step3d_review_arch.png"))
+    later(calibrated, lambda: shoot("step3d_review_arch.png"))
     later(100, lambda: window.calibration_page.accept())
     later(300, lambda: window.tracking_page.run())
-    later(14000, lambda: window.tracking_page.plots.set_cursor(20.0) or window.tracking_page._cursor(20.0))
+    later(tracked("ARCH00"), lambda: window.tracking_page.plots.set_cursor(20.0) or window.tracking_page._cursor(20.0))
     later(800, lambda: shoot("step4b_tracking_arch.png"))
     # a calibration whose little finger never moved (a splint): the review says so on its card
     failing = tmp / "SPLINT"
     later(500, lambda: _splinted_session(failing))
     later(100, lambda: window.open_session(failing))
     later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
-    later(9000, lambda: shoot("step3c_review_fail.png"))
+    later(calibrated, lambda: shoot("step3c_review_fail.png"))
     later(500, lambda: app.quit())
 
     def run(k=0):
         if k < len(steps):
             ms, fn = steps[k]
-            QTimer.singleShot(ms, lambda: (fn(), run(k + 1)))
+            if callable(ms):  # wait until it holds (a calibration or tracking run in the background)
+                QTimer.singleShot(200, lambda: (fn(), run(k + 1)) if ms() else run(k))
+            else:
+                QTimer.singleShot(ms, lambda: (fn(), run(k + 1)))
 
     run()
     app.exec()

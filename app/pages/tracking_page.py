@@ -119,6 +119,26 @@ class TrackingPage(QWidget):
         self.kin = HandKinematics(model)
         self.view.set_model(model)
 
+    def clear(self) -> None:
+        """Forget the trials, results and model of the session before (another session is being opened): its
+        trials are not this subject's, and its model must not track the new session's trials."""
+        if self.job is not None:  # a batch still running: cancelled, and what it still sends is not shown
+            self.job.cancel()
+            for signal in (self.job.jobNotified, self.job.jobFinished, self.job.jobFailed):
+                signal.disconnect()
+            self.job = None
+        self.track_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        self.progress.setValue(0)
+        self.files.clear()
+        for table in (self.results, self.trials, self.positions):
+            table.clear()
+        self.batch_paths, self.batch_fraction = [], {}
+        self.summary.set_trials([])
+        self.model = self.kin = None
+        self.export_button.setEnabled(False)
+        self.status.setText("")
+
     def add_trials(self, paths) -> None:
         """Add trial files; one file is listed once however its path is written (relative, absolute, a link)."""
         for p in paths:

@@ -371,23 +371,24 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
     """The rigid palm's fit ``ba``, or the fit with the palm arch where the trial shows one (see ARCH_MIN_*)."""
     rl = _ring_little_rows(ms)
     start = _repack(packing, ba, arch=True)
-    arched = fit.bundle_adjust(start, obs, np.c_[ba.angles, np.zeros(len(ba.angles))], iterations=20)
-    theta = arched.angles[:, -1]
-    zero = float(np.percentile(theta, ARCH_ZERO_PERCENTILE))
-    regauged = _arch_zero(arched.model, zero)
-    arched = fit.bundle_adjust(
-        _repack(start, replace(arched, model=regauged, params=np.empty(0)), arch=True),
-        obs,
-        np.c_[arched.angles[:, :-1], theta - zero],
-        iterations=8,
-    )
-    theta_deg = np.degrees(arched.angles[:, -1])
-    lo, hi = np.percentile(theta_deg, [2, 98])
-    before = float(np.sqrt(np.nanmean(ba.residual_mm[:, rl] ** 2)))
-    after = float(np.sqrt(np.nanmean(arched.residual_mm[:, rl] ** 2)))
-    gain = 1.0 - after / before if before > 0 else 0.0
+    arched = fit.bundle_adjust(start, obs, np.c_[ba.angles, np.zeros(len(ba.angles))], iterations=16)
+
+    def figures(fitted: fit.BundleResult) -> tuple[float, float, float, float]:
+        lo, hi = np.percentile(np.degrees(fitted.angles[:, -1]), [2, 98])
+        before = float(np.sqrt(np.nanmean(ba.residual_mm[:, rl] ** 2)))
+        after = float(np.sqrt(np.nanmean(fitted.residual_mm[:, rl] ** 2)))
+        return float(lo), float(hi), before, after
+
+    lo, hi, before, after = figures(arched)  # the range and the fit do not depend on where the zero is
+    keep = hi - lo >= ARCH_MIN_RANGE_DEG and before > 0 and 1.0 - after / before >= ARCH_MIN_GAIN
     a = arched.model.arch
-    if hi - lo >= ARCH_MIN_RANGE_DEG and gain >= ARCH_MIN_GAIN:
+    if keep:  # the zero to the flattest palm of the trial: the same hand, its angle counted from there
+        zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))
+        a = replace(a, offset_rad=zero)
+        angles = arched.angles.copy()
+        angles[:, -1] -= zero
+        arched = replace(arched, model=replace(arched.model, arch=a), angles=angles)
+        lo, hi = lo - np.degrees(zero), hi - np.degrees(zero)
         notes.append(
             f"palm arch fitted: the 5th carpometacarpal joint moved {lo:.0f} to {hi:.0f} deg (the 4th "
             f"{a.ratio:.2f} times that, axis {np.degrees(fit.arch_obliquity(a)):.0f} deg oblique), and the ring and "
@@ -400,21 +401,6 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
         f"{before:.2f} -> {after:.2f} mm RMS (needs {ARCH_MIN_RANGE_DEG:g} deg and {100 * ARCH_MIN_GAIN:.0f} % better)"
     )
     return ba
-
-
-def _arch_zero(model: HandModel, zero_rad: float) -> HandModel:
-    """The same hand with the arch's zero moved to ``zero_rad``: the ring and little fingers' bases and rest
-    frames turned to where that angle put them (the fit then settles the centres, which follow the bases)."""
-    a = model.arch
-    digits = dict(model.digits)
-    for d, scale in (("R", a.ratio), ("L", 1.0)):
-        turn = Rotation.from_rotvec(-np.asarray(a.axis) * scale * zero_rad)
-        g = model.digits[d]
-        c = np.asarray(a.centre_mm[d])
-        base = c + turn.apply(np.asarray(g.base_mm) - c)
-        rest = turn * Rotation.from_rotvec(g.base_rotvec)
-        digits[d] = DigitGeometry(tuple(base), tuple(rest.as_rotvec()), g.lengths_mm)
-    return replace(model, digits=digits)
 
 
 def _palm_positions(

@@ -62,6 +62,9 @@ class PalmArch:
     centre_mm: dict[str, tuple[float, float, float]]  # keys R, L
     axis: tuple[float, float, float]  # unit, palm frame
     ratio: float = 0.5  # CMC4 flexion / CMC5 flexion
+    # The ring and little fingers' bases and rest frames are where CMC5 flexion ``offset_rad`` puts them: the
+    # angle's zero is the flattest palm of the calibration trial, not the posture the geometry was fitted at.
+    offset_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,7 @@ class HandModel:
                     centre_mm={k: tuple(map(float, v)) for k, v in arch["centre_mm"].items()},
                     axis=tuple(map(float, arch["axis"])),
                     ratio=float(arch["ratio"]),
+                    offset_rad=float(arch.get("offset_rad", 0.0)),
                 )
                 if set(arch.centre_mm) != {"R", "L"} or len(arch.axis) != 3:
                     raise ValueError("the palm arch needs centres R and L and a 3-vector axis")

@@ -145,7 +145,8 @@ def build_tree(model: HandModel) -> KinematicTree:
         axis = -np.asarray(arch.axis, float) / np.linalg.norm(arch.axis)
         for d, scale in (("R", arch.ratio), ("L", 1.0)):
             c = np.asarray(arch.centre_mm[d], float)
-            b.frame(f"{d}_CMC", "palm", trans0=c, axis=axis, state=ARCH_STATE, scale=scale)
+            turn = rotvec_matrix(axis * scale * arch.offset_rad)  # about the joint's own axis: it commutes with it
+            b.frame(f"{d}_CMC", "palm", rot0=turn, trans0=c, axis=axis, state=ARCH_STATE, scale=scale)
             carrier[d] = (f"{d}_CMC", c)
             joint_frames[f"{d}_CMC"] = f"{d}_CMC"
     for d in DIGITS:

@@ -115,8 +115,8 @@ def simulate_session(
     written = {"subject": out / "subject.json"}
     if model.arch is not None:  # the palm cups with the ring and little fingers (its own draws)
         arng = arch_rng(seed)
-        for q in trajectories.values():
-            q[:, ARCH] = arch_motion(q, arng)
+        for name, q in trajectories.items():  # the calibration starts with the palm flat for 2 s
+            q[:, ARCH] = arch_motion(q, arng, flat_s=2.0 if name == "calibration" else 0.0)
     for name, q in trajectories.items():
         if population:  # placement errors across the digit, fixed on the skin; the hand may be outside the model
             truth = true_points(kin, q, dev_offset)

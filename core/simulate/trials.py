@@ -313,14 +313,18 @@ def observe(
     return obs, truth
 
 
-def arch_motion(q: np.ndarray, rng: np.random.Generator, rate_hz: float = RATE_HZ) -> np.ndarray:
+def arch_motion(
+    q: np.ndarray, rng: np.random.Generator, rate_hz: float = RATE_HZ, flat_s: float = 0.0
+) -> np.ndarray:
     """The palm arch's angle (T,; rad) over a trajectory ``q``: the ulnar palm cups as the ring and little fingers
     close (up to a peak of 20-30 deg of CMC5 when they are closed 70 deg at MCP and PIP), plus a slow cupping of
     its own (a third of the peak), so the arch is not only a function of the fingers; flat (0) with the fingers
-    open and the slow part at its low."""
+    open and the slow part at its low. ``flat_s``: the palm is held flat for that long first, then eases in over
+    a second (a calibration trial starts with the hand flat: "0 = flat palm as calibrated")."""
     names = ("R_MCP_flex", "R_PIP_flex", "L_MCP_flex", "L_PIP_flex")
     closed = np.clip(q[:, [STATE_INDEX[n] for n in names]].mean(axis=1) / np.radians(70.0), 0.0, 1.0)
     peak = rng.uniform(20.0, 30.0)
     t = np.arange(len(q)) / rate_hz
     slow = 0.5 * (1.0 - np.cos(2 * np.pi * rng.uniform(0.08, 0.15) * t))
-    return np.radians(np.clip(peak * (0.7 * closed + 0.3 * slow), 0.0, peak))
+    ease = min_jerk(np.clip(t - flat_s, 0.0, 1.0)) if flat_s > 0 else 1.0
+    return np.radians(np.clip(peak * (0.7 * closed + 0.3 * slow) * ease, 0.0, peak))

@@ -32,3 +32,21 @@ def test_unusable_folder_is_a_message_not_a_crash(qtbot, monkeypatch, tmp_path):
     window.open_session(tmp_path / "a_file" / "session")  # cannot create a folder inside a file
     assert shown and "Choose a folder you can write to" in shown[0]
     assert window.session is None
+
+
+def test_opening_another_session_forgets_the_previous_trials_and_model(qtbot, tmp_path):
+    """The first session's trials are another subject's, and its model must not track the second's."""
+    from handtrack.model.params import HandModel
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    shutil.copytree(SAMPLE, first)
+    shutil.copytree(SAMPLE, second, ignore=shutil.ignore_patterns("grasp.c3d"))
+    window = MainWindow()
+    qtbot.addWidget(window)
+    window.open_session(first)
+    window.tracking_page.set_model(HandModel.load(SAMPLE / "truth" / "model.json"))
+    assert window.tracking_page.files.count() == 2 and window.tracking_page.model is not None
+    window.open_session(second)  # no MODEL.json there: nothing to track with until it is calibrated
+    listed = [window.tracking_page.files.item(i).text() for i in range(window.tracking_page.files.count())]
+    assert listed == [str((second / "pinch.c3d").resolve())]
+    assert window.tracking_page.model is None and not window.tracking_page.results
