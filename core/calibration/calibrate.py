@@ -358,7 +358,7 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
 # (ARCH_ZERO_PERCENTILE of its angle): "0 = flat palm as calibrated" (interfaces.md).
 ARCH_MIN_RANGE_DEG = 5.0
 ARCH_MIN_GAIN = 0.15
-ARCH_ZERO_PERCENTILE = 5.0
+ARCH_ZERO_PERCENTILE = 2.0
 
 
 def _ring_little_rows(ms: MarkerSet) -> np.ndarray:

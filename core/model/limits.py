@@ -27,6 +27,11 @@ LIMITS_DEG: dict[str, tuple[float, float]] = {
 
 CALIBRATION_MARGIN_DEG = 20.0
 LEARNED_MARGIN_DEG = 10.0
+# The thumb's TM has no anatomical zero (its rest frame is a calibration pose), so its degrees mean something
+# else on every subject: its learned limits keep a wider margin past what the calibration showed (a population
+# subject's grasp took TM abduction 20 deg past its calibration's range, and a 10 deg margin clipped it: the
+# thumb tip went 15 mm off its markers).
+TM_LEARNED_MARGIN_DEG = 30.0
 LIMITS_KEY = "joint_limits_deg"  # in a model's meta: {state: [lo, hi]} learned by calibration
 
 
@@ -46,13 +51,15 @@ def state_bounds(model=None, widen_deg: float = 0.0) -> tuple[np.ndarray, np.nda
 
 def learned_limits(angles_deg: np.ndarray, names: tuple[str, ...]) -> tuple[dict[str, list[float]], list[str]]:
     """Per-subject limits from the calibration's angles (T, len(names); deg): each physiological range
-    widened to the 1st-99th percentile of the angles plus ``LEARNED_MARGIN_DEG``; and a note per widened joint."""
+    widened to the 1st-99th percentile of the angles plus ``LEARNED_MARGIN_DEG`` (the TM's: ``TM_LEARNED_MARGIN_DEG``);
+    and a note per widened joint."""
     limits, notes = {}, []
     for k, name in enumerate(names):
         a, b = LIMITS_DEG[name]
         p_lo, p_hi = np.nanpercentile(angles_deg[:, k], [1, 99])
-        lo = round(min(a, float(p_lo) - LEARNED_MARGIN_DEG), 0)  # whole degrees: a hair past the range is not news
-        hi = round(max(b, float(p_hi) + LEARNED_MARGIN_DEG), 0)
+        margin = TM_LEARNED_MARGIN_DEG if name.startswith("T_TM") else LEARNED_MARGIN_DEG
+        lo = round(min(a, float(p_lo) - margin), 0)  # whole degrees: a hair past the range is not news
+        hi = round(max(b, float(p_hi) + margin), 0)
         limits[name] = [lo, hi]
         if lo < a or hi > b:
             notes.append(f"{name} limits {lo:.0f}..{hi:.0f} deg (physiological {a}..{b}): the calibration reached "

@@ -313,9 +313,7 @@ def observe(
     return obs, truth
 
 
-def arch_motion(
-    q: np.ndarray, rng: np.random.Generator, rate_hz: float = RATE_HZ, flat_s: float = 0.0
-) -> np.ndarray:
+def arch_motion(q: np.ndarray, rng: np.random.Generator, rate_hz: float = RATE_HZ, flat_s: float = 0.0) -> np.ndarray:
     """The palm arch's angle (T,; rad) over a trajectory ``q``: the ulnar palm cups as the ring and little fingers
     close (up to a peak of 20-30 deg of CMC5 when they are closed 70 deg at MCP and PIP), plus a slow cupping of
     its own (a third of the peak), so the arch is not only a function of the fingers; flat (0) with the fingers
