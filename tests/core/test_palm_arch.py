@@ -29,21 +29,13 @@ from handtrack.simulate.population import OFFSET_MM, population_subject
 from handtrack.simulate.session import simulate_session
 from handtrack.tracking.api import track
 from handtrack.tracking.options import TrackerOptions
+from tests.core.test_model import _assert_jacobian_close, _fd_jacobian
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data" / "realdata"
 QUALISYS_MAP = ROOT / "resources" / "label_maps" / "qualisys-ganguly-2021.json"
 
 TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
-
-
-def _fd(f, x, h=1e-6):
-    cols = []
-    for i in range(len(x)):
-        dx = np.zeros_like(x)
-        dx[i] = h
-        cols.append((f(x + dx) - f(x - dx)) / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 @pytest.mark.parametrize("hand", ["right", "left"])
@@ -69,9 +61,7 @@ def test_the_arch_folds_the_ulnar_palm_palmar_and_its_jacobian_is_exact(hand, rn
         q[:3] = rng.normal(0.0, 200.0, 3)
         _, jac = kin.markers_and_jacobian(q)
         analytic = jac.copy()
-        numeric = _fd(lambda x: kin.points(x)[:n], q)
-        scale = np.maximum(np.linalg.norm(numeric.reshape(-1, N_STATES), axis=0), 1.0)
-        assert (np.linalg.norm((analytic - numeric).reshape(-1, N_STATES), axis=0) / scale).max() < 1e-6
+        _assert_jacobian_close(analytic, _fd_jacobian(lambda x: kin.points(x)[:n], q))
 
 
 def test_a_rigid_palm_model_never_moves_the_arch_state():
