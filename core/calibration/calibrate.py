@@ -371,16 +371,25 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
     """The rigid palm's fit ``ba``, or the fit with the palm arch where the trial shows one (see ARCH_MIN_*)."""
     rl = _ring_little_rows(ms)
     start = _repack(packing, ba, arch=True)
-    arched = fit.bundle_adjust(start, obs, np.c_[ba.angles, np.zeros(len(ba.angles))], iterations=16)
+    angles0 = np.c_[ba.angles, np.zeros(len(ba.angles))]
 
-    def figures(fitted: fit.BundleResult) -> tuple[float, float, float, float]:
+    def figures(fitted: fit.BundleResult, rigid: np.ndarray) -> tuple[float, float, float, float]:
         lo, hi = np.percentile(np.degrees(fitted.angles[:, -1]), [2, 98])
-        before = float(np.sqrt(np.nanmean(ba.residual_mm[:, rl] ** 2)))
+        before = float(np.sqrt(np.nanmean(rigid[:, rl] ** 2)))
         after = float(np.sqrt(np.nanmean(fitted.residual_mm[:, rl] ** 2)))
         return float(lo), float(hi), before, after
 
-    lo, hi, before, after = figures(arched)  # the range and the fit do not depend on where the zero is
+    # the decision on every other frame (a rigid palm, the usual case, costs a third of a full fit), then the
+    # arch, if kept, fitted on them all; the range and the fit do not depend on where the zero is
+    half = slice(0, None, 2)
+    trial = fit.bundle_adjust(start, obs[half], angles0[half], iterations=10)
+    lo, hi, before, after = figures(trial, ba.residual_mm[half])
     keep = hi - lo >= ARCH_MIN_RANGE_DEG and before > 0 and 1.0 - after / before >= ARCH_MIN_GAIN
+    arched = trial
+    if keep:
+        angles0[half] = trial.angles  # the other frames start from the rigid fit's angles, arch flat
+        arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12)
+        lo, hi, before, after = figures(arched, ba.residual_mm)
     a = arched.model.arch
     if keep:  # the zero to the flattest palm of the trial: the same hand, its angle counted from there
         zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))
