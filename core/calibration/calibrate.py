@@ -385,15 +385,13 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
     trial = fit.bundle_adjust(start, obs[half], angles0[half], iterations=10)
     lo, hi, before, after = figures(trial, ba.residual_mm[half])
     keep = hi - lo >= ARCH_MIN_RANGE_DEG and before > 0 and 1.0 - after / before >= ARCH_MIN_GAIN
-    arched = trial
     if keep:
-        angles0[half] = trial.angles  # the other frames start from the rigid fit's angles, arch flat
+        angles0[half] = trial.angles  # the decision's frames start where it left them; the others rigid, arch flat
         arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12)
         lo, hi, before, after = figures(arched, ba.residual_mm)
-    a = arched.model.arch
-    if keep:  # the zero to the flattest palm of the trial: the same hand, its angle counted from there
+        # the zero to the flattest palm of the trial: the same hand, its angle counted from there
         zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))
-        a = replace(a, offset_rad=zero)
+        a = replace(arched.model.arch, offset_rad=zero)
         angles = arched.angles.copy()
         angles[:, -1] -= zero
         arched = replace(arched, model=replace(arched.model, arch=a), angles=angles)
