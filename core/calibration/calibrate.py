@@ -188,7 +188,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240)
     checks += rom_checks(np.degrees(ba.angles))
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])
     notes += widened
-    notes += provenance_notes(estimated)
+    notes += provenance_notes(estimated, _depths(packing, ba))
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
@@ -427,6 +427,13 @@ def _palm_positions(
         if np.isfinite(local[:, k]).all(axis=1).any():
             out[lab] = tuple(map(float, np.nanmedian(local[:, k], axis=0)))
     return out
+
+
+def _depths(packing: fit.Packing, ba: fit.BundleResult) -> dict[str, tuple[float, bool]]:
+    """Per digit: the fitted depth correction of its markers (mm) and whether the trial decided it."""
+    values = ba.params[packing.depth]
+    sd = ba.param_sd[packing.depth] if ba.param_sd is not None else np.full(len(DIGITS), np.inf)
+    return {d: (float(v), bool(s < 0.5 * fit.DEPTH_SD_MM)) for d, v, s in zip(DIGITS, values, sd)}
 
 
 def _repack(packing: fit.Packing, ba: fit.BundleResult, arch: bool | None = None) -> fit.Packing:

@@ -202,15 +202,26 @@ def offset_checks(model) -> list[Check]:
     return checks
 
 
-def provenance_notes(estimated: list[str]) -> list[str]:
-    """Which of the model's parameters the trial determined and which came from a prior or the subject file."""
+def provenance_notes(estimated: list[str], depths: dict[str, tuple[float, bool]] | None = None) -> list[str]:
+    """Which of the model's parameters the trial determined and which came from a prior or the subject file.
+
+    ``depths``: per digit, the fitted correction of its markers' depth (mm) and whether the trial decided it
+    (its SD after the fit under half the prior's) or the prior held it.
+    """
     depth = "the caliper thicknesses in the subject file" + (
         f" ({len(estimated)} of them estimated from hand size)" if estimated else ""
     )
-    return [
-        "from the trial: each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame), "
-        "the wrist centre, and where each marker sits across its digit relative to the digit's other markers",
-        f"from priors: how deep the joint centres lie below the markers ({depth}, plus the marker height); "
-        "the part of the markers' offsets across a digit common to all four (the trial cannot tell it from "
-        "the digit's own position: held at zero, markers placed on the midline)",
-    ]
+    depths = depths or {}
+    seen = [f"{d} {v:+.1f} mm" for d, (v, data) in depths.items() if data]
+    held = [d for d, (_, data) in depths.items() if not data]
+    trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame), the wrist "
+             "centre, and where each marker sits across its digit relative to the digit's other markers")  # fmt: skip
+    if seen:
+        trial += f"; how much deeper the joint centres lie than {depth} and the marker height say: " + ", ".join(seen)
+    priors = []
+    if held or not depths:
+        which = f" of {', '.join(held)} (their joints moved too little to tell)" if seen else ""
+        priors.append(f"how deep the joint centres{which} lie below the markers ({depth}, plus the marker height)")
+    priors.append("the part of the markers' offsets across a digit common to all four (the trial cannot tell it from "
+                  "the digit's own position: held at zero, markers placed on the midline)")  # fmt: skip
+    return [f"from the trial: {trial}", f"from priors: {'; '.join(priors)}"]

@@ -2,7 +2,7 @@
 
 Unknowns: the shared model parameters (wrist centre relative to the bracelet, digit bases,
 finger abduction axes, the thumb's rest frame, 15 link lengths, each digit marker's offset across its
-digit) and, for each frame used,
+digit, each digit's marker depth) and, for each frame used,
 the 23 wrist and digit angles. Residuals: the 20 digit markers (and any palm markers, whose
 palm-frame positions are then unknowns too) in canonical root coordinates. Solved with Levenberg-Marquardt on the normal equations, eliminating the
 per-frame angles with the Schur complement (per-frame Jacobians are the model's analytic
@@ -43,9 +43,23 @@ PLACEMENT_SD_MM = 1.0
 # or the model misfits there (a palm that arches, a thumb base that moves): a steep wall stops the offset there
 # rather than let it explain what is not a placement, and the residual shows the misfit.
 LATERAL_MAX_MM = 4.0
-WALL = 1e4  # weight of (|offset| - LATERAL_MAX_MM)^2 beyond it, in the residuals' mm^2
+WALL = 1e4  # weight of the squared overshoot past a wall (here and DEPTH_RANGE_MM), in the residuals' mm^2
 MARKER_NOISE_MM = 0.5
 LATERAL_STEP_MM = 1e-3
+# How deep a digit's joint centres lie below its markers: half the caliper thickness plus the marker height, as
+# the paper has it, corrected by one depth per digit (added to each of its markers' distance from its joint or
+# fingertip centre). The trial shows it where the digit's joints move: a joint marker turns about its joint at half
+# the joint's angle while the next segment's markers turn at the whole, so the two radii separate. Where the digit
+# does not move, the prior (the thickness, 2 mm SD: a joint's centre is not exactly mid-thickness, and an unknown
+# marker height or thicknesses estimated from hand size are off by a few mm) holds it. On the real Qualisys trials
+# (thicknesses estimated, no marker height published) the thumbs' markers fit 0.8-1.2 mm better with it (the worst
+# trial's 3.8 -> 2.6 mm RMS), and most digits' depths come out 1-5 mm: the markers' height, most likely.
+DEPTH_SD_MM = 2.0
+# A marker's centre lies at most a few mm nearer its joint than half the thickness (skin and the marker's base are
+# compressible, not the bone), and at most a marker's height (up to about 6 mm for hand markers on a base) farther.
+# Past that the depth would be explaining some other misfit (a real fit reached -25 mm where the thumb pulled the
+# hand): a wall, as for the offsets across the digit.
+DEPTH_RANGE_MM = (-2.0, 6.0)
 LATERAL_START = 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15  # after the wrist, bases, finger axes, thumb frame and lengths
 TILTS = slice(16, 24)  # each finger's abduction axis, tilted from the palm's normal (two angles, rad)
 # The abduction axis is held near the palm's normal (SD 10 deg) where the trial does not show it: its tilt about the
@@ -88,7 +102,7 @@ class Packing:
     arch: bool = False  # the palm arch's obliquity and ratio (less their priors' centres) are the vector's last two
 
     def size(self) -> int:
-        return self.lateral.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
+        return self.depth.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
 
     @property
     def arch_params(self) -> slice:
@@ -104,6 +118,17 @@ class Packing:
         """Where the digit markers' offsets across the digit sit in the vector (one per marker, observed order)."""
         return slice(LATERAL_START, LATERAL_START + len(self.digit_labels))
 
+    @property
+    def depth(self) -> slice:
+        """Where the digits' marker depths sit in the vector (one per digit, DIGITS order), after the offsets."""
+        return slice(self.lateral.stop, self.lateral.stop + len(DIGITS))
+
+    @functools.cached_property
+    def depth_digit(self) -> np.ndarray:
+        """For each digit marker (observed order), the index of its digit's depth in DIGITS."""
+        ms = self.template.marker_set
+        return np.array([k for k, d in enumerate(DIGITS) for _ in ms.digit_markers(d)], dtype=int)
+
     def initial(self) -> np.ndarray:
         m = self.template
         x = [np.asarray(m.bracelet_centre_mm), [m.digits["M"].base_mm[1]]]
@@ -114,6 +139,8 @@ class Packing:
         x += [np.zeros(3)]
         x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
         x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in self.digit_labels])]
+        first = {d: m.marker_set.digit_markers(d)[0].label for d in DIGITS}
+        x += [np.array([m.marker_depth_mm.get(first[d], 0.0) for d in DIGITS])]
         x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
         if self.arch:
             a = m.arch
@@ -140,7 +167,8 @@ class Packing:
         lengths = {d: x[i + 3 * k : i + 3 * k + 3] for k, d in enumerate(DIGITS)}
         i += 15
         lateral = dict(zip(self.digit_labels, map(float, x[self.lateral])))
-        i = self.lateral.stop
+        depth = {lab: float(x[self.depth][k]) for lab, k in zip(self.digit_labels, self.depth_digit)}
+        i = self.depth.stop
         palm = {lab: tuple(x[i + 3 * k : i + 3 * k + 3]) for k, lab in enumerate(m.palm_markers_mm)}
         for d in FINGERS:
             axis = rotvec_matrix([tilts[d][0], tilts[d][1], 0.0]) @ self.abd_axis0[d]
@@ -159,6 +187,7 @@ class Packing:
             digits=digits,
             palm_markers_mm=palm,
             marker_lateral_mm=lateral,
+            marker_depth_mm=depth,
             arch=arch,
         )
 
@@ -175,15 +204,22 @@ def _tilt(axis0: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return angle * np.array([-a[1], a[0]]) / s
 
 
-def _overshoot(x: np.ndarray, lat: slice) -> np.ndarray:
-    """How far each marker offset is beyond LATERAL_MAX_MM (0 inside, and for every other parameter)."""
-    out = np.zeros_like(x)
-    out[lat] = np.maximum(np.abs(x[lat]) - LATERAL_MAX_MM, 0.0)
-    return out
+def _walls(packing: Packing, n_p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per parameter, the range past which a steep wall holds it (infinite for most): the marker offsets
+    across the digit (LATERAL_MAX_MM either side) and the digits' marker depths (DEPTH_RANGE_MM)."""
+    lo, hi = np.full(n_p, -np.inf), np.full(n_p, np.inf)
+    lo[packing.lateral], hi[packing.lateral] = -LATERAL_MAX_MM, LATERAL_MAX_MM
+    lo[packing.depth], hi[packing.depth] = DEPTH_RANGE_MM
+    return lo, hi
 
 
-def _prior_cost(x: np.ndarray, prior: np.ndarray, lat: slice) -> float:
-    return float(prior @ x**2 + WALL * np.sum(_overshoot(x, lat) ** 2))
+def _overshoot(x: np.ndarray, walls: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """How far (signed) each parameter is past its wall (0 inside)."""
+    return x - np.clip(x, *walls)
+
+
+def _prior_cost(x: np.ndarray, prior: np.ndarray, walls: tuple[np.ndarray, np.ndarray]) -> float:
+    return float(prior @ x**2 + WALL * np.sum(_overshoot(x, walls) ** 2))
 
 
 def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
@@ -248,6 +284,10 @@ class BundleResult:
     angles: np.ndarray  # (T, 23; 24 with the arch) per frame used
     residual_mm: np.ndarray  # (T, 20 + P) marker residual norms (NaN missing)
     iterations: int
+    # each shared parameter's SD after the fit (marker noise MARKER_NOISE_MM, frames taken as independent, so
+    # optimistic), from the last linearisation; set against a prior's SD it says whether the trial or the prior
+    # decided the parameter
+    param_sd: np.ndarray | None = None
 
 
 def bundle_adjust(
@@ -273,6 +313,9 @@ def bundle_adjust(
     lo, hi = _LO[:na], _HI[:na]
     prior = np.zeros(n_p)  # quadratic prior weights (about zero), in the residuals' mm^2
     prior[lat] = (MARKER_NOISE_MM / PLACEMENT_SD_MM) ** 2
+    dep = packing.depth
+    prior[dep] = (MARKER_NOISE_MM / DEPTH_SD_MM) ** 2
+    walls = _walls(packing, n_p)
     prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
     prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
 
@@ -298,7 +341,7 @@ def bundle_adjust(
         # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad
         b = np.empty((n_t, n_r, n_p))
         for i in range(n_p):
-            if lat.start <= i < lat.stop:
+            if lat.start <= i < dep.stop:  # the offsets and depths: below
                 continue
             dx = np.zeros(n_p)
             dx[i] = steps[i]
@@ -310,16 +353,22 @@ def bundle_adjust(
         b[:, :, lat] = 0.0
         for k in range(lat.stop - lat.start):  # marker k's rows are 3k..3k+2
             b[:, 3 * k : 3 * k + 3, lat.start + k] = moved[:, k]
+        # and a digit's depth moves that digit's markers alone: one evaluation for the five
+        dx = np.zeros(n_p)
+        dx[dep] = LATERAL_STEP_MM
+        moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw
+        b[:, :, dep] = 0.0
+        for k, j in enumerate(packing.depth_digit):
+            b[:, 3 * k : 3 * k + 3, dep.start + j] = moved[:, k]
         r = (res * sw).reshape(n_t, n_r)
         at = a.transpose(0, 2, 1)
         v = at @ a  # (T, 23, 23); batched products run on BLAS, einsum would not
         wm = b.transpose(0, 2, 1) @ a  # (T, P, 23)
-        beyond = np.zeros(n_p)
-        beyond[lat] = np.abs(x[lat]) > LATERAL_MAX_MM
+        beyond = _overshoot(x, walls) != 0.0
         flat = b.reshape(-1, n_p)
         u = flat.T @ flat + np.diag(prior + WALL * beyond)
         ga = (at @ r[..., None])[..., 0]
-        gb = flat.T @ r.reshape(-1) + prior * x + WALL * _overshoot(x, lat) * np.sign(x)
+        gb = flat.T @ r.reshape(-1) + prior * x + WALL * _overshoot(x, walls)
         while True:
             vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(na) + 1e-6 * np.eye(na))
             vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
@@ -332,8 +381,8 @@ def bundle_adjust(
             da = np.clip(ang + da, lo, hi) - ang
             new_res = residuals(x + dx, ang + da)
             new_norms = np.linalg.norm(new_res, axis=2)
-            new_cost = float(np.sum(w * new_norms**2) + _prior_cost(x + dx, prior, lat))
-            old_cost = float(np.sum(w * norms**2) + _prior_cost(x, prior, lat))
+            new_cost = float(np.sum(w * new_norms**2) + _prior_cost(x + dx, prior, walls))
+            old_cost = float(np.sum(w * norms**2) + _prior_cost(x, prior, walls))
             if new_cost < old_cost:
                 x, ang, res = x + dx, ang + da, new_res
                 lam = max(lam / 3, 1e-7)
@@ -344,6 +393,13 @@ def bundle_adjust(
         rel = abs(old_cost - new_cost) / max(old_cost, 1e-12)
         if lam > 1e8 or rel < tol:
             break
+    # the shared parameters' information, the frames' angles eliminated, undamped
+    vinv_wt = np.linalg.solve(v + 1e-6 * np.eye(na), wm.transpose(0, 2, 1))
+    info = u - wm.transpose(1, 0, 2).reshape(n_p, -1) @ vinv_wt.reshape(-1, n_p)
+    try:
+        param_sd = MARKER_NOISE_MM * np.sqrt(np.abs(np.diag(np.linalg.inv(info))))
+    except np.linalg.LinAlgError:
+        param_sd = None
     norms = np.linalg.norm(res, axis=2)
     norms[~vis] = np.nan
-    return BundleResult(x, packing.model(x), ang, norms, done)
+    return BundleResult(x, packing.model(x), ang, norms, done, param_sd)

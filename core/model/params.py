@@ -90,6 +90,10 @@ class HandModel:
     # Each digit marker's placement across its digit: the offset (mm) along its segment's flexion axis
     # (the frame's x), off the dorsal midline. Calibration fits it; missing labels sit on the midline.
     marker_lateral_mm: dict[str, float] = field(default_factory=dict)
+    # Each digit marker's depth correction (mm, dorsal positive): how much farther its centre sits from its joint
+    # (or fingertip) centre than half the caliper thickness plus the marker height. Calibration fits one per digit
+    # where the trial's joint motion shows it; missing labels: none.
+    marker_depth_mm: dict[str, float] = field(default_factory=dict)
     # The palm's arch (4th/5th CMC flexion), where calibration found the trial needs it; None: a rigid palm.
     arch: PalmArch | None = None
 
@@ -102,7 +106,11 @@ class HandModel:
 
     def marker_radius_mm(self, label: str) -> float:
         """Distance of a digit marker's centre from its joint (or fingertip) centre."""
-        return 0.5 * float(self.thickness_mm[label]) + float(self.marker_height_mm)
+        return (
+            0.5 * float(self.thickness_mm[label])
+            + float(self.marker_height_mm)
+            + float(self.marker_depth_mm.get(label, 0.0))
+        )
 
     def tip_radius_mm(self, digit: str) -> float:
         """Radius of the fingertip sphere (half the tip thickness)."""
@@ -136,6 +144,8 @@ class HandModel:
             del d["digit_markers"]  # the protocol's: files stay as they were
         if not self.marker_lateral_mm:
             del d["marker_lateral_mm"]  # every marker on the midline: files stay as they were
+        if not self.marker_depth_mm:
+            del d["marker_depth_mm"]  # every marker at its caliper depth: files stay as they were
         if self.arch is None:
             del d["arch"]  # a rigid palm: files stay as they were
         d["schema"] = MODEL_SCHEMA
@@ -182,6 +192,7 @@ class HandModel:
                 palm_markers_mm={k: tuple(map(float, v)) for k, v in d.get("palm_markers_mm", {}).items()},
                 digit_markers=tuple(tuple(DigitMarker(**m) for m in dm) for dm in d.get("digit_markers", ())),
                 marker_lateral_mm={k: float(v) for k, v in d.get("marker_lateral_mm", {}).items()},
+                marker_depth_mm={k: float(v) for k, v in d.get("marker_depth_mm", {}).items()},
                 arch=arch,
             )
         except (KeyError, TypeError, ValueError) as exc:

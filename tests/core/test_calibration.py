@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -35,6 +36,13 @@ def test_joint_centres_within_2mm(calibrated):
     TM angles (mean of fitted minus true over the frames); MCP and IP are hinges, no offset.
     """
     res, truth, q_true = calibrated
+    rms_per_joint = _joint_rms(res, truth, q_true)
+    assert rms_per_joint.max() < 2.0, rms_per_joint.round(2)
+
+
+def _joint_rms(res, truth, q_true) -> np.ndarray:
+    """RMS distance (mm) of each joint and fingertip centre of the calibrated model from the true one, both posed
+    at the true angles of the frames used (the thumb's TM at the two models' mean offset, its rest frame a gauge)."""
     q = q_true[res.frame_index].copy()
     q[:, :8] = 0.0  # root and wrist at zero: the palm frame
     q_cal = q.copy()
@@ -42,8 +50,26 @@ def test_joint_centres_within_2mm(calibrated):
     q_cal[:, tm] += np.mean(res.angles_rad[:, np.array(tm) - 6] - q_true[res.frame_index][:, tm], axis=0)
     est = HandKinematics(res.model).points_many(q_cal)[:, JOINT_ROWS]
     true = HandKinematics(truth).points_many(q)[:, JOINT_ROWS]
-    rms_per_joint = np.sqrt(np.mean(np.sum((est - true) ** 2, axis=2), axis=0))
+    return np.sqrt(np.mean(np.sum((est - true) ** 2, axis=2), axis=0))
+
+
+@pytest.mark.parametrize("seed,hand", [(21, "right"), (22, "left")])
+def test_markers_higher_than_the_subject_file_says_are_found_from_the_joints_motion(seed, hand):
+    """The subject file leaves the markers' height out (0; the simulated markers sit 2 mm above the skin): each
+    digit's fitted depth takes it up, from the trial, and the joint and fingertip centres land where they are.
+
+    Tolerance: the correction is to within a third of the 2 mm error; the centres as good as with the right height.
+    """
+    subject, trial, truth, q = calibration_case(seed, hand)
+    assert truth.marker_height_mm == 2.0
+    res = calibrate(replace(subject, marker_height_mm=0.0), [trial])
+    for d in DIGITS:
+        depth = res.model.marker_depth_mm[f"{d}_TIP"]
+        assert abs(depth - 2.0) < 0.7, (d, depth)
+    rms_per_joint = _joint_rms(res, truth, q)
     assert rms_per_joint.max() < 2.0, rms_per_joint.round(2)
+    trial_note = next(n for n in res.report.notes if n.startswith("from the trial"))
+    assert all(f"{d} +" in trial_note for d in DIGITS), trial_note
 
 
 def test_link_lengths_within_1mm(calibrated):
