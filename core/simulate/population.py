@@ -8,6 +8,10 @@ Per subject (seeded, uniform ranges; the issue that asked for it lists them):
 - markers placed off the digit's dorsal line: a fixed offset across the digit of 1 mm SD per marker, turning
   with its segment (the sample session: 0.3 mm per axis, fixed in the lab);
 - the bracelet 20-25 mm dorsal and 3-7 mm proximal of the wrist centre, lateral +-2 mm;
+- each digit's markers 0.5-2.5 mm farther from its joint centres than the subject file's thickness/2 + marker
+  height (``HandModel.marker_depth_mm``, which the subject file does not carry): a joint's centre is not exactly
+  mid-thickness, calipers squeeze the skin, a marker's base adds height. The real Qualisys hands' calibrations put
+  it at 1-5 mm. Its own generator: otherwise the same hand;
 - in one subject of three, the wrist's deviation axis 4-6 mm distal of its flexion axis. The hand
   model has one wrist centre, so such a hand is not in the model family: the tracker must cope;
 - with ``arch``: a palm that arches (4th/5th CMC flexion, ``PalmArch``): the CMC centres 0.25-0.35 of the way
@@ -30,6 +34,7 @@ from handtrack.model.params import DigitGeometry, HandModel, PalmArch, finger_re
 from handtrack.simulate.subject import _NOMINAL_DIGITS
 
 OFFSET_MM = 1.0  # marker placement off the dorsal line, SD per axis
+DEPTH_MM = (0.5, 2.5)  # the markers' depth beyond the subject file's, per digit (uniform)
 _WRIST, _M_MCP = POSITION_POINTS.index("wrist"), POSITION_POINTS.index("M_MCP")
 
 
@@ -64,6 +69,8 @@ def population_subject(
             centre, (float(np.cos(oblique)), float(-np.sin(oblique)), 0.0), float(arng.uniform(0.35, 0.65))
         )
     dev_offset = float(rng.uniform(4.0, 6.0)) if rng.uniform() < 1 / 3 else 0.0
+    drng = np.random.default_rng(seed + 999)
+    depth = {d: float(drng.uniform(*DEPTH_MM)) for d in "TIMRL"}
     model = HandModel(
         hand=hand,
         bracelet_length_mm=60.0,
@@ -75,6 +82,7 @@ def population_subject(
         subject=f"POP{seed:03d}",
         meta={"source": "population simulator", "seed": seed, "wrist_deviation_axis_offset_mm": dev_offset},
         arch=palm_arch,
+        marker_depth_mm={lab: depth[lab[0]] for lab in THICKNESS_LABELS},
     )
     return model, dev_offset
 

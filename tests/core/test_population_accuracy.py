@@ -15,6 +15,7 @@ from handtrack.calibration.subject import Subject
 from handtrack.io import read_trial
 from handtrack.io.results import read_positions_csv
 from handtrack.model.layout import POSITION_POINTS
+from handtrack.model.params import HandModel
 from handtrack.simulate.population import OFFSET_MM, lateral_sizes, placement_rng
 from handtrack.simulate.session import simulate_session
 from handtrack.tracking.api import track
@@ -48,6 +49,18 @@ def test_marker_offsets_across_the_digit_are_recovered(population_case):
     f = fitted.reshape(5, 4) - fitted.reshape(5, 4).mean(axis=1, keepdims=True)
     t = truth.reshape(5, 4) - truth.reshape(5, 4).mean(axis=1, keepdims=True)
     assert np.sqrt(np.mean((f - t) ** 2)) < 0.4 * np.sqrt(np.mean(t**2)), (f.round(2), t.round(2))
+
+
+def test_marker_depths_the_subject_file_does_not_carry_are_recovered(population_case):
+    """The population's markers sit 0.5-2.5 mm deeper than the subject file's thickness/2 + marker height (per
+    digit, as the real hands' calibrations found): the fit recovers each digit's to within 0.3 mm, a seventh of the
+    drawn range (population subjects 0-3 came out within 0.1 mm; a depth left at the subject file's is 0.5-2.5 off)."""
+    _, _, out, cal = population_case
+    truth = HandModel.load(out / "truth" / "model.json")
+    for d in "TIMRL":
+        lab = f"{d}_TIP"
+        assert abs(cal.model.marker_depth_mm[lab] - truth.marker_depth_mm[lab]) < 0.3, (
+            d, cal.model.marker_depth_mm[lab], truth.marker_depth_mm[lab])  # fmt: skip
 
 
 def test_fingertips_within_1_5_mm_on_markers_placed_off_the_midline(population_case):
