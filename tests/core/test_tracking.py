@@ -387,7 +387,13 @@ def test_the_sd_csv_holds_the_trackers_sd_of_every_frame(session, tmp_path):
 
 def test_a_hidden_digit_grows_wide_and_is_not_falsely_tight_when_it_returns(session):
     """2 s without any ring-finger marker: the SD grows while hidden; on return the digit is re-solved (its
-    covariance restarts from the initial, wide one before the frame's update) and the truth stays inside +-1.96 SD."""
+    covariance restarts from the initial, wide one before the frame's update) and its SD is as honest as if it had
+    never gone: over the 60 frames back the truth is inside +-1.96 SD as often as in the same frames tracked without
+    the gap (one frame of slack: the re-solving frame), and in most of them.
+
+    Against the same frames, not a fixed share alone: how often +-1.96 SD holds in one stretch of 60 autocorrelated
+    frames is the SD calibration's (95 % over the population) and the stretch's, 87-92 % here with or without the gap.
+    """
     out, model = session
     data = read_trial(out / "grasp.c3d").select()
     _, truth = _truth(out, "grasp")
@@ -403,7 +409,14 @@ def test_a_hidden_digit_grows_wide_and_is_not_falsely_tight_when_it_returns(sess
     assert sd[stop - 1] > 5 * typical  # nothing seen for 2 s: wide
     assert sd[stop] >= 0.9 * typical  # back, but never tighter than a digit tracked all along
     err = np.abs(np.degrees(result.states[:, i]) - truth[:, i])
-    assert (err[stop : stop + 60] <= 1.96 * sd[stop : stop + 60]).mean() >= 0.9
+    back = slice(stop, stop + 60)
+    whole = track(model, data)  # the same trial, nothing hidden
+    sd0 = np.degrees(whole.sd[:, i])
+    err0 = np.abs(np.degrees(whole.states[:, i]) - truth[:, i])
+    inside, inside0 = (err[back] <= 1.96 * sd[back]).mean(), (err0[back] <= 1.96 * sd0[back]).mean()
+    assert inside >= inside0 - 1 / 60, (inside, inside0)
+    assert inside >= 0.85, inside
+    assert np.median(sd[back]) >= 0.95 * np.median(sd0[back])
 
 
 def _thrown_off(session, options: TrackerOptions, at: int = 1200, frames: int = 60):
