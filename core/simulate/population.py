@@ -11,7 +11,7 @@ Per subject (seeded, uniform ranges; the issue that asked for it lists them):
 - each digit's markers 0.5-2.5 mm farther from its joint centres than the subject file's thickness/2 + marker
   height (``HandModel.marker_depth_mm``, which the subject file does not carry): a joint's centre is not exactly
   mid-thickness, calipers squeeze the skin, a marker's base adds height. The real Qualisys hands' calibrations put
-  it at 1-5 mm. Its own generator: otherwise the same hand;
+  it at 1-5 mm, with no marker height entered at all. Its own generator: otherwise the same hand;
 - in one subject of three, the wrist's deviation axis 4-6 mm distal of its flexion axis. The hand
   model has one wrist centre, so such a hand is not in the model family: the tracker must cope;
 - with ``arch``: a palm that arches (4th/5th CMC flexion, ``PalmArch``): the CMC centres 0.25-0.35 of the way
@@ -69,7 +69,7 @@ def population_subject(
             centre, (float(np.cos(oblique)), float(-np.sin(oblique)), 0.0), float(arng.uniform(0.35, 0.65))
         )
     dev_offset = float(rng.uniform(4.0, 6.0)) if rng.uniform() < 1 / 3 else 0.0
-    drng = np.random.default_rng(seed + 999)
+    drng = np.random.default_rng((seed, 999))  # a sequence seed: no stream shared with an integer-seeded one
     depth = {d: float(drng.uniform(*DEPTH_MM)) for d in "TIMRL"}
     model = HandModel(
         hand=hand,
