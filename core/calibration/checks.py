@@ -212,7 +212,7 @@ def provenance_notes(estimated: list[str], depths: dict[str, tuple[float, bool]]
         f" ({len(estimated)} of them estimated from hand size)" if estimated else ""
     )
     depths = depths or {}
-    seen = [f"{d} {v:+.1f} mm" for d, (v, data) in depths.items() if data]
+    seen = [f"{d} {round(v, 1) + 0.0:+.1f} mm" for d, (v, data) in depths.items() if data]  # no "-0.0"
     held = [d for d, (_, data) in depths.items() if not data]
     trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame), the wrist "
              "centre, and where each marker sits across its digit relative to the digit's other markers")  # fmt: skip
