@@ -17,7 +17,8 @@ resting digits' joints, each against the SD of its own marker-line angle (the jo
 and the correlation of the tracked MCP/PIP/DIP (thumb MCP/IP) flexion with the plain geometric angle
 between the marker-to-marker lines around the joint: the study's wrist-MCP-PIP-DIP-tip lines (not the thumb
 TM, a joint of three angles), the wrist midway between the styloid markers RS and US (trials without both:
-PIP/DIP only).
+PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flexion_deg``: a sideways kink
+between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle.
 """
 
 from __future__ import annotations
@@ -96,20 +97,21 @@ def evaluate(model, data, task: str, hand: str) -> dict:
         lo, hi = np.percentile(deg[:, STATE_INDEX[s]], [1, 99])
         ranges[s] = (float(lo), float(hi))
     wrist = wrist_point(data.points[ok], data.labels)
-    rest_sd = {}
-    for d in DIGITS:
-        if d != moving:  # each flexion against its own marker-line angle; the joint furthest over 2x is shown
-            lines = marker_flexion_deg(data.points[ok], data.labels, d, hand, wrist)
-            pairs = {s: (float(np.std(deg[:, STATE_INDEX[s]])), float(np.nanstd(g))) for s, g in lines.items()}
-            worst = max(pairs, key=lambda s: pairs[s][0] / max(pairs[s][1], 1e-9))
-            rest_sd[d] = (worst, *pairs[worst])
-    geo = marker_flexion_deg(data.points[ok], data.labels, moving, hand, wrist)
-    corr = {}
-    for s, g in geo.items():
-        t = deg[:, STATE_INDEX[s]]
-        fin = np.isfinite(g)
-        if fin.sum() > 10 and np.ptp(np.percentile(g[fin], [2, 98])) >= CORR_MIN_RANGE_DEG:  # the marker lines move
-            corr[s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
+    rest_sd, corr = {}, {}
+    for ref, in_plane in (("", True), ("3d_", False)):  # in the flexion plane (the reference), and the 3-D angle
+        rest_sd[ref], corr[ref] = {}, {}
+        for d in DIGITS:
+            if d != moving:  # each flexion against its own marker-line angle; the joint furthest over 2x is shown
+                lines = marker_flexion_deg(data.points[ok], data.labels, d, hand, wrist, in_plane)
+                pairs = {s: (float(np.std(deg[:, STATE_INDEX[s]])), float(np.nanstd(g))) for s, g in lines.items()}
+                worst = max(pairs, key=lambda s: pairs[s][0] / max(pairs[s][1], 1e-9))
+                rest_sd[ref][d] = (worst, *pairs[worst])
+        geo = marker_flexion_deg(data.points[ok], data.labels, moving, hand, wrist, in_plane)
+        for s, g in geo.items():
+            t = deg[:, STATE_INDEX[s]]
+            fin = np.isfinite(g)
+            if fin.sum() > 10 and np.ptp(np.percentile(g[fin], [2, 98])) >= CORR_MIN_RANGE_DEG:  # the lines move
+                corr[ref][s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
     arch = np.percentile(deg[:, ARCH], [1, 99]) if model.arch is not None else (0.0, 0.0)
     l_mcp = free_deg[:, STATE_INDEX["L_MCP_flex"]]
     return {
@@ -121,8 +123,10 @@ def evaluate(model, data, task: str, hand: str) -> dict:
         "inside": float(inside.mean()),
         "outside": outside,
         "ranges": ranges,
-        "rest_sd": rest_sd,
-        "corr": corr,
+        "rest_sd": rest_sd[""],
+        "corr": corr[""],
+        "3d_rest_sd": rest_sd["3d_"],
+        "3d_corr": corr["3d_"],
     }
 
 
@@ -153,7 +157,8 @@ def summary_of_all(hand: str, only: str = "") -> int:
     calibrated on itself with estimated thicknesses, against the generalisation issue's real-data criteria."""
     mapping = load_label_map(LABEL_MAP)
     files = [f for f in sorted(DATA.glob("*_trial0.csv")) + sorted(MORE.glob("*.csv")) if only in f.name]
-    refused, lost, over_3mm, weak_corr, corr_n, rest_bad, rest_n = [], 0, [], [], 0, [], 0
+    refused, lost, over_3mm = [], 0, []
+    weak_corr, corr_n, rest_bad, rest_n = {"": [], "3d_": []}, {"": 0, "3d_": 0}, {"": [], "3d_": []}, {"": 0, "3d_": 0}
     for f in files:
         task = f.stem.rsplit("_trial", 1)[0]
         try:
@@ -165,19 +170,24 @@ def summary_of_all(hand: str, only: str = "") -> int:
         r = evaluate(model, data, task, hand)
         lost += r["frames"] - r["tracked"]
         over_3mm += [f"{f.stem} {d} {v:.1f}" for d, v in r["rms"].items() if v > 3.0]
-        corr_n += len(r["corr"])
-        weak_corr += [f"{f.stem} {s} {v:.2f}" for s, v in r["corr"].items() if v < 0.9]
-        rest_n += len(r["rest_sd"])
-        rest_bad += [f"{f.stem} {d} {s} {v:.1f} vs {2 * g:.1f}" for d, (s, v, g) in r["rest_sd"].items() if v > 2 * g]
+        for ref in weak_corr:
+            corr_n[ref] += len(r[f"{ref}corr"])
+            weak_corr[ref] += [f"{f.stem} {s} {v:.2f}" for s, v in r[f"{ref}corr"].items() if v < 0.9]
+            rest_n[ref] += len(r[f"{ref}rest_sd"])
+            rest_bad[ref] += [f"{f.stem} {d} {s} {v:.1f} vs {2 * g:.1f}"
+                              for d, (s, v, g) in r[f"{ref}rest_sd"].items() if v > 2 * g]  # fmt: skip
         arch = "-" if model.arch is None else f"{r['arch'][0]:.0f}..{r['arch'][1]:.0f}"
         print(f"{f.stem}: RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
               + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
               + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}", flush=True)  # fmt: skip
     print(f"\n{len(files)} trials; refused {len(refused)}: {refused or ''}; frames lost {lost}")
     print(f"digits with predicted-marker RMS over 3 mm: {len(over_3mm)}: {', '.join(over_3mm)}")
-    print(f"moving hinges (>= {CORR_MIN_RANGE_DEG:g} deg) correlating below 0.9 with the marker-line angle: "
-          f"{len(weak_corr)} of {corr_n}: {', '.join(weak_corr)}")  # fmt: skip
-    print(f"resting digits moving more than 2x their marker lines: {len(rest_bad)} of {rest_n}: {', '.join(rest_bad)}")
+    for ref, what in (("", "marker-line angle in the flexion plane"), ("3d_", "3-D marker-line angle, signed")):
+        print(f"[{what}]")
+        print(f"  moving hinges (>= {CORR_MIN_RANGE_DEG:g} deg) correlating below 0.9: "
+              f"{len(weak_corr[ref])} of {corr_n[ref]}: {', '.join(weak_corr[ref])}")  # fmt: skip
+        print(f"  resting digits moving more than 2x their marker lines: {len(rest_bad[ref])} of {rest_n[ref]}: "
+              f"{', '.join(rest_bad[ref])}")  # fmt: skip
     return 0
 
 

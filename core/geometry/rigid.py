@@ -139,7 +139,12 @@ def digit_geometry(
 
 
 def marker_flexion_deg(
-    points: np.ndarray, labels: tuple[str, ...], d: str, hand: str, wrist: np.ndarray | None = None
+    points: np.ndarray,
+    labels: tuple[str, ...],
+    d: str,
+    hand: str,
+    wrist: np.ndarray | None = None,
+    in_plane: bool = True,
 ) -> dict[str, np.ndarray]:
     """Signed angle (deg) between the marker lines before and after each middle joint of digit ``d``.
 
@@ -147,10 +152,18 @@ def marker_flexion_deg(
     a finger's MCP too: the angle between the wrist-to-MCP line and the next one, as the study's
     wrist-MCP-PIP-DIP-tip lines (not the thumb's TM, a joint of three angles).
 
+    A finger's angle is measured in its flexion plane (``in_plane``, the default): both lines projected onto
+    the plane normal to the radial direction (index MCP marker minus little MCP marker), so a sideways kink
+    between two lines (a marker off the digit's dorsal line, a little abduction) is not read as flexion. The
+    plain 3-D angle between the lines (``in_plane=False``, the study's own figure) has no sign of its own:
+    signed by its flexion component it jumps from -k to +k wherever the flexion component crosses zero under a
+    sideways kink k, so a straight joint with a 6 deg kink reads as a joint that moved 12 deg (real trials: a
+    resting DIP whose 3-D angle spans 3 deg read as 17 deg signed).
+
     Sign: a finger flexes palmar, so the turn from the proximal to the distal line is about the radial
-    direction (index MCP marker minus little MCP marker) for a right hand and the ulnar one for a left; the
-    thumb flexes towards the palm, so a positive angle bends its distal line towards the middle of the middle
-    and ring MCP markers.
+    direction for a right hand and the ulnar one for a left; the thumb (always the 3-D angle: its flexion axes
+    are not the palm's) flexes towards the palm, so a positive angle bends its distal line towards the middle of
+    the middle and ring MCP markers.
     """
     idx = {lab: i for i, lab in enumerate(labels)}
     m = [points[:, idx[lab]] for lab in digit_marker_labels(d)]
@@ -158,11 +171,18 @@ def marker_flexion_deg(
     if wrist is not None and d != "T":  # the thumb's TM is no hinge: the wrist-TM-MCP angle mixes its three angles
         m = [np.asarray(wrist, float)] + m
         names = [f"{d}_MCP_flex"] + names
-    radial = points[:, idx["I_MCP"]] - points[:, idx["L_MCP"]]
+    radial = _normalize(points[:, idx["I_MCP"]] - points[:, idx["L_MCP"]]) * (1 if hand == "right" else -1)
     palm = 0.5 * (points[:, idx["M_MCP"]] + points[:, idx["R_MCP"]])
     out = {}
     for k, name in enumerate(names):
         a, b = m[k + 1] - m[k], m[k + 2] - m[k + 1]
+        if d != "T" and in_plane:  # the signed angle about the flexion axis between the projected lines
+            a = a - np.einsum("ti,ti->t", a, radial)[:, None] * radial
+            b = b - np.einsum("ti,ti->t", b, radial)[:, None] * radial
+            out[name] = np.degrees(
+                np.arctan2(np.einsum("ti,ti->t", np.cross(a, b), radial), np.einsum("ti,ti->t", a, b))
+            )
+            continue
         cos = np.einsum("ti,ti->t", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
         angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
         if d == "T":
@@ -170,6 +190,6 @@ def marker_flexion_deg(
             bend = b - np.einsum("ti,ti->t", b, ahat)[:, None] * ahat
             sign = np.sign(np.einsum("ti,ti->t", bend, palm - m[k + 1]))
         else:
-            sign = np.sign(np.einsum("ti,ti->t", np.cross(a, b), radial)) * (1 if hand == "right" else -1)
+            sign = np.sign(np.einsum("ti,ti->t", np.cross(a, b), radial))
         out[name] = sign * angle
     return out

@@ -175,6 +175,36 @@ def test_marker_line_angles_follow_the_true_flexion(hand):
             assert 0.5 < slope < 1.5, (joint, slope)  # same sign, similar size (skin-stretch markers)
 
 
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_marker_line_angles_of_resting_straight_joints_keep_their_size(hand):
+    """The resting-digit reference on real data: a near-straight joint's marker-line angle, measured in the flexion
+    plane, moves as much as the joint (not 13x, as the signed 3-D angle does where placement errors put a sideways
+    kink between the lines and its sign flips; nor a fraction of it, as the 3-D angle's size near zero does).
+    Population subjects (1 mm placement errors across the digit), fingers resting with a 2 deg wobble at 1-5 deg."""
+    from handtrack.geometry.rigid import marker_flexion_deg
+    from handtrack.simulate.population import OFFSET_MM, population_subject
+
+    ratios = []
+    for seed in range(3):
+        model, _ = population_subject(seed, hand)
+        kin = HandKinematics(model)
+        rng = np.random.default_rng((seed, 71))
+        q = calibration_trajectory(rng, 10.0, wrist_s=4.0)  # wrist and thumb move; the fingers rest
+        t = np.arange(len(q)) / RATE_HZ
+        for d in "IMRL":
+            for joint, mean in (("MCP", 5.0), ("PIP", 3.0), ("DIP", 1.0)):
+                wobble = np.sin(2 * np.pi * rng.uniform(0.1, 0.5) * t + rng.uniform(0, 2 * np.pi))
+                q[:, STATE_INDEX[f"{d}_{joint}_flex"]] = np.radians(mean + 2.0 * wobble)
+            q[:, STATE_INDEX[f"{d}_MCP_abd"]] = np.radians(rng.uniform(-5, 5))
+        obs, truth = observe(kin, q, rng, noise_mm=0.1, offset_mm=OFFSET_MM, occlusion=0.0)
+        for d in "IMRL":
+            for joint, angle in marker_flexion_deg(obs, kin.marker_labels, d, hand, truth[:, kin.n_markers]).items():
+                ratios.append(np.std(angle) / np.std(np.degrees(q[:, STATE_INDEX[joint]])))
+    # skin-stretch joint markers turn at half the joint's angle, so the lines can turn more than the joint
+    # (measured 0.99-1.65 over 16 subject-hands); 2x is the resting criterion's own allowance
+    assert 0.8 < min(ratios) and max(ratios) < 2.0, (min(ratios), max(ratios))
+
+
 def _digit_set(model):
     """Index: 3 markers (no DIP marker); middle: 5 (a second one rigid mid proximal phalanx)."""
     from handtrack.model.layout import DigitMarker, protocol_digit_markers
