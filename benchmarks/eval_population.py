@@ -10,7 +10,8 @@ hand), then min / median / 90th percentile / max over subjects:
 - fingertip-centre RMSE per digit (the worst digit of each subject-trial), forward and smoothed;
 - PIP/DIP (thumb IP) flexion RMSE, worst joint;
 - pinch contact error |De - Da|, mean per finger, worst finger;
-- fingertip RMSE while some marker of that digit is hidden, worst digit; smoothed / forward of the same;
+- fingertip RMSE while some marker of that digit is hidden, worst digit; smoothed / forward of the same: per
+  subject-digit (with its floor, seen-frame over hidden-frame tip error), of the worst subject's per digit, pooled;
 - frames with a NaN state after tracking started.
 """
 
@@ -79,11 +80,16 @@ def evaluate(seed: int, hand: str, limits: bool, arch: bool = False) -> dict:
                     est_arch = (np.degrees(res.states[:, STATE_INDEX["L_CMC_flex"]])[:, None]
                                 * np.array([model.arch.ratio, 1.0]) if model.arch is not None else 0.0)  # fmt: skip
                     out_row[f"{trial}_{name}_arch"] = np.sqrt(np.nanmean((est_arch - true_arch) ** 2, axis=0))
-                hidden = []
+                hidden, seen, sse, n_hidden = [], [], [], []
                 for k, d in enumerate("TIMRL"):
                     miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
                     hidden.append(np.sqrt(np.nanmean(err[miss, k] ** 2)) if miss.any() else np.nan)
+                    seen.append(np.sqrt(np.nanmean(err[~miss & started, k] ** 2)))
+                    sse.append(np.nansum(err[miss, k] ** 2))
+                    n_hidden.append(int(np.isfinite(err[miss, k]).sum()))
                 out_row[f"{trial}_{name}_hidden"] = np.array(hidden)
+                out_row[f"{trial}_{name}_seen"] = np.array(seen)  # the same digit's tip with every marker seen
+                out_row[f"{trial}_{name}_hidden_sse"] = (np.array(sse), np.array(n_hidden))
                 for group, joints in COVERAGE_GROUPS.items():  # how honest the SD is: truth within +-1.96 SD
                     inside, inside_hidden, sd_seen, sd_hidden = [], [], [], []
                     for j in joints:
@@ -161,6 +167,18 @@ def main(n: int, limits: bool, workers: int, arch: bool = False) -> None:
             print(f"  NaN rows after start: {sum(r[f'{trial}_{name}_nan_rows'] for r in rows)}")
         ratio = [np.nanmax(r[f"{trial}_sm_hidden"] / r[f"{trial}_fwd_hidden"]) for r in rows]
         print(f"{trial}: smoothed / forward hidden-tip RMSE, worst digit {spread(ratio, rows)}")
+        # What smoothing can remove is the error hiding added: a subject-digit's ratio cannot go much below its
+        # seen-frame tip error over its hidden-frame one (a calibration bias stays), so that floor is printed too.
+        floor = [np.nanmax(r[f"{trial}_fwd_seen"] / r[f"{trial}_fwd_hidden"]) for r in rows]
+        print(f"  floor seen / hidden (forward), worst digit {spread(floor, rows)}")
+        fwd, sm = (np.array([r[f"{trial}_{n}_hidden"] for r in rows]) for n in ("fwd", "sm"))
+        print("  worst subject per digit T I M R L, forward:  " + " ".join(f"{v:5.2f}" for v in np.nanmax(fwd, axis=0)))
+        print("  worst subject per digit T I M R L, smoothed: " + " ".join(f"{v:5.2f}" for v in np.nanmax(sm, axis=0))
+              + "   ratio " + " ".join(f"{v:4.2f}" for v in np.nanmax(sm, axis=0) / np.nanmax(fwd, axis=0)))  # fmt: skip
+        pooled = {n: np.sqrt(sum(r[f"{trial}_{n}_hidden_sse"][0] for r in rows)
+                             / sum(r[f"{trial}_{n}_hidden_sse"][1] for r in rows)) for n in ("fwd", "sm")}  # fmt: skip
+        print("  all subjects' hidden frames pooled T I M R L, smoothed / forward: "
+              + " ".join(f"{v:4.2f}" for v in pooled["sm"] / pooled["fwd"]))  # fmt: skip
     print(
         "+-1.96 SD coverage of the true angle (all frames / frames the digit has a marker hidden); mean SD seen / hidden:"
     )
