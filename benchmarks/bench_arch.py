@@ -50,7 +50,7 @@ def main() -> None:
                 us[name].append(track(model, data).median_us)
     ratios = [a / r for a, r in zip(us["arch"], us["rigid"])]
     for name, v in us.items():
-        print(f"cascade, palm {name:5s}: {statistics.median(v):6.1f} us per frame (median of {PAIRS})")
+        print(f"default (full filter), palm {name:5s}: {statistics.median(v):6.1f} us per frame (median of {PAIRS})")
     print(f"arch / rigid per pair: median {statistics.median(ratios):.3f}, range {min(ratios):.3f}-{max(ratios):.3f}")
 
 

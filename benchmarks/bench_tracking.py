@@ -4,8 +4,8 @@ Run: .venv/bin/python benchmarks/bench_tracking.py
 Per-frame figures: the forward pass's time per frame, median over its 256-frame stretches (the compiled
 frame loop runs a stretch per call; ``TrackingResult.median_us``), median of 5 repeats (cascade, full); or total time per
 frame (smoother: forward passes + backward; baseline: frame-wise least squares warm-started),
-each the median of 5 repeats. The baseline/cascade speed ratio is measured in interleaved pairs
-(cascade run, baseline run, 5 times) so that a change of the shared host's speed between the two
+each the median of 5 repeats. The baseline/default (full filter) speed ratio is measured in interleaved pairs
+(default run, baseline run, 5 times) so that a change of the shared host's speed between the two
 measurements cannot fake or hide it; its median and minimum are printed. Not a test: machines
 are shared and noisy.
 """
@@ -16,6 +16,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -69,22 +70,28 @@ def main() -> None:
     subject = Subject.load(ROOT / "sample_data/subject.json")
     model = calibrate(subject, [read_trial(ROOT / "sample_data/calibration.c3d").select()]).model
     data = read_trial(ROOT / "sample_data/pinch.c3d").select()
+    cascade = TrackerOptions(scheme="cascade")
     track(model, data)  # warm the JIT caches
-    track(model, data, TrackerOptions(scheme="full"))
+    track(model, data, cascade)
     print(f"sample pinch trial: {data.n_frames} frames at {data.rate_hz:g} Hz (the paper's MATLAB: 4360 us per frame)")
     rows = [
-        ("four-filter cascade (default)", per_frame_forward(model, data, TrackerOptions())),
-        ("full 29-state filter", per_frame_forward(model, data, TrackerOptions(scheme="full"))),
-        ("cascade, constant velocity", per_frame_forward(model, data, TrackerOptions(process="constant_velocity"))),
-        ("cascade, paper's extrapolation", per_frame_forward(model, data, TrackerOptions(missing="extrapolate"))),
-        ("cascade + RTS smoother (total)", per_frame_total(lambda: track(model, data, smooth=True), data.n_frames)),
+        ("full 29-state filter (default)", per_frame_forward(model, data, TrackerOptions())),
+        ("four-filter cascade (the paper's)", per_frame_forward(model, data, cascade)),
+        ("full, constant velocity", per_frame_forward(model, data, TrackerOptions(process="constant_velocity"))),
+        ("cascade, constant velocity", per_frame_forward(model, data, replace(cascade, process="constant_velocity"))),
+        ("cascade, paper's extrapolation", per_frame_forward(model, data, replace(cascade, missing="extrapolate"))),
+        ("full + RTS smoother (total)", per_frame_total(lambda: track(model, data, smooth=True), data.n_frames)),
+        (
+            "cascade + RTS smoother (total)",
+            per_frame_total(lambda: track(model, data, cascade, smooth=True), data.n_frames),
+        ),
         ("frame-wise least squares", statistics.median(baseline(model, data) for _ in range(3))),
     ]
     for name, us in rows:
         print(f"  {name:34s} median {us:8.1f} us per frame")
     ratios = [baseline(model, data) / track(model, data).median_us for _ in range(REPEATS)]
     print(
-        f"  baseline / cascade speed ratio, {REPEATS} interleaved pairs: median {statistics.median(ratios):.1f} x "
+        f"  baseline / default speed ratio, {REPEATS} interleaved pairs: median {statistics.median(ratios):.1f} x "
         f"(min {min(ratios):.1f} x, max {max(ratios):.1f} x)"
     )
 

@@ -1,6 +1,6 @@
 """Fit the per-group SD calibration of core/tracking/uncertainty.py on a training population.
 
-Run: .venv/bin/python benchmarks/fit_uncertainty.py [N] [--first-seed 100]   (default 20 subjects from seed 100)
+Run: .venv/bin/python benchmarks/fit_uncertainty.py [N] [--first-seed 100] [--scheme full|cascade]   (default 20 from seed 100)
 Each subject (both hands) is simulated by the population simulator, calibrated from its own trial, and
 its pinch and grasp tracked forward and smoothed with the filter's raw SDs (``--raw-sd``). Per joint group
 and pass, ``(k, c)`` of ``sd = sqrt((k sd_filter)^2 + c^2)`` are chosen on a grid so that the true angle
@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 TARGET = 0.95
 
 
-def collect(seed: int, hand: str) -> dict:
+def collect(seed: int, hand: str, scheme: str = "full") -> dict:
     """{(pass, group): (abs error deg, raw SD deg, hidden)} over pinch and grasp of one subject-hand."""
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
@@ -49,7 +49,7 @@ def collect(seed: int, hand: str) -> dict:
             truth = read_angles_csv(folder / "truth" / f"{trial}_angles.csv")[:, 2:-1]
             vis = data.visible()
             for name, smooth in (("forward", False), ("smoothed", True)):
-                res = track(model, data, TrackerOptions(sd_calibration=False), smooth=smooth)
+                res = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
                 for group, joints in GROUPS.items():
                     for j in joints:
                         i = STATE_INDEX[j]
@@ -76,11 +76,12 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, flo
     return best[1:]
 
 
-def main(n: int, first: int) -> None:
-    jobs = [(s, h) for s in range(first, first + n) for h in ("right", "left")]
+def main(n: int, first: int, scheme: str = "full") -> None:
+    jobs = [(s, h, scheme) for s in range(first, first + n) for h in ("right", "left")]
     with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
         rows = list(pool.map(collect, *zip(*jobs)))
-    print(f"fitted on seeds {first}-{first + n - 1}, both hands ({len(rows)} subject-hands), pinch and grasp")
+    print(f"{scheme} filter, fitted on seeds {first}-{first + n - 1}, both hands ({len(rows)} subject-hands), "
+          "pinch and grasp")  # fmt: skip
     table: dict[str, dict[str, tuple[float, float]]] = {}
     for key in rows[0]:
         err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
@@ -89,10 +90,11 @@ def main(n: int, first: int) -> None:
         print(f"  {key[0]:8s} {key[1]:10s} raw {100 * raw:5.1f} % -> k {k:.2f}, c {c:.1f} deg: {100 * cov:5.1f} % all, "
               f"{100 * cov_h:5.1f} % hidden")  # fmt: skip
         table.setdefault(key[0], {})[key[1]] = (round(k, 2), round(c, 1))
-    print("CALIBRATION = " + repr(table))
+    print(f"CALIBRATION[{scheme!r}] = " + repr(table))
 
 
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     first = int(sys.argv[sys.argv.index("--first-seed") + 1]) if "--first-seed" in sys.argv else 100
-    main(int(next((a for a in args if a != str(first)), 20)), first)
+    scheme = sys.argv[sys.argv.index("--scheme") + 1] if "--scheme" in sys.argv else "full"
+    main(int(next((a for a in args if a not in (str(first), scheme)), 20)), first, scheme)

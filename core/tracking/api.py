@@ -152,7 +152,7 @@ def track(
     if smooth:
         states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options), pts)
         if tracker.options.sd_calibration:
-            sd = calibrated_sd(sd, smoothed=True)
+            sd = calibrated_sd(sd, smoothed=True, scheme=tracker.options.scheme)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)

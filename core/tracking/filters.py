@@ -119,7 +119,7 @@ def build_bank(
         qd[k, : len(s.idx)] = q
         sd_filter[s.idx] = k
         sd_row[s.idx] = np.arange(len(s.idx))
-    k_sd, c_sd = factors(calibrated=opts.sd_calibration)
+    k_sd, c_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):

@@ -4,8 +4,13 @@ Everything that shows or takes an option (``handtrack track``/``live`` flags, th
 panels, the session file) is generated from :func:`option_specs`, so a field added here is added
 everywhere with its default stated once.
 
-scheme : ``cascade`` (the paper: root -> index-middle-wrist -> thumb, ring-little) or ``full``
-    (one 29-state filter).
+scheme : ``full`` (one 29-state filter, the default) or ``cascade`` (the paper: root ->
+    index-middle-wrist -> thumb, ring-little). The cascade fixes the wrist from the index and
+    middle fingers alone, so a wrist error there is absorbed by the thumb's and the ring and little
+    fingers' angles; one filter weighs every marker for every state. On the 18 real Qualisys
+    trials resting digits moving more than twice their marker lines went 23 -> 15 of 72, on the
+    population simulator the worst PIP/DIP/IP RMSE 1.62/1.89 -> 1.50/1.84 deg; it costs about
+    twice the cascade's time per frame (44 vs 20 us, ``benchmarks/bench_tracking.py``).
 process : ``random_walk`` (the paper's static model; ``*_velocity_sd`` are the paper's sigma_R)
     or ``constant_velocity`` (states and rates; ``*_accel_sd`` drive it).
 missing : ``drop`` (missing markers contribute no rows) or ``extrapolate`` (the paper: a
@@ -48,7 +53,7 @@ def _opt(default: Any, label: str, help: str, unit: str = "", flag: str = "", ch
 class TrackerOptions:
     """How the EKF runs (see the module docstring for what each setting does)."""
 
-    scheme: str = _opt("cascade", "Filter layout", "four filters in the paper's order, or one 29-state filter",
+    scheme: str = _opt("full", "Filter layout", "one 29-state filter, or the paper's four filters in order",
                        choices=SCHEMES)  # fmt: skip
     process: str = _opt("random_walk", "Motion model", "random walk (the paper) or constant velocity",
                         choices=PROCESS_MODELS)  # fmt: skip

@@ -31,52 +31,72 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "thumb IP": ("T_IP_flex",),
 }
 
-# (k, c_deg) per group, forward and smoothed: printed by benchmarks/fit_uncertainty.py
-# fitted on seeds 100-119, both hands, pinch and grasp (40 subject-hands); raw coverage was 80 % (MCP) and
-# 99-99.9 % (PIP, DIP, thumb) before the calibration fitted the markers' offsets across the digit (then MCP c was
-# 1.5 deg); now 95 % (MCP) and 99.6-99.9 %: the MCP error is mostly a per-trial bias, the others' SDs carry the wide skin slide
-CALIBRATION: dict[str, dict[str, tuple[float, float]]] = {
-    "forward": {
-        "finger MCP": (0.5, 0.6),
-        "finger PIP": (0.6, 0.0),
-        "finger DIP": (0.55, 0.7),
-        "thumb MCP": (0.6, 0.2),
-        "thumb IP": (0.65, 0.1),
+# (k, c_deg) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py [--scheme cascade], fitted on
+# seeds 100-119, both hands, pinch and grasp (40 subject-hands). The two filters' raw SDs differ: the full filter's
+# cover 99.7-100 % in every group; the cascade's 95 % for MCP (whose error there is mostly a per-trial bias) and
+# 99.6-99.9 % for the others (before the calibration fitted the markers' offsets across the digit, the cascade's MCP
+# was 80 %, c 1.5 deg), so each scheme has its own factors.
+CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float]]]] = {
+    "full": {
+        "forward": {
+            "finger MCP": (0.45, 0.3),
+            "finger PIP": (0.5, 0.4),
+            "finger DIP": (0.5, 0.7),
+            "thumb MCP": (0.55, 0.2),
+            "thumb IP": (0.55, 0.6),
+        },
+        "smoothed": {
+            "finger MCP": (0.55, 0.0),
+            "finger PIP": (0.5, 0.1),
+            "finger DIP": (0.45, 0.7),
+            "thumb MCP": (0.55, 0.0),
+            "thumb IP": (0.6, 0.3),
+        },
     },
-    "smoothed": {
-        "finger MCP": (0.55, 0.5),
-        "finger PIP": (0.55, 0.0),
-        "finger DIP": (0.55, 0.6),
-        "thumb MCP": (0.55, 0.3),
-        "thumb IP": (0.65, 0.2),
+    "cascade": {
+        "forward": {
+            "finger MCP": (0.5, 0.6),
+            "finger PIP": (0.6, 0.0),
+            "finger DIP": (0.55, 0.7),
+            "thumb MCP": (0.6, 0.2),
+            "thumb IP": (0.65, 0.1),
+        },
+        "smoothed": {
+            "finger MCP": (0.55, 0.5),
+            "finger PIP": (0.55, 0.0),
+            "finger DIP": (0.55, 0.6),
+            "thumb MCP": (0.55, 0.3),
+            "thumb IP": (0.65, 0.2),
+        },
     },
 }
 
 
-def _factors(smoothed: bool) -> tuple[np.ndarray, np.ndarray]:
+def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray]:
     k = np.ones(N_STATES)
     c = np.zeros(N_STATES)
-    for g, (kg, cg) in CALIBRATION["smoothed" if smoothed else "forward"].items():
+    for g, (kg, cg) in CALIBRATION[scheme]["smoothed" if smoothed else "forward"].items():
         for name in GROUPS[g]:
             k[STATE_INDEX[name]] = kg
             c[STATE_INDEX[name]] = np.radians(cg)
     return k, c
 
 
-_FACTORS = {False: _factors(False), True: _factors(True)}
+_FACTORS = {(scheme, smoothed): _factors(scheme, smoothed) for scheme in CALIBRATION for smoothed in (False, True)}
 
 
-def calibrated_sd(sd_rad: np.ndarray, smoothed: bool = False) -> np.ndarray:
-    """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29))."""
-    k, c = _FACTORS[smoothed]
+def calibrated_sd(sd_rad: np.ndarray, smoothed: bool = False, scheme: str = "full") -> np.ndarray:
+    """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
+    ``scheme`` (TrackerOptions.scheme)."""
+    k, c = _FACTORS[scheme, smoothed]
     return np.sqrt((k * sd_rad) ** 2 + c**2)
 
 
-def factors(smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """(k, c in internal units) per state; the identity when not ``calibrated``."""
+def factors(smoothed: bool = False, calibrated: bool = True, scheme: str = "full") -> tuple[np.ndarray, np.ndarray]:
+    """(k, c in internal units) per state for a ``scheme``; the identity when not ``calibrated``."""
     if not calibrated:
         return np.ones(N_STATES), np.zeros(N_STATES)
-    return _FACTORS[smoothed]
+    return _FACTORS[scheme, smoothed]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -59,7 +59,7 @@ def test_the_basic_choices_set_the_options_and_the_advanced_fields(qtbot):
 def test_engine_command_round_trips_through_the_cli_parser():
     opts = replace(
         TrackerOptions(),
-        scheme="full",
+        scheme="cascade",  # not the default: the round trip must carry it
         gate=15.5,
         marker_sd_mm=0.9,
         joint_limits=False,

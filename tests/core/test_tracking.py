@@ -358,7 +358,7 @@ def test_reported_sd_is_the_calibrated_filter_sd(session):
     raw = track(model, data, TrackerOptions(sd_calibration=False))
     cal = track(model, data)
     np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd), rtol=1e-12)
-    k, c = CALIBRATION["forward"]["finger PIP"]
+    k, c = CALIBRATION["full"]["forward"]["finger PIP"]  # the default scheme's
     i = STATE_INDEX[GROUPS["finger PIP"][0]]
     np.testing.assert_allclose(cal.sd[:, i], np.sqrt((k * raw.sd[:, i]) ** 2 + np.radians(c) ** 2), rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
