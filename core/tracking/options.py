@@ -5,8 +5,8 @@ panels, the session file) is generated from :func:`option_specs`, so a field add
 everywhere with its default stated once.
 
 scheme : ``full`` (one 29-state filter, the default) or ``cascade`` (the paper: root ->
-    index-middle-wrist -> thumb, ring-little). The cascade fixes the wrist from the index and
-    middle fingers alone, so a wrist error there is absorbed by the thumb's and the ring and little
+    index-middle-wrist -> thumb, ring-little). The cascade fixes the wrist from the palm and the
+    index and middle fingers alone, so a wrist error there is absorbed by the thumb's and the ring and little
     fingers' angles; one filter weighs every marker for every state. On the 18 real Qualisys
     trials resting digits moving more than twice their marker lines went 23 -> 15 of 72, on the
     population simulator the worst PIP/DIP/IP RMSE 1.62/1.89 -> 1.50/1.84 deg; it costs about

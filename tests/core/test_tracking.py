@@ -349,16 +349,18 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
             assert sds[hidden, col].mean() > sds[~hidden, col].mean(), (extra, d)
 
 
-def test_reported_sd_is_the_calibrated_filter_sd(session):
-    """sd = sqrt((k sd_filter)^2 + c^2) per joint group; --raw-sd (sd_calibration=False) gives the filter's."""
+@pytest.mark.parametrize("scheme", ["full", "cascade"])
+def test_reported_sd_is_the_calibrated_filter_sd(session, scheme):
+    """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's own (k, c); --raw-sd
+    (sd_calibration=False) gives the filter's."""
     from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd
 
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
-    raw = track(model, data, TrackerOptions(sd_calibration=False))
-    cal = track(model, data)
-    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd), rtol=1e-12)
-    k, c = CALIBRATION["full"]["forward"]["finger PIP"]  # the default scheme's
+    raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme))
+    cal = track(model, data, TrackerOptions(scheme=scheme))
+    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, scheme=scheme), rtol=1e-12)
+    k, c = CALIBRATION[scheme]["forward"]["finger PIP"]
     i = STATE_INDEX[GROUPS["finger PIP"][0]]
     np.testing.assert_allclose(cal.sd[:, i], np.sqrt((k * raw.sd[:, i]) ** 2 + np.radians(c) ** 2), rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
