@@ -84,7 +84,7 @@ def evaluate(seed: int, hand: str, limits: bool, arch: bool = False) -> dict:
                 for k, d in enumerate("TIMRL"):
                     miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
                     hidden.append(np.sqrt(np.nanmean(err[miss, k] ** 2)) if miss.any() else np.nan)
-                    seen.append(np.sqrt(np.nanmean(err[~miss & started, k] ** 2)))
+                    seen.append(np.sqrt(np.nanmean(err[~miss, k] ** 2)))  # before the start: NaN, left out
                     sse.append(np.nansum(err[miss, k] ** 2))
                     n_hidden.append(int(np.isfinite(err[miss, k]).sum()))
                 out_row[f"{trial}_{name}_hidden"] = np.array(hidden)

@@ -201,7 +201,7 @@ def test_marker_line_angles_of_resting_straight_joints_keep_their_size(hand):
             for joint, angle in marker_flexion_deg(obs, kin.marker_labels, d, hand, truth[:, kin.n_markers]).items():
                 ratios.append(np.std(angle) / np.std(np.degrees(q[:, STATE_INDEX[joint]])))
     # skin-stretch joint markers turn at half the joint's angle, so the lines can turn more than the joint
-    # (measured 0.99-1.65 over 16 subject-hands); 2x is the resting criterion's own allowance
+    # (measured here 0.98-1.26; the signed 3-D angle gives 0.71-5.5); 2x is the resting criterion's own allowance
     assert 0.8 < min(ratios) and max(ratios) < 2.0, (min(ratios), max(ratios))
 
 
