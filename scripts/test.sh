@@ -4,4 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 .venv/bin/ruff check core app tests benchmarks scripts
-exec xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -m pytest "$@"
+# Two test processes (pytest-xdist) share the virtual display; each test file stays on one of them, so a
+# file's shared fixtures (a fork server, a simulated session) are made once. HT_TEST_WORKERS=0 runs in one
+# process; more workers help only on a machine with more cores.
+exec xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -m pytest -n "${HT_TEST_WORKERS:-2}" --dist loadfile "$@"
