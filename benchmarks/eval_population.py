@@ -1,7 +1,8 @@
 """Accuracy over a population of simulated subjects (core.simulate.population), both hands: the worst subject
 and the spread, never one seed.
 
-Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--workers K]   (default 20)
+Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--workers K]
+(default 20 subjects; ``--scheme cascade``: the paper's four filters instead of the default one).
 ``--arch``: subjects whose palm arches (issue 15); without it, how many rigid palms calibration gave an arch.
 Each subject (seeds 0..N-1, right and left) is calibrated by the library from its own 30 s trial, then its
 pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
@@ -38,7 +39,7 @@ COVERAGE_GROUPS = {
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
-def evaluate(seed: int, hand: str, limits: bool, arch: bool = False) -> dict:
+def evaluate(seed: int, hand: str, limits: bool, arch: bool = False, scheme: str = "full") -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
@@ -55,7 +56,7 @@ def evaluate(seed: int, hand: str, limits: bool, arch: bool = False) -> dict:
         out = Path(tmp)
         simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch)
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
-        model, opts = cal.model, TrackerOptions(joint_limits=limits)
+        model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme)
         out_row["verdict"] = cal.report.verdict
         out_row["arch_fitted"] = model.arch is not None
         out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
@@ -130,12 +131,12 @@ def spread(values: list[float], rows: list[dict]) -> str:
     )
 
 
-def main(n: int, limits: bool, workers: int, arch: bool = False) -> None:
-    jobs = [(s, h, limits, arch) for s in range(n) for h in ("right", "left")]
+def main(n: int, limits: bool, workers: int, arch: bool = False, scheme: str = "full") -> None:
+    jobs = [(s, h, limits, arch, scheme) for s in range(n) for h in ("right", "left")]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
     print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}, "
-          f"palm {'arching' if arch else 'rigid'}")  # fmt: skip
+          f"palm {'arching' if arch else 'rigid'}, filter layout {scheme}")  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
     fitted = [r for r in rows if r["arch_fitted"]]
@@ -202,8 +203,13 @@ def main(n: int, limits: bool, workers: int, arch: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if not a.startswith("--")]
-    k = sys.argv.index("--workers") + 1 if "--workers" in sys.argv else None
-    workers = int(sys.argv[k]) if k else (os.cpu_count() or 1)
-    n = int(next((a for a in args if not k or a != sys.argv[k]), 20))
-    main(n, "--no-limits" not in sys.argv, workers, "--arch" in sys.argv)
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("n_subjects", nargs="?", type=int, default=20)
+    ap.add_argument("--no-limits", action="store_true")
+    ap.add_argument("--arch", action="store_true")
+    ap.add_argument("--scheme", default="full", choices=("full", "cascade"))
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    a = ap.parse_args()
+    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme)

@@ -71,9 +71,10 @@ def wrist_point(points: np.ndarray, labels: tuple[str, ...]) -> np.ndarray | Non
     return None
 
 
-def evaluate(model, data, task: str, hand: str) -> dict:
-    res = track(model, data)
-    free = track(model, data, replace(TrackerOptions(), joint_limits=False))
+def evaluate(model, data, task: str, hand: str, scheme: str = "full") -> dict:
+    opts = TrackerOptions(scheme=scheme)
+    res = track(model, data, opts)
+    free = track(model, data, replace(opts, joint_limits=False))
     kin = HandKinematics(model)
     ok = np.isfinite(res.states).all(axis=1)
     pred = kin.points_many(res.states[ok])[:, : kin.n_markers]
@@ -152,7 +153,7 @@ def calibrate_group(trials: list, group: list[int], hand: str = "right"):
 MORE = ROOT.parent / "shared" / "realdata" / "qualisys-hand-flexion-more"
 
 
-def summary_of_all(hand: str, only: str = "") -> int:
+def summary_of_all(hand: str, only: str = "", scheme: str = "full") -> int:
     """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each
     calibrated on itself with estimated thicknesses, against the generalisation issue's real-data criteria."""
     mapping = load_label_map(LABEL_MAP)
@@ -167,7 +168,7 @@ def summary_of_all(hand: str, only: str = "") -> int:
         except ValueError as exc:
             refused.append(f"{f.name}: {exc}")
             continue
-        r = evaluate(model, data, task, hand)
+        r = evaluate(model, data, task, hand, scheme)
         lost += r["frames"] - r["tracked"]
         over_3mm += [f"{f.stem} {d} {v:.1f}" for d, v in r["rms"].items() if v > 3.0]
         for ref in weak_corr:
@@ -197,9 +198,10 @@ def main() -> int:
     ap.add_argument("--all", action="store_true", help="all 18 trials, each calibrated on itself: the summary")
     ap.add_argument("--hand", default="right")
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
+    ap.add_argument("--scheme", default="full", choices=("full", "cascade"), help="the tracker's filter layout")
     args = ap.parse_args()
     if args.all:
-        return summary_of_all(args.hand, args.only)
+        return summary_of_all(args.hand, args.only, args.scheme)
     files, trials = load_trials()
     groups = placement_groups_of(trials, args.together)
     print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))
@@ -212,7 +214,7 @@ def main() -> int:
         print(f"   failed checks: {', '.join(fails) or 'none'}")
         for i in g:
             task = files[i].stem.removesuffix("_trial0")
-            r = evaluate(cal.model, trials[i], task, args.hand)
+            r = evaluate(cal.model, trials[i], task, args.hand, args.scheme)
             print(f"-- {task}: tracked {r['tracked']}/{r['frames']} frames")
             print("   marker RMS per digit (mm): " + ", ".join(f"{d} {v:.2f}" for d, v in r["rms"].items()))
             print(f"   inside physiological ranges without limits: {100 * r['inside']:.1f} % of frames {r['outside']}")
