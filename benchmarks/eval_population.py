@@ -1,8 +1,10 @@
 """Accuracy over a population of simulated subjects (core.simulate.population), both hands: the worst subject
 and the spread, never one seed.
 
-Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--workers K]
-(default 20 subjects; ``--scheme cascade``: the paper's four filters instead of the default one).
+Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--tips-first]
+[--workers K] (default 20 subjects; ``--scheme cascade``: the paper's four filters instead of the default one;
+``--tips-first``: occlusions as a real grasping recording loses markers, mostly fingertips in longer gaps,
+instead of evenly over the digit markers; ``core.simulate.trials.occlusion_shares``).
 ``--arch``: subjects whose palm arches (issue 15); without it, how many rigid palms calibration gave an arch.
 Each subject (seeds 0..N-1, right and left) is calibrated by the library from its own 30 s trial, then its
 pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
@@ -39,7 +41,7 @@ COVERAGE_GROUPS = {
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
-def evaluate(seed: int, hand: str, limits: bool, arch: bool = False, scheme: str = "full") -> dict:
+def evaluate(seed: int, hand: str, limits: bool, arch: bool = False, scheme: str = "full", tips: bool = False) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
@@ -54,7 +56,7 @@ def evaluate(seed: int, hand: str, limits: bool, arch: bool = False, scheme: str
     out_row: dict = {"seed": seed, "hand": hand}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch)
+        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips)
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
         model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme)
         out_row["verdict"] = cal.report.verdict
@@ -131,12 +133,13 @@ def spread(values: list[float], rows: list[dict]) -> str:
     )
 
 
-def main(n: int, limits: bool, workers: int, arch: bool = False, scheme: str = "full") -> None:
-    jobs = [(s, h, limits, arch, scheme) for s in range(n) for h in ("right", "left")]
+def main(n: int, limits: bool, workers: int, arch: bool = False, scheme: str = "full", tips: bool = False) -> None:
+    jobs = [(s, h, limits, arch, scheme, tips) for s in range(n) for h in ("right", "left")]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
     print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}, "
-          f"palm {'arching' if arch else 'rigid'}, filter layout {scheme}")  # fmt: skip
+          f"palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
+          f"occlusions {'tips first' if tips else 'even'}")  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
     fitted = [r for r in rows if r["arch_fitted"]]
@@ -210,6 +213,7 @@ if __name__ == "__main__":
     ap.add_argument("--no-limits", action="store_true")
     ap.add_argument("--arch", action="store_true")
     ap.add_argument("--scheme", default="full", choices=("full", "cascade"))
+    ap.add_argument("--tips-first", action="store_true")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     a = ap.parse_args()
-    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme)
+    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme, a.tips_first)

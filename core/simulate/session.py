@@ -82,11 +82,14 @@ def simulate_session(
     offset_mm: float = 0.3,
     population: bool = False,
     arch: bool = False,
+    tips_first: bool = False,
 ) -> dict[str, Path]:
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
 
     ``population``: a subject of ``core.simulate.population`` (pass ``offset_mm`` = its 1 mm) instead
-    of the sample session's narrower simulator.
+    of the sample session's narrower simulator. ``tips_first``: occlusions as a real grasping recording
+    loses markers (``trials.occlusion_shares``: mostly fingertips, the thumb's above all, in longer gaps)
+    instead of evenly over the digit markers.
 
     ``truth/`` holds ``model.json`` (the true hand model) and, per trial, ``<trial>_angles.csv``,
     ``<trial>_positions.csv`` (interfaces.md columns) and ``<trial>_missing.csv``;
@@ -120,10 +123,12 @@ def simulate_session(
     for name, q in trajectories.items():
         if population:  # placement errors across the digit, fixed on the skin; the hand may be outside the model
             truth = true_points(kin, q, dev_offset)
-            obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=0.0, occlusion=occlusion, truth=truth)
+            obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=0.0, occlusion=occlusion, truth=truth,
+                                 tips_first=tips_first)  # fmt: skip
             obs += lateral_offsets(kin, truth, placement_rng(seed), offset_mm)
         else:
-            obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion)
+            obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion,
+                                 tips_first=tips_first)  # fmt: skip
         n_missing = (~np.isfinite(obs).all(axis=2)).sum(axis=1)
         data = MarkerData(MARKER_LABELS, RATE_HZ, obs, str(out / f"{name}.c3d"))
         write_c3d(data, out / f"{name}.c3d")

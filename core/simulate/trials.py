@@ -272,6 +272,22 @@ def placement_shift(
     return out[:, : kin.n_markers] - base[:, : kin.n_markers]
 
 
+def occlusion_shares(kin: HandKinematics) -> np.ndarray:
+    """Each marker's missing fraction relative to the mean digit marker's, as real grasping loses them.
+
+    Real capture loses fingertips far more than knuckles (the tips face the object and each other): in
+    the QTM glove recording of ../shared/realdata/ (60 s) only tips have gaps, the thumb's in 8 % of frames,
+    the middle and ring tips' in 1.3 and 0.7 %, gaps of 16-57 frames at 100 Hz. Here: the thumb tip 4x the
+    mean, the finger tips 1.5x, every other digit and palm marker 0.5x (gaps in them do happen elsewhere: a
+    fist hides the knuckles' markers from some cameras)."""
+    share = np.full(kin.n_markers, 0.5)
+    ms = kin.marker_set
+    for d in "TIMRL":
+        tip = ms.digit_markers(d)[-1].label
+        share[ms.index[tip]] = 4.0 if d == "T" else 1.5
+    return share
+
+
 def observe(
     kin: HandKinematics,
     q: np.ndarray,
@@ -281,6 +297,7 @@ def observe(
     occlusion: float = 0.03,
     clear_start: int = 12,
     truth: np.ndarray | None = None,
+    tips_first: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What a camera system records: markers + placement offsets fixed on the skin + noise, with occlusion bursts.
 
@@ -298,11 +315,13 @@ def observe(
     offsets[:k] = 0.0  # the bracelet is a rigid, known rectangle (other root markers: learned as placed)
     obs += placement_shift(kin, q, offsets, model_pts) + rng.normal(0.0, noise_mm, obs.shape)
     if occlusion > 0:
-        mean_len = 27.0
+        lo_len, hi_len = (19, 69) if tips_first else (6, 49)
+        mean_len = 0.5 * (lo_len + hi_len - 1)
+        share = occlusion_shares(kin) if tips_first else None
         for m in range(n_markers):
-            frac = occlusion if m >= k else occlusion / 6
+            frac = occlusion / 6 if m < k else (occlusion if share is None else occlusion * share[m])
             for _ in range(rng.poisson(frac * (n - clear_start) / mean_len)):
-                length = int(rng.integers(6, 49))
+                length = int(rng.integers(lo_len, hi_len))
                 start = int(rng.integers(clear_start, max(clear_start + 1, n - length)))
                 obs[start : start + length, m] = np.nan
         # never lose two bracelet markers at once: of any overlap, only the first stays lost

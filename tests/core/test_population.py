@@ -62,3 +62,31 @@ def test_placement_errors_lie_across_the_digit_and_stay_on_the_skin():
     seg = truth[:, n + i_dip] - truth[:, n + i_pip]
     r = kin.marker_set.index["I_PIP"]
     assert np.abs(np.einsum("ij,ij->i", off[:, r], seg)).max() < 1e-9  # across the segment, not along it
+
+
+def test_tips_first_occlusion_loses_fingertips_as_the_real_glove_recording_does():
+    """``observe(..., tips_first=True)``: the thumb tip is lost most, then the finger tips, knuckles least, in gaps
+    of 19-68 frames (the real recording: 16-57 frames at 100 Hz); the bracelet keeps its rare single losses."""
+    from handtrack.simulate.trials import grasp_trajectory, observe
+
+    kin = HandKinematics(population_subject(0)[0])
+    ms = kin.marker_set
+    lost = []
+    lengths = []
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        obs, _ = observe(kin, grasp_trajectory(rng), rng, tips_first=True)
+        miss = ~np.isfinite(obs[:, :, 0])
+        lost.append(miss.mean(axis=0))
+        for m in range(len(ms.root_rows), kin.n_markers):
+            d = np.diff(np.r_[0, miss[:, m].astype(int), 0])
+            runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+            lengths += list(runs)
+    lost = np.mean(lost, axis=0)
+    share = {lab: lost[ms.index[lab]] for lab in ms.labels}
+    tips = [f"{d}_TIP" for d in "IMRL"]
+    knuckles = [f"{d}_{j}" for d in "IMRL" for j in ("MCP", "PIP", "DIP")]
+    assert share["T_TIP"] > 1.8 * np.mean([share[t] for t in tips]) > 3.0 * np.mean([share[k] for k in knuckles])
+    assert 0.08 < share["T_TIP"] < 0.16  # the thumb tip 4x the 3 % mean
+    runs = np.array(lengths)
+    assert runs.min() >= 19 and np.percentile(runs, 90) <= 68 + 20  # overlapping gaps may join
