@@ -273,13 +273,12 @@ def placement_shift(
 
 
 def occlusion_shares(kin: HandKinematics) -> np.ndarray:
-    """Each marker's missing fraction relative to the mean digit marker's, as real grasping loses them.
+    """Each marker's missing fraction as a multiple of ``observe``'s ``occlusion``, as real grasping loses them.
 
-    Real capture loses fingertips far more than knuckles (the tips face the object and each other): in
-    the QTM glove recording of ../shared/realdata/ (60 s) only tips have gaps, the thumb's in 8 % of frames,
-    the middle and ring tips' in 1.3 and 0.7 %, gaps of 16-57 frames at 100 Hz. Here: the thumb tip 4x the
-    mean, the finger tips 1.5x, every other digit and palm marker 0.5x (gaps in them do happen elsewhere: a
-    fist hides the knuckles' markers from some cameras)."""
+    In the QTM glove recording of ../shared/realdata/ (60 s) only fingertips have gaps: the thumb's in 8 % of
+    frames, the middle and ring tips' in 1.3 and 0.7 %, in gaps of 16-57 frames at 100 Hz. Here the thumb tip
+    is 4x, the finger tips 1.5x, and every other digit or palm marker 0.5x. The last is our choice, not the
+    recording's: it keeps hidden knuckles in the test. With the default 3 % that is 12 %, 4.5 % and 1.5 %."""
     share = np.full(kin.n_markers, 0.5)
     ms = kin.marker_set
     for d in "TIMRL":
