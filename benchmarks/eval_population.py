@@ -41,7 +41,9 @@ COVERAGE_GROUPS = {
 FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
-def evaluate(seed: int, hand: str, limits: bool, arch: bool = False, scheme: str = "full", tips: bool = False) -> dict:
+def evaluate(
+    seed: int, hand: str, limits: bool, arch: bool = False, scheme: str = "full", tips_first: bool = False
+) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
@@ -56,7 +58,7 @@ def evaluate(seed: int, hand: str, limits: bool, arch: bool = False, scheme: str
     out_row: dict = {"seed": seed, "hand": hand}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips)
+        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first)
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
         model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme)
         out_row["verdict"] = cal.report.verdict
@@ -133,13 +135,15 @@ def spread(values: list[float], rows: list[dict]) -> str:
     )
 
 
-def main(n: int, limits: bool, workers: int, arch: bool = False, scheme: str = "full", tips: bool = False) -> None:
-    jobs = [(s, h, limits, arch, scheme, tips) for s in range(n) for h in ("right", "left")]
+def main(
+    n: int, limits: bool, workers: int, arch: bool = False, scheme: str = "full", tips_first: bool = False
+) -> None:
+    jobs = [(s, h, limits, arch, scheme, tips_first) for s in range(n) for h in ("right", "left")]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
     print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}, "
           f"palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
-          f"occlusions {'tips first' if tips else 'even'}")  # fmt: skip
+          f"occlusions {'tips first' if tips_first else 'even'}")  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
     fitted = [r for r in rows if r["arch_fitted"]]
