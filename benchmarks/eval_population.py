@@ -212,11 +212,13 @@ def main(
 if __name__ == "__main__":
     import argparse
 
+    from handtrack.tracking.options import SCHEMES, TrackerOptions
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("n_subjects", nargs="?", type=int, default=20)
     ap.add_argument("--no-limits", action="store_true")
     ap.add_argument("--arch", action="store_true")
-    ap.add_argument("--scheme", default="full", choices=("full", "cascade"))
+    ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES)
     ap.add_argument("--tips-first", action="store_true")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     a = ap.parse_args()

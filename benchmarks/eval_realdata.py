@@ -43,7 +43,7 @@ from handtrack.model.kinematics import HandKinematics  # noqa: E402
 from handtrack.model.layout import ARCH, DIGITS, STATE_INDEX  # noqa: E402
 from handtrack.model.limits import LIMITS_DEG  # noqa: E402
 from handtrack.tracking.api import track  # noqa: E402
-from handtrack.tracking.options import TrackerOptions  # noqa: E402
+from handtrack.tracking.options import SCHEMES, TrackerOptions  # noqa: E402
 
 DATA = ROOT / "tests/data/realdata/qualisys-hand-flexion"
 LABEL_MAP = ROOT / "resources/label_maps/qualisys-ganguly-2021.json"
@@ -198,7 +198,7 @@ def main() -> int:
     ap.add_argument("--all", action="store_true", help="all 18 trials, each calibrated on itself: the summary")
     ap.add_argument("--hand", default="right")
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
-    ap.add_argument("--scheme", default="full", choices=("full", "cascade"), help="the tracker's filter layout")
+    ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES, help="the tracker's filter layout")
     args = ap.parse_args()
     if args.all:
         return summary_of_all(args.hand, args.only, args.scheme)

@@ -94,7 +94,13 @@ def main(n: int, first: int, scheme: str = "full") -> None:
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if not a.startswith("--")]
-    first = int(sys.argv[sys.argv.index("--first-seed") + 1]) if "--first-seed" in sys.argv else 100
-    scheme = sys.argv[sys.argv.index("--scheme") + 1] if "--scheme" in sys.argv else "full"
-    main(int(next((a for a in args if a not in (str(first), scheme)), 20)), first, scheme)
+    import argparse
+
+    from handtrack.tracking.options import SCHEMES, TrackerOptions
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("n_subjects", nargs="?", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=100)
+    ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES)
+    a = ap.parse_args()
+    main(a.n_subjects, a.first_seed, a.scheme)

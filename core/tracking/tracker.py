@@ -283,7 +283,7 @@ class Tracker:
         """(29,) the standard deviation of every state after the last frame (mm, rad; with ``degrees`` the
         angles in degrees, as the CSVs): calibrated per joint group (``core.tracking.uncertainty``) unless
         ``raw`` or the options turn that off."""
-        k, c = (self.bank.sd_k, self.bank.sd_c) if not raw else factors(calibrated=False)
+        k, c = (self.bank.sd_k, self.bank.sd_c) if not raw else factors(scheme=self.options.scheme, calibrated=False)
         out = np.empty(N_STATES)
         sd_from_covariance(self.bank.p3, self.bank.sd_filter, self.bank.sd_row, k, c, 3 if degrees else N_STATES, out)
         return out

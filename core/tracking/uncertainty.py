@@ -85,14 +85,14 @@ def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray]:
 _FACTORS = {(scheme, smoothed): _factors(scheme, smoothed) for scheme in CALIBRATION for smoothed in (False, True)}
 
 
-def calibrated_sd(sd_rad: np.ndarray, smoothed: bool = False, scheme: str = "full") -> np.ndarray:
+def calibrated_sd(sd_rad: np.ndarray, *, scheme: str, smoothed: bool = False) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
-    ``scheme`` (TrackerOptions.scheme)."""
+    ``scheme`` (TrackerOptions.scheme, whose default is stated there only)."""
     k, c = _FACTORS[scheme, smoothed]
     return np.sqrt((k * sd_rad) ** 2 + c**2)
 
 
-def factors(smoothed: bool = False, calibrated: bool = True, scheme: str = "full") -> tuple[np.ndarray, np.ndarray]:
+def factors(*, scheme: str, smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(k, c in internal units) per state for a ``scheme``; the identity when not ``calibrated``."""
     if not calibrated:
         return np.ones(N_STATES), np.zeros(N_STATES)
