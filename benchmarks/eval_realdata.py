@@ -18,7 +18,9 @@ and the correlation of the tracked MCP/PIP/DIP (thumb MCP/IP) flexion with the p
 between the marker-to-marker lines around the joint: the study's wrist-MCP-PIP-DIP-tip lines (not the thumb
 TM, a joint of three angles), the wrist midway between the styloid markers RS and US (trials without both:
 PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flexion_deg``: a sideways kink
-between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle.
+between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle, and per
+trial the little MCP's range tracked without limits next to its marker-line range over the same frames (the
+lines join skin markers, which sit dorsal of the joint centres, so their zero is not the model's).
 """
 
 from __future__ import annotations
@@ -115,9 +117,15 @@ def evaluate(model, data, task: str, hand: str, scheme: str = "full") -> dict:
                 corr[ref][s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
     arch = np.percentile(deg[:, ARCH], [1, 99]) if model.arch is not None else (0.0, 0.0)
     l_mcp = free_deg[:, STATE_INDEX["L_MCP_flex"]]
+    free_ok = np.isfinite(free.states).all(axis=1)  # the study's own little-MCP angle over the same frames
+    l_line = marker_flexion_deg(
+        data.points[free_ok], data.labels, "L", hand, wrist_point(data.points[free_ok], data.labels)
+    )
+    l_line = l_line.get("L_MCP_flex", np.full(1, np.nan))
     return {
         "arch": tuple(map(float, arch)),
         "l_mcp_free": (float(l_mcp.min()), float(l_mcp.max())),
+        "l_mcp_lines": (float(np.nanmin(l_line)), float(np.nanmax(l_line))),
         "frames": data.n_frames,
         "tracked": int(ok.sum()),
         "rms": rms,
@@ -180,7 +188,8 @@ def summary_of_all(hand: str, only: str = "", scheme: str = "full") -> int:
         arch = "-" if model.arch is None else f"{r['arch'][0]:.0f}..{r['arch'][1]:.0f}"
         print(f"{f.stem}: RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
               + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
-              + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}", flush=True)  # fmt: skip
+              + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}"
+              + f" (lines {r['l_mcp_lines'][0]:.0f}..{r['l_mcp_lines'][1]:.0f})", flush=True)  # fmt: skip
     print(f"\n{len(files)} trials; refused {len(refused)}: {refused or ''}; frames lost {lost}")
     print(f"digits with predicted-marker RMS over 3 mm: {len(over_3mm)}: {', '.join(over_3mm)}")
     for ref, what in (("", "marker-line angle in the flexion plane"), ("3d_", "3-D marker-line angle, signed")):
