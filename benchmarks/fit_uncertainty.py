@@ -1,17 +1,20 @@
 """Fit the per-group SD calibration of core/tracking/uncertainty.py on a training population.
 
-Run: .venv/bin/python benchmarks/fit_uncertainty.py [N] [--first-seed 100] [--scheme full|cascade]   (default 20 from seed 100)
-Each subject (both hands) is simulated by the population simulator, calibrated from its own trial, and
-its pinch and grasp tracked forward and smoothed with the filter's raw SDs (``--raw-sd``). Per joint group
-and pass, ``(k, c)`` of ``sd = sqrt((k sd_filter)^2 + c^2)`` are chosen on a grid so that the true angle
-lies within +-1.96 SD on as close to 95 % as possible of all frames and of the frames the digit has a
-marker hidden (the larger miss of the two is minimised). Prints the CALIBRATION table to paste; the
-acceptance figures are then measured on other seeds by benchmarks/eval_population.py.
+Run: .venv/bin/python benchmarks/fit_uncertainty.py [N] [--first-seed 100] [--scheme full|cascade]
+         [--occlusions even|tips|both] [--cache FILE]          (default 20 subjects from seed 100, even)
+The table in uncertainty.py comes from ``20 --occlusions both``: each subject (both hands) is simulated by the
+population simulator with its occlusions spread evenly and again lost tips first, calibrated from its own trial,
+and its pinch and grasp tracked forward and smoothed with the filter's raw SDs (``--raw-sd``). Per joint group
+and pass, ``(k, c)`` of ``sd = sqrt((k sd_filter)^2 + c^2)`` are chosen on a grid on the frames the digit is
+seen whole, and ``k hidden`` (the same ``c``) on those it has a marker hidden, each so that the true angle lies
+within +-1.96 SD on 95 % of them with the smallest SD that does (``fit``). Prints the CALIBRATION table to
+paste; the acceptance figures are then measured on other seeds by benchmarks/eval_population.py.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -24,8 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 TARGET = 0.95
 
 
-def collect(seed: int, hand: str, scheme: str = "full") -> dict:
-    """{(pass, group): (abs error deg, raw SD deg, hidden)} over pinch and grasp of one subject-hand."""
+def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False) -> dict:
+    """{(pass, group): (abs error deg, raw SD deg, hidden)} over pinch and grasp of one subject-hand, its
+    occlusions spread evenly over the digit markers or lost tips first (``simulate_session``'s ``tips_first``)."""
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
@@ -40,7 +44,7 @@ def collect(seed: int, hand: str, scheme: str = "full") -> dict:
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        simulate_session(folder, seed, hand=hand, offset_mm=OFFSET_MM, population=True)
+        simulate_session(folder, seed, hand=hand, offset_mm=OFFSET_MM, population=True, tips_first=tips_first)
         model = calibrate(
             Subject.load(folder / "subject.json"), [read_trial(folder / "calibration.c3d").select()]
         ).model
@@ -63,33 +67,57 @@ def collect(seed: int, hand: str, scheme: str = "full") -> dict:
     return {key: tuple(np.concatenate(v) for v in parts) for key, parts in out.items()}
 
 
-def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, float, float, float]:
-    """(k, c, coverage all, coverage hidden) closest to TARGET on both."""
-    best = None
-    for k in np.arange(0.2, 3.01, 0.05):
-        for c in np.arange(0.0, 6.01, 0.1):
-            inside = err <= 1.96 * np.sqrt((k * sd) ** 2 + c**2)
-            cov, cov_h = inside.mean(), inside[hidden].mean()
-            miss = max(abs(cov - TARGET), abs(cov_h - TARGET))
-            if best is None or miss < best[0] - 1e-12:
-                best = (miss, float(k), float(c), float(cov), float(cov_h))
-    return best[1:]
+def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(k, c, k hidden, coverage seen, coverage hidden). (k, c) on the frames the digit is seen whole: of the
+    grid points whose coverage is within half a percent of TARGET, the one with the smallest mean SD (the
+    sharpest honest SD), else the closest. c stands for the calibration's bias, the same whether a marker is
+    hidden or not, so on the hidden frames only k is refitted, the same way."""
+
+    def best(e, s_, ks, cs):
+        rows = []
+        for k in ks:
+            for c in cs:
+                width = np.sqrt((k * s_) ** 2 + c**2)
+                rows.append((abs((e <= 1.96 * width).mean() - TARGET), float(width.mean()), float(k), float(c)))
+        near = [r for r in rows if r[0] <= 0.005]
+        miss, _, k, c = min(near, key=lambda r: r[1]) if near else min(rows)
+        return k, c
+
+    ks = np.arange(0.2, 3.01, 0.05)
+    seen = ~hidden
+    k, c = best(err[seen], sd[seen], ks, np.arange(0.0, 6.01, 0.1))
+    kh, _ = best(err[hidden], sd[hidden], ks, [c])
+    cov = (err[seen] <= 1.96 * np.sqrt((k * sd[seen]) ** 2 + c**2)).mean()
+    cov_h = (err[hidden] <= 1.96 * np.sqrt((kh * sd[hidden]) ** 2 + c**2)).mean()
+    return k, c, kh, float(cov), float(cov_h)
 
 
-def main(n: int, first: int, scheme: str = "full") -> None:
-    jobs = [(s, h, scheme) for s in range(first, first + n) for h in ("right", "left")]
-    with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
-        rows = list(pool.map(collect, *zip(*jobs)))
-    print(f"{scheme} filter, fitted on seeds {first}-{first + n - 1}, both hands ({len(rows)} subject-hands), "
-          "pinch and grasp")  # fmt: skip
-    table: dict[str, dict[str, tuple[float, float]]] = {}
+OCCLUSIONS = {"even": (False,), "tips": (True,), "both": (False, True)}
+
+
+def main(n: int, first: int, scheme: str = "full", occlusions: str = "even", cache: str = "") -> None:
+    jobs = [
+        (s, h, scheme, t) for s in range(first, first + n) for h in ("right", "left") for t in OCCLUSIONS[occlusions]
+    ]
+    if cache and Path(cache).exists():
+        with open(cache, "rb") as f:
+            rows = pickle.load(f)
+    else:
+        with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
+            rows = list(pool.map(collect, *zip(*jobs)))
+        if cache:
+            with open(cache, "wb") as f:
+                pickle.dump(rows, f)
+    print(f"{scheme} filter, fitted on seeds {first}-{first + n - 1}, both hands, occlusions {occlusions} "
+          f"({len(rows)} simulated sessions), pinch and grasp")  # fmt: skip
+    table: dict[str, dict[str, tuple[float, float, float]]] = {}
     for key in rows[0]:
         err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
-        k, c, cov, cov_h = fit(err, sd, hidden)
+        k, c, kh, cov, cov_h = fit(err, sd, hidden)
         raw = (err <= 1.96 * sd).mean()
-        print(f"  {key[0]:8s} {key[1]:10s} raw {100 * raw:5.1f} % -> k {k:.2f}, c {c:.1f} deg: {100 * cov:5.1f} % all, "
-              f"{100 * cov_h:5.1f} % hidden")  # fmt: skip
-        table.setdefault(key[0], {})[key[1]] = (round(k, 2), round(c, 1))
+        print(f"  {key[0]:8s} {key[1]:10s} raw {100 * raw:5.1f} % -> k {k:.2f}, c {c:.1f} deg: {100 * cov:5.1f} % seen; "
+              f"k hidden {kh:.2f}: {100 * cov_h:5.1f} % of {100 * hidden.mean():4.1f} % frames hidden")  # fmt: skip
+        table.setdefault(key[0], {})[key[1]] = (round(k, 2), round(c, 1), round(kh, 2))
     print(f"CALIBRATION[{scheme!r}] = " + repr(table))
 
 
@@ -102,5 +130,9 @@ if __name__ == "__main__":
     ap.add_argument("n_subjects", nargs="?", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES)
+    ap.add_argument(
+        "--occlusions", default="even", choices=list(OCCLUSIONS), help="spread evenly, tips first, or each subject both"
+    )
+    ap.add_argument("--cache", default="", help="keep the tracked errors in this file and reuse them (refits only)")
     a = ap.parse_args()
-    main(a.n_subjects, a.first_seed, a.scheme)
+    main(a.n_subjects, a.first_seed, a.scheme, a.occlusions, a.cache)

@@ -12,7 +12,7 @@ from handtrack.geometry.handedness import CalibrationError, check_handedness
 from handtrack.geometry.rootframe import root_frames
 from handtrack.io.markerdata import MarkerData, TrialFormatError
 from handtrack.model.kinematics import HandKinematics
-from handtrack.model.layout import FINGERS, PROTOCOL_MARKER_SET
+from handtrack.model.layout import DIGITS, FINGERS, PROTOCOL_MARKER_SET
 from handtrack.model.params import HandModel
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.quality import trial_quality
@@ -152,7 +152,9 @@ def track(
     if smooth:
         states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options), pts)
         if tracker.options.sd_calibration:
-            sd = calibrated_sd(sd, smoothed=True, scheme=tracker.options.scheme)
+            ms = model.marker_set
+            hidden = np.stack([~np.isfinite(pts[:, ms.digit_rows(d)]).all(axis=(1, 2)) for d in DIGITS], axis=1)
+            sd = calibrated_sd(sd, smoothed=True, scheme=tracker.options.scheme, hidden=hidden)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)

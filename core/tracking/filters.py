@@ -15,7 +15,7 @@ from handtrack.model.layout import ARCH, DIGITS, N_PAPER_STATES, N_STATES, STATE
 from handtrack.model.params import HandModel
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
-from handtrack.tracking.uncertainty import factors
+from handtrack.tracking.uncertainty import STATE_DIGIT, factors
 
 DEG = np.pi / 180.0
 _STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
@@ -119,7 +119,7 @@ def build_bank(
         qd[k, : len(s.idx)] = q
         sd_filter[s.idx] = k
         sd_row[s.idx] = np.arange(len(s.idx))
-    k_sd, c_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme)
+    k_sd, c_sd, kh_sd, ch_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):
@@ -143,4 +143,7 @@ def build_bank(
         sd_row=sd_row,
         sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),
         sd_c=np.ascontiguousarray(c_sd, dtype=np.float64),
+        sd_kh=np.ascontiguousarray(kh_sd, dtype=np.float64),
+        sd_ch=np.ascontiguousarray(ch_sd, dtype=np.float64),
+        sd_digit=STATE_DIGIT.astype(np.int64),
     )

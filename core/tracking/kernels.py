@@ -246,6 +246,13 @@ def pack_covariances(p3, sizes, out) -> None:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def log_sd(bank, book, degrees_from, out) -> None:
+    """``out`` (29,): the calibrated SD of every state after this frame (``uncertainty.sd_from_covariance``)."""
+    sd_from_covariance(bank.p3, bank.sd_filter, bank.sd_row, bank.sd_k, bank.sd_c, bank.sd_kh, bank.sd_ch,
+                       bank.sd_digit, book.digit_rows, book.valid, degrees_from, out)  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def log_frame(t, rejected, bank, book, cfg, log) -> None:
     """Row ``t`` of the log: state, SDs, gated samples; prior and posterior for the smoother."""
     x, v = book.x, book.v
@@ -253,7 +260,7 @@ def log_frame(t, rejected, bank, book, cfg, log) -> None:
     log.rejected[t] = rejected
     for r in range(book.valid.shape[0]):
         log.gated[t, r] = book.valid[r] and not book.accepted[r]
-    sd_from_covariance(bank.p3, bank.sd_filter, bank.sd_row, bank.sd_k, bank.sd_c, x.shape[0], log.sd[t])
+    log_sd(bank, book, x.shape[0], log.sd[t])
     if cfg.extrapolate:
         book.prev[1] = book.prev[0]
         book.prev[0] = x

@@ -218,8 +218,7 @@ class Tracker:
         log.states[t] = q
         log.rejected[t] = 0
         log.gated[t] = False
-        sd_from_covariance(self.bank.p3, self.bank.sd_filter, self.bank.sd_row, self.bank.sd_k, self.bank.sd_c,
-                           N_STATES, log.sd[t])  # fmt: skip
+        kernels.log_sd(self.bank, b, N_STATES, log.sd[t])
         if len(log.kind):
             log.kind[t] = 1
             log.hist_x[t, 1] = q
@@ -283,9 +282,15 @@ class Tracker:
         """(29,) the standard deviation of every state after the last frame (mm, rad; with ``degrees`` the
         angles in degrees, as the CSVs): calibrated per joint group (``core.tracking.uncertainty``) unless
         ``raw`` or the options turn that off."""
-        k, c = (self.bank.sd_k, self.bank.sd_c) if not raw else factors(scheme=self.options.scheme, calibrated=False)
         out = np.empty(N_STATES)
-        sd_from_covariance(self.bank.p3, self.bank.sd_filter, self.bank.sd_row, k, c, 3 if degrees else N_STATES, out)
+        degrees_from = 3 if degrees else N_STATES
+        if not raw:
+            kernels.log_sd(self.bank, self.book, degrees_from, out)
+            return out
+        one, zero, _, _ = factors(scheme=self.options.scheme, calibrated=False)
+        bank, book = self.bank, self.book
+        sd_from_covariance(bank.p3, bank.sd_filter, bank.sd_row, one, zero, one, zero, bank.sd_digit, book.digit_rows,
+                           book.valid, degrees_from, out)  # fmt: skip
         return out
 
     def gated(self) -> np.ndarray:

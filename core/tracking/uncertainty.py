@@ -9,9 +9,15 @@ slides (so the PIP/DIP SD is larger than their actual error). Reported per joint
     sd = sqrt((k_g * sd_filter)^2 + c_g^2)
 
 ``c_g`` (deg) stands for the calibration error, constant over a trial; ``k_g`` rescales the
-filter's own part. Both are fitted, forward and smoothed apart, on a *training* population of
-simulated subjects (``benchmarks/fit_uncertainty.py``: seeds 100-119, both hands) so that the true
-angle lies within +-1.96 SD on 95 % of all frames and of the frames the digit has a marker hidden;
+filter's own part. A frame on which the joint's digit has a marker hidden gets a ``k_g'`` of its own
+(the same ``c_g``: the calibration's bias does not change with the gap): while a fingertip is lost
+the joint runs on the coupling and its error grows faster than the filter's covariance, more so in
+the long gaps of real grasping (the thumb tip lost for 20-70 frames), and one ``k`` cannot cover both
+(fitted for both the thumb IP covered 97.9 % of all frames and 92.2 % of its hidden ones). They are
+fitted, forward and smoothed apart, on a
+*training* population of simulated subjects (``benchmarks/fit_uncertainty.py``: seeds 100-119,
+both hands, each with evenly spread and with tips-first occlusions) so that the true angle lies
+within +-1.96 SD on 95 % of the frames its digit is seen whole and of those it has a marker hidden;
 the acceptance figures are measured on other subjects (``benchmarks/eval_population.py``: seeds
 0-19). Joints outside these groups keep the filter's SD (k = 1, c = 0).
 """
@@ -21,7 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from handtrack.model.layout import N_STATES, STATE_INDEX
+from handtrack.model.layout import DIGITS, N_STATES, STATE_INDEX, STATE_NAMES
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
@@ -31,79 +37,98 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "thumb IP": ("T_IP_flex",),
 }
 
-# (k, c_deg) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py [--scheme cascade], fitted on
-# seeds 100-119, both hands, pinch and grasp (40 subject-hands). The two filters' raw SDs differ: the full filter's
-# cover 99.7-100 % in every group; the cascade's 95 % for MCP (whose error there is mostly a per-trial bias) and
-# 99.6-99.9 % for the others (before the calibration fitted the markers' offsets across the digit, the cascade's MCP
-# was 80 %, c 1.5 deg), so each scheme has its own factors.
-CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float]]]] = {
+# (k, c_deg, k_hidden) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --occlusions both
+# [--scheme cascade], fitted on seeds 100-119, both hands, each with even and with tips-first occlusions (80 simulated
+# sessions), pinch and grasp. The two filters' raw SDs differ: the full filter's cover 99.3-100 % in every group; the
+# cascade's 97-98 % for MCP (whose error there is mostly a per-trial bias), so each scheme has its own factors.
+CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
     "full": {
         "forward": {
-            "finger MCP": (0.45, 0.3),
-            "finger PIP": (0.5, 0.4),
-            "finger DIP": (0.5, 0.7),
-            "thumb MCP": (0.55, 0.2),
-            "thumb IP": (0.55, 0.6),
+            "finger MCP": (0.45, 0.3, 0.45),
+            "finger PIP": (0.4, 0.6, 0.45),
+            "finger DIP": (0.5, 0.4, 0.65),
+            "thumb MCP": (0.45, 0.5, 0.5),
+            "thumb IP": (0.5, 0.4, 0.8),
         },
         "smoothed": {
-            "finger MCP": (0.55, 0.0),
-            "finger PIP": (0.5, 0.1),
-            "finger DIP": (0.45, 0.7),
-            "thumb MCP": (0.55, 0.0),
-            "thumb IP": (0.6, 0.3),
+            "finger MCP": (0.35, 0.3, 0.4),
+            "finger PIP": (0.5, 0.1, 0.5),
+            "finger DIP": (0.4, 0.5, 0.7),
+            "thumb MCP": (0.5, 0.2, 0.5),
+            "thumb IP": (0.5, 0.0, 0.95),
         },
     },
     "cascade": {
         "forward": {
-            "finger MCP": (0.5, 0.6),
-            "finger PIP": (0.6, 0.0),
-            "finger DIP": (0.55, 0.7),
-            "thumb MCP": (0.6, 0.2),
-            "thumb IP": (0.65, 0.1),
+            "finger MCP": (0.45, 0.5, 0.5),
+            "finger PIP": (0.55, 0.3, 0.6),
+            "finger DIP": (0.55, 0.3, 0.75),
+            "thumb MCP": (0.25, 0.8, 0.4),
+            "thumb IP": (0.55, 0.2, 0.85),
         },
         "smoothed": {
-            "finger MCP": (0.55, 0.5),
-            "finger PIP": (0.55, 0.0),
-            "finger DIP": (0.55, 0.6),
-            "thumb MCP": (0.55, 0.3),
-            "thumb IP": (0.65, 0.2),
+            "finger MCP": (0.45, 0.4, 0.5),
+            "finger PIP": (0.45, 0.4, 0.5),
+            "finger DIP": (0.4, 0.6, 0.75),
+            "thumb MCP": (0.4, 0.5, 0.45),
+            "thumb IP": (0.5, 0.3, 0.95),
         },
     },
 }
 
 
-def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray]:
-    k = np.ones(N_STATES)
-    c = np.zeros(N_STATES)
-    for g, (kg, cg) in CALIBRATION[scheme]["smoothed" if smoothed else "forward"].items():
+def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, ...]:
+    """(k, c, k hidden, c hidden) per state, internal units."""
+    out = [np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES), np.zeros(N_STATES)]
+    for g, (kg, cg, khg) in CALIBRATION[scheme]["smoothed" if smoothed else "forward"].items():
         for name in GROUPS[g]:
-            k[STATE_INDEX[name]] = kg
-            c[STATE_INDEX[name]] = np.radians(cg)
-    return k, c
+            i = STATE_INDEX[name]
+            out[0][i], out[1][i], out[2][i], out[3][i] = kg, np.radians(cg), khg, np.radians(cg)
+    return tuple(out)
 
 
 _FACTORS = {(scheme, smoothed): _factors(scheme, smoothed) for scheme in CALIBRATION for smoothed in (False, True)}
 
+# each state's digit (its index in DIGITS), -1 for the root, the wrist and the palm arch
+STATE_DIGIT = np.array([DIGITS.index(n[0]) if n[1] == "_" and n[0] in DIGITS else -1 for n in STATE_NAMES])
 
-def calibrated_sd(sd_rad: np.ndarray, *, scheme: str, smoothed: bool = False) -> np.ndarray:
+
+def calibrated_sd(
+    sd_rad: np.ndarray, *, scheme: str, smoothed: bool = False, hidden: np.ndarray | None = None
+) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
-    ``scheme`` (TrackerOptions.scheme, whose default is stated there only)."""
-    k, c = _FACTORS[scheme, smoothed]
+    ``scheme`` (TrackerOptions.scheme, whose default is stated there only). ``hidden`` (..., 5), per digit of
+    DIGITS: the digit has a marker hidden on that frame (None: every digit seen)."""
+    k, c, kh, ch = _FACTORS[scheme, smoothed]
+    if hidden is not None:
+        on = np.take(np.asarray(hidden, bool), np.maximum(STATE_DIGIT, 0), axis=-1) & (STATE_DIGIT >= 0)
+        k, c = np.where(on, kh, k), np.where(on, ch, c)
     return np.sqrt((k * sd_rad) ** 2 + c**2)
 
 
-def factors(*, scheme: str, smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """(k, c in internal units) per state for a ``scheme``; the identity when not ``calibrated``."""
+def factors(*, scheme: str, smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, ...]:
+    """(k, c, k hidden, c hidden in internal units) per state for a ``scheme``; the identity when not
+    ``calibrated``."""
     if not calibrated:
-        return np.ones(N_STATES), np.zeros(N_STATES)
+        return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES), np.zeros(N_STATES)
     return _FACTORS[scheme, smoothed]
 
 
 @numba.njit(cache=True, nogil=True)
-def sd_from_covariance(p3, sd_filter, sd_row, k, c, degrees_from, out) -> None:
-    """``out`` (29,) = sqrt((k sqrt(P_ii))^2 + c^2) per state from the filters' covariances; states from
-    ``degrees_from`` on are converted to degrees (the CSVs' units; a value past the end converts none)."""
+def sd_from_covariance(p3, sd_filter, sd_row, k, c, kh, ch, state_digit, digit_rows, valid, degrees_from, out) -> None:
+    """``out`` (29,) = sqrt((k sqrt(P_ii))^2 + c^2) per state from the filters' covariances, with the hidden
+    pair ``kh``, ``ch`` for a state whose digit (``state_digit``; rows ``digit_rows`` (D, K), -1 padded) has a
+    marker not ``valid`` this frame; states from ``degrees_from`` on are converted to degrees (the CSVs' units;
+    a value past the end converts none)."""
     for s in range(out.shape[0]):
         v = p3[sd_filter[s], sd_row[s], sd_row[s]]
-        x = np.sqrt(k[s] * k[s] * v + c[s] * c[s])
+        ks, cs = k[s], c[s]
+        d = state_digit[s]
+        if d >= 0:
+            for j in range(digit_rows.shape[1]):
+                r = digit_rows[d, j]
+                if r >= 0 and not valid[r]:
+                    ks, cs = kh[s], ch[s]
+                    break
+        x = np.sqrt(ks * ks * v + cs * cs)
         out[s] = x * 57.29577951308232 if s >= degrees_from else x

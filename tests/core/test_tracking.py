@@ -24,6 +24,7 @@ from handtrack.io.results import read_angles_csv, read_positions_csv
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import (
     ANGLE_COLUMNS,
+    DIGITS,
     MARKER_INDEX,
     POSITION_COLUMNS,
     POSITION_POINTS,
@@ -350,19 +351,27 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 
 
 @pytest.mark.parametrize("scheme", ["full", "cascade"])
-def test_reported_sd_is_the_calibrated_filter_sd(session, scheme):
-    """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's own (k, c); --raw-sd
-    (sd_calibration=False) gives the filter's."""
+@pytest.mark.parametrize("smooth", [False, True])
+def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth):
+    """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's and the pass's own (k, c), and k hidden
+    in place of k on the frames the joint's digit has a marker hidden; --raw-sd (sd_calibration=False) gives the
+    filter's."""
     from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd
 
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
-    raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme))
-    cal = track(model, data, TrackerOptions(scheme=scheme))
-    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, scheme=scheme), rtol=1e-12)
-    k, c = CALIBRATION[scheme]["forward"]["finger PIP"]
-    i = STATE_INDEX[GROUPS["finger PIP"][0]]
-    np.testing.assert_allclose(cal.sd[:, i], np.sqrt((k * raw.sd[:, i]) ** 2 + np.radians(c) ** 2), rtol=1e-12)
+    raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
+    cal = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
+    vis = data.visible()
+    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden), rtol=1e-12)
+    for group, digit in (("finger PIP", "I"), ("thumb IP", "T")):
+        k, c, kh = CALIBRATION[scheme]["smoothed" if smooth else "forward"][group]
+        i = STATE_INDEX[GROUPS[group][0]]
+        h = hidden[:, DIGITS.index(digit)]
+        assert 0 < h.sum() < len(h)  # both kinds of frame are checked
+        expected = np.sqrt((np.where(h, kh, k) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
+        np.testing.assert_allclose(cal.sd[:, i], expected, rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
 
