@@ -11,7 +11,8 @@ the line across the DIP starts at the PIP marker, whose height above the middle 
 Printed per joint: over the simulated subjects' calibration and grasp trials (with their marker noise), the
 least-squares fit ``line = a * joint + b * neighbour + const`` against the truth, and the correlation of the line
 with the true joint. Then, for the real trials named in ``REAL``, the same fit against the tracked angles (full
-filter, default options), and the line's correlation with the tracked joint and with the tracked neighbour. Where a
+filter, default options), and the line's correlation with the tracked joint (and with the same joint fitted frame by
+frame by least squares with the same model, no dynamics) and with the tracked neighbour. Where a
 joint moves little while its neighbour moves much, ``b * neighbour`` is a large part of the line, and even the
 true angle correlates weakly with it.
 """
@@ -83,6 +84,21 @@ def simulated(n: int) -> None:
               f"{np.median(c):.3f} ({c.min():.3f}..{c.max():.3f})")  # fmt: skip
 
 
+def framewise(model, points: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """(T, 29) rad: each frame fitted alone by least squares with the same model, no limits, warm-started."""
+    from handtrack.model.kinematics import HandKinematics
+    from handtrack.tracking.baseline import FramewiseSolver
+
+    kin = HandKinematics(model)
+    solver = FramewiseSolver(kin, np.full(len(q0), -np.inf), np.full(len(q0), np.inf), iterations=30)
+    q, out = q0.copy(), []
+    for z in points:
+        valid = np.isfinite(z).all(axis=1)
+        q, _ = solver.solve(q, np.where(valid[:, None], z, 0.0), valid)
+        out.append(q.copy())
+    return np.array(out)
+
+
 def real() -> None:
     from eval_realdata import LABEL_MAP, calibrate_group, wrist_point
 
@@ -94,17 +110,19 @@ def real() -> None:
     for rel, joint, neighbour in REAL:
         f = ROOT.parent / "shared" / "realdata" / rel
         data = read_trial(f).select(label_map=mapping)
-        res = track(calibrate_group([data], [0], "right").model, data)
+        model = calibrate_group([data], [0], "right").model
+        res = track(model, data)
         ok = np.isfinite(res.states).all(axis=1)
         deg = np.degrees(res.states[ok])
+        lsq = np.degrees(framewise(model, data.points[ok], res.states[ok][0]))
         wrist = wrist_point(data.points[ok], data.labels)
         line = marker_flexion_deg(data.points[ok], data.labels, joint[0], "right", wrist, True)[joint]
         t, nb = deg[:, STATE_INDEX[joint]], deg[:, STATE_INDEX[neighbour]]
         a, b = two_joint_fit(line, t, nb)
         span = np.ptp(np.percentile(t, [2, 98])), np.ptp(np.percentile(nb, [2, 98]))
         print(f"  {f.stem} {joint}: tracked range {span[0]:.0f} deg, {neighbour} {span[1]:.0f} deg; line = {a:.2f} "
-              f"joint + {b:.2f} neighbour; corr(line, joint) {corr(line, t):.2f}, corr(line, neighbour) "
-              f"{corr(line, nb):.2f}")  # fmt: skip
+              f"joint + {b:.2f} neighbour; corr(line, joint) {corr(line, t):.2f} (frame-wise least squares, same "
+              f"model: {corr(line, lsq[:, STATE_INDEX[joint]]):.2f}), corr(line, neighbour) {corr(line, nb):.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":
