@@ -19,8 +19,9 @@ between the marker-to-marker lines around the joint: the study's wrist-MCP-PIP-D
 TM, a joint of three angles), the wrist midway between the styloid markers RS and US (trials without both:
 PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flexion_deg``: a sideways kink
 between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle, and per
-trial the little MCP's range tracked without limits next to its marker-line range over the same frames (the
-lines join skin markers, which sit dorsal of the joint centres, so their zero is not the model's).
+trial the little MCP's range tracked without limits next to its marker-line range over the same frames and the
+median difference (the lines join skin markers, which sit dorsal of the joint centres, so their zero is not the
+model's).
 """
 
 from __future__ import annotations
@@ -121,11 +122,11 @@ def evaluate(model, data, task: str, hand: str, scheme: str = "full") -> dict:
     l_line = marker_flexion_deg(
         data.points[free_ok], data.labels, "L", hand, wrist_point(data.points[free_ok], data.labels)
     )
-    l_line = l_line.get("L_MCP_flex", np.full(1, np.nan))
+    l_line = l_line.get("L_MCP_flex", np.full(len(l_mcp), np.nan))
     return {
         "arch": tuple(map(float, arch)),
         "l_mcp_free": (float(l_mcp.min()), float(l_mcp.max())),
-        "l_mcp_lines": (float(np.nanmin(l_line)), float(np.nanmax(l_line))),
+        "l_mcp_lines": (float(np.nanmin(l_line)), float(np.nanmax(l_line)), float(np.nanmedian(l_mcp - l_line))),
         "frames": data.n_frames,
         "tracked": int(ok.sum()),
         "rms": rms,
@@ -189,7 +190,8 @@ def summary_of_all(hand: str, only: str = "", scheme: str = "full") -> int:
         print(f"{f.stem}: RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
               + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
               + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}"
-              + f" (lines {r['l_mcp_lines'][0]:.0f}..{r['l_mcp_lines'][1]:.0f})", flush=True)  # fmt: skip
+              + f" (lines {r['l_mcp_lines'][0]:.0f}..{r['l_mcp_lines'][1]:.0f}, median {r['l_mcp_lines'][2]:+.0f} from them)",
+              flush=True)  # fmt: skip
     print(f"\n{len(files)} trials; refused {len(refused)}: {refused or ''}; frames lost {lost}")
     print(f"digits with predicted-marker RMS over 3 mm: {len(over_3mm)}: {', '.join(over_3mm)}")
     for ref, what in (("", "marker-line angle in the flexion plane"), ("3d_", "3-D marker-line angle, signed")):
