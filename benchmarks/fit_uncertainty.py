@@ -1,8 +1,8 @@
 """Fit the per-group SD calibration of core/tracking/uncertainty.py on a training population.
 
 Run: .venv/bin/python benchmarks/fit_uncertainty.py [N] [--first-seed 100] [--scheme full|cascade]
-         [--occlusions even|tips|both] [--cache FILE]          (default 20 subjects from seed 100, even)
-The table in uncertainty.py comes from ``20 --occlusions both``: each subject (both hands) is simulated by the
+         [--occlusions even|tips|both] [--cache FILE]          (default 20 subjects from seed 100, both)
+The table in uncertainty.py comes from the defaults: each subject (both hands) is simulated by the
 population simulator with its occlusions spread evenly and again lost tips first, calibrated from its own trial,
 and its pinch and grasp tracked forward and smoothed with the filter's raw SDs (``--raw-sd``). Per joint group
 and pass, ``(k, c)`` of ``sd = sqrt((k sd_filter)^2 + c^2)`` are chosen on a grid on the frames the digit is
@@ -80,7 +80,7 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, flo
                 width = np.sqrt((k * s_) ** 2 + c**2)
                 rows.append((abs((e <= 1.96 * width).mean() - TARGET), float(width.mean()), float(k), float(c)))
         near = [r for r in rows if r[0] <= 0.005]
-        miss, _, k, c = min(near, key=lambda r: r[1]) if near else min(rows)
+        _, _, k, c = min(near, key=lambda r: r[1]) if near else min(rows)
         return k, c
 
     ks = np.arange(0.2, 3.01, 0.05)
@@ -95,19 +95,21 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, flo
 OCCLUSIONS = {"even": (False,), "tips": (True,), "both": (False, True)}
 
 
-def main(n: int, first: int, scheme: str = "full", occlusions: str = "even", cache: str = "") -> None:
+def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cache: str = "") -> None:
     jobs = [
         (s, h, scheme, t) for s in range(first, first + n) for h in ("right", "left") for t in OCCLUSIONS[occlusions]
     ]
     if cache and Path(cache).exists():
         with open(cache, "rb") as f:
-            rows = pickle.load(f)
+            cached_jobs, rows = pickle.load(f)
+        if cached_jobs != jobs:
+            raise SystemExit(f"{cache} holds other subjects, scheme or occlusions than asked for: remove it")
     else:
         with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
             rows = list(pool.map(collect, *zip(*jobs)))
         if cache:
             with open(cache, "wb") as f:
-                pickle.dump(rows, f)
+                pickle.dump((jobs, rows), f)
     print(f"{scheme} filter, fitted on seeds {first}-{first + n - 1}, both hands, occlusions {occlusions} "
           f"({len(rows)} simulated sessions), pinch and grasp")  # fmt: skip
     table: dict[str, dict[str, tuple[float, float, float]]] = {}
@@ -131,7 +133,7 @@ if __name__ == "__main__":
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES)
     ap.add_argument(
-        "--occlusions", default="even", choices=list(OCCLUSIONS), help="spread evenly, tips first, or each subject both"
+        "--occlusions", default="both", choices=list(OCCLUSIONS), help="spread evenly, tips first, or each subject both"
     )
     ap.add_argument("--cache", default="", help="keep the tracked errors in this file and reuse them (refits only)")
     a = ap.parse_args()

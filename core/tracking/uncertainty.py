@@ -27,7 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from handtrack.model.layout import DIGITS, N_STATES, STATE_INDEX, STATE_NAMES
+from handtrack.model.layout import ARCH_STATE, DIGITS, N_STATES, STATE_INDEX, STATE_NAMES
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
@@ -90,7 +90,9 @@ def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, ...]:
 _FACTORS = {(scheme, smoothed): _factors(scheme, smoothed) for scheme in CALIBRATION for smoothed in (False, True)}
 
 # each state's digit (its index in DIGITS), -1 for the root, the wrist and the palm arch
-STATE_DIGIT = np.array([DIGITS.index(n[0]) if n[1] == "_" and n[0] in DIGITS else -1 for n in STATE_NAMES])
+STATE_DIGIT = np.array(
+    [DIGITS.index(n[0]) if n[1] == "_" and n[0] in DIGITS and n != ARCH_STATE else -1 for n in STATE_NAMES]
+)
 
 
 def calibrated_sd(
