@@ -86,7 +86,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         print(f"thicknesses estimated, not measured: {', '.join(subject.extra['thickness_estimated']['labels'])}")
     else:
         subject = Subject.load(args.subject)
-    result = calibrate(subject, trials)
+    result = calibrate(subject, trials) if args.frames is None else calibrate(subject, trials, max_frames=args.frames)
     print(result.report.text())
     print(f"{result.frames_used} of {result.frames_total} frames used for the model fit")
     if result.report.verdict == "fail" and not args.force:
@@ -122,7 +122,27 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="thicknesses missing from the subject file are estimated from hand size (flagged as estimates)",
     )
+    p.add_argument(
+        "--frames",
+        type=_at_least(20, "--frames"),
+        metavar="N",
+        help="fit the model over at most N of the trial's frames (default: the calibration's own, "
+        "core/calibration/calibrate.CALIBRATION_FRAMES); fewer is faster and less accurate",
+    )
     p.set_defaults(func=_cmd_calibrate)
+
+
+def _at_least(low: int, name: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} takes a whole number, not {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{name} must be at least {low} frames, not {value}")
+        return value
+
+    return parse
 
 
 def _tracker_options(args: argparse.Namespace):

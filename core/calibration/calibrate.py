@@ -156,6 +156,14 @@ def _central_frame(g, fallback: int) -> int:
     return int(np.argmax(score))
 
 
+# Frames the bundle adjustment fits, picked evenly from the trial's complete frames. 480, not 240: the fit is flat
+# in a few directions (the thumb chain turning sideways about its TM, taken up by the markers' offsets across the
+# digit), and with 240 which frames were picked moved a grasp tip by up to 1.0 mm (calibration_repeatability.py).
+# Over the 40 population subject-hands (eval_population.py 20) the worst fingertip went 1.39 / 1.42 -> 1.28 / 1.30 mm
+# with even occlusions and 1.76 / 1.76 -> 1.43 / 1.43 mm with tips-first ones, for 4.1 -> 5.9 s on the sample trial.
+CALIBRATION_FRAMES = 480
+
+
 def _pick_frames(ok: np.ndarray, n: int) -> np.ndarray:
     idx = np.flatnonzero(ok)
     if len(idx) <= n:
@@ -163,7 +171,7 @@ def _pick_frames(ok: np.ndarray, n: int) -> np.ndarray:
     return idx[np.linspace(0, len(idx) - 1, n).round().astype(int)]
 
 
-def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = 240) -> CalibrationResult:
+def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALIBRATION_FRAMES) -> CalibrationResult:
     """Fit the subject's hand model from one or more calibration trials (already label-mapped)."""
     ms = _marker_set(trials)
     checks: list[Check] = []

@@ -216,6 +216,16 @@ def test_cli_failing_quality_writes_nothing_without_force(tmp_path, capsys):
     assert code == 0 and (tmp_path / "M.json").exists()
 
 
+@pytest.mark.parametrize(
+    "frames, says", [("3", "must be at least 20 frames, not 3"), ("many", "takes a whole number, not 'many'")]
+)
+def test_cli_frames_must_be_a_usable_count(tmp_path, capsys, frames, says):
+    with pytest.raises(SystemExit) as exit_:
+        main(["calibrate", "s.json", "t.c3d", "-o", str(tmp_path / "M.json"), "--frames", frames])
+    assert exit_.value.code == 2 and f"--frames {says}" in capsys.readouterr().err
+    assert not (tmp_path / "M.json").exists()
+
+
 def test_subject_validation_names_the_field():
     good = json.loads(json.dumps({
         "subject": "S01", "hand": "right", "bracelet_mm": {"length": 60.0, "width": 35.0}, "marker_height_mm": 0.0,

@@ -150,7 +150,17 @@ def test_track_killed_at_random_moments(server, tmp_path):
 
 def test_calibrate_killed_at_random_moments(server, tmp_path):
     out = tmp_path / "MODEL.json"
-    argv = ["calibrate", str(SAMPLE / "subject.json"), str(SAMPLE / "calibration.c3d"), "-o", str(out)]
+    # 120 frames: what is tested is the write (the model whole or absent), not the fit, and 21 runs of a
+    # full-size fit would be most of this suite's time
+    argv = [
+        "calibrate",
+        str(SAMPLE / "subject.json"),
+        str(SAMPLE / "calibration.c3d"),
+        "-o",
+        str(out),
+        "--frames",
+        "120",
+    ]
     took = _complete_run(server, tmp_path, argv)
     whole = out.read_bytes()
     HandModel.load(out)

@@ -8,6 +8,7 @@ ones that do hold, on the two fastest trials to calibrate (a finger's and the th
 from __future__ import annotations
 
 import filecmp
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -110,13 +111,19 @@ def test_the_six_trials_are_four_marker_placements():
     )
 
 
+@functools.cache
+def _calibrated(name: str):
+    """The trial calibrated on itself with estimated thicknesses (once per name: two tests use Middle_flexion)."""
+    data = _mapped(name)
+    return calibrate(with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data]), [data])
+
+
 @pytest.mark.parametrize(
     "name, moving, joint", [("Middle_flexion", "M", "M_PIP_flex"), ("Thumb_abduction", "T", "T_MCP_flex")]
 )
 def test_real_trial_calibrates_and_tracks(name, moving, joint):
     data = _mapped(name)
-    subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data])
-    cal = calibrate(subject, [data])
+    cal = _calibrated(name)
     rigid = next(c for c in cal.report.checks if c.item.startswith("forearm markers rigid"))
     assert rigid.verdict == "pass"  # the styloid and epicondyle markers keep one shape within a trial
     result = track(cal.model, data)
@@ -175,8 +182,7 @@ def test_a_trial_without_one_forearm_marker_is_calibrated_and_tracked(tmp_path, 
 def test_a_model_with_four_forearm_markers_tracks_a_file_that_lost_one():
     """The same trial with and without its EL column: the root frame from 3 markers gives the same hand."""
     data = _mapped("Middle_flexion")
-    subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data])
-    model = calibrate(subject, [data]).model
+    model = _calibrated("Middle_flexion").model
     keep = [i for i, lab in enumerate(data.labels) if lab != "EL"]
     raw = MarkerData(tuple(data.labels[i] for i in keep), data.rate_hz, data.points[:, keep], "no-EL")
     lost = raw.select(model.marker_set.labels)
