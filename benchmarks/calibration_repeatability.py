@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python benchmarks/calibration_repeatability.py [N_SUBJECTS] [--workers K]   (default 10, seeds 0..N-1)
 
-The calibration fits the model over up to 240 frames picked evenly from the trial's complete frames. Here each
+The calibration fits the model over up to CALIBRATION_FRAMES (480) frames picked evenly from the trial's complete frames. Here each
 population subject (both hands) is calibrated four times from the same trial, the picks shifted by 0, 1/4, 1/2
 and 3/4 of their spacing, and each model tracks the subject's grasp. Printed per digit:
 
