@@ -210,9 +210,10 @@ def test_cli_failing_quality_writes_nothing_without_force(tmp_path, capsys):
     subject, trial, _, _ = calibration_case(24, freeze=tuple(ring), duration_s=12)
     subject.save(tmp_path / "s.json")
     write_trial(trial, tmp_path / "t.c3d")
-    code, err = _run_cli(capsys, tmp_path / "s.json", tmp_path / "t.c3d", "-o", tmp_path / "M.json")
+    few = ("--frames", "120")  # the verdict and the write, not the fit
+    code, err = _run_cli(capsys, tmp_path / "s.json", tmp_path / "t.c3d", "-o", tmp_path / "M.json", *few)
     assert code != 0 and "ring PIP flex" in err and not (tmp_path / "M.json").exists()
-    code, _ = _run_cli(capsys, tmp_path / "s.json", tmp_path / "t.c3d", "-o", tmp_path / "M.json", "--force")
+    code, _ = _run_cli(capsys, tmp_path / "s.json", tmp_path / "t.c3d", "-o", tmp_path / "M.json", "--force", *few)
     assert code == 0 and (tmp_path / "M.json").exists()
 
 

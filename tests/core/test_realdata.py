@@ -150,7 +150,7 @@ def test_command_line_on_a_real_trial(tmp_path, capsys):
     subject.write_text('{"subject": "G01", "hand": "right"}')
     model = tmp_path / "MODEL.json"
     args = ["calibrate", str(subject), str(trial), "-o", str(model), "--labels", str(QUALISYS_MAP)]
-    assert main(args + ["--estimate-thickness", "--force"]) == 0
+    assert main(args + ["--estimate-thickness", "--force", "--frames", "240"]) == 0  # the path, not the fit
     out = tmp_path / "angles.csv"
     assert main(["track", str(model), str(trial), "-o", str(out)]) == 2
     assert "calibrated with --labels" in capsys.readouterr().err and not out.exists()
@@ -169,7 +169,7 @@ def test_a_trial_without_one_forearm_marker_is_calibrated_and_tracked(tmp_path, 
     subject.write_text('{"subject": "G01", "hand": "right"}')
     model = tmp_path / "MODEL.json"
     args = ["calibrate", str(subject), str(trial), "-o", str(model), "--labels", str(QUALISYS_MAP)]
-    assert main(args + ["--estimate-thickness", "--force"]) == 0
+    assert main(args + ["--estimate-thickness", "--force", "--frames", "240"]) == 0  # the notice, not the fit
     out = capsys.readouterr().out
     assert f"notice: {trial}: marker EL is not in the file; left out of the marker set" in out
     assert HandModel.load(model).marker_set.root == ("RS", "US", "EM")
