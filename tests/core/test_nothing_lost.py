@@ -150,7 +150,7 @@ def test_track_killed_at_random_moments(server, tmp_path):
 
 def test_calibrate_killed_at_random_moments(server, tmp_path):
     out = tmp_path / "MODEL.json"
-    # 120 frames: what is tested is the write (the model whole or absent), not the fit, and 21 runs of a
+    # 120 frames: what is tested is the write (the model whole or absent), not the fit, and the 20-odd runs of a
     # full-size fit would be most of this suite's time
     argv = [
         "calibrate",
