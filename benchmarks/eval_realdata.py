@@ -86,7 +86,8 @@ def evaluate(model, data, task: str, hand: str, scheme: str = "full") -> dict:
     ms = model.marker_set
     rms = {d: float(np.sqrt(np.nanmean(err[:, list(ms.digit_rows(d))] ** 2))) for d in DIGITS}
     deg = np.degrees(res.states[ok])
-    free_deg = np.degrees(free.states[np.isfinite(free.states).all(axis=1)])
+    free_ok = np.isfinite(free.states).all(axis=1)
+    free_deg = np.degrees(free.states[free_ok])
     inside = np.ones(len(free_deg), dtype=bool)
     outside = {}
     for name, (lo, hi) in LIMITS_DEG.items():
@@ -118,8 +119,7 @@ def evaluate(model, data, task: str, hand: str, scheme: str = "full") -> dict:
                 corr[ref][s] = float(np.corrcoef(t[fin], g[fin])[0, 1])
     arch = np.percentile(deg[:, ARCH], [1, 99]) if model.arch is not None else (0.0, 0.0)
     l_mcp = free_deg[:, STATE_INDEX["L_MCP_flex"]]
-    free_ok = np.isfinite(free.states).all(axis=1)  # the study's own little-MCP angle over the same frames
-    l_line = marker_flexion_deg(
+    l_line = marker_flexion_deg(  # the study's own little-MCP angle over the same frames
         data.points[free_ok], data.labels, "L", hand, wrist_point(data.points[free_ok], data.labels)
     )
     l_line = l_line.get("L_MCP_flex", np.full(len(l_mcp), np.nan))

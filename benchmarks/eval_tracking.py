@@ -98,13 +98,7 @@ def main(seeds: list[int], offsets: bool) -> None:
                         contact.append(np.mean(e))
                     print(f"  contact |De - Da| mean mm (I M R L): {fmt(contact)}")
                     kin = HandKinematics(model)
-                    solver = FramewiseSolver(kin, *state_bounds())
-                    z = np.where(vis[..., None], data.points, 0.0)
-                    q = fwd.states[fwd.init_frame].copy()
-                    lsq = np.empty_like(fwd.states)
-                    for t in range(data.n_frames):
-                        q, _ = solver.solve(q, z[t], vis[t])
-                        lsq[t] = q
+                    lsq = FramewiseSolver(kin, *state_bounds()).solve_trial(data.points, fwd.states[fwd.init_frame])
                     lerr = np.linalg.norm(kin.points_many(lsq)[:, 24:][:, TIPS] - pos[:, TIPS], axis=2)
                     print(f"  frame-wise least squares tip RMSE mm {fmt(np.sqrt(np.mean(lerr**2, axis=0)))}")
 

@@ -19,7 +19,6 @@ true angle correlates weakly with it.
 
 from __future__ import annotations
 
-import gzip
 import sys
 import tempfile
 from pathlib import Path
@@ -64,12 +63,7 @@ def simulated(n: int) -> None:
             simulate_session(out, seed, offset_mm=OFFSET_MM, population=True)
             for trial in ("calibration", "grasp"):
                 data = read_trial(out / f"{trial}.c3d").select()
-                truth = out / "truth" / f"{trial}_angles.csv"
-                if not truth.exists():  # a compact session gzips it
-                    truth = out / "truth" / f"{trial}_angles.csv.gz"
-                    (Path(tmp) / "t.csv").write_bytes(gzip.open(truth).read())
-                    truth = Path(tmp) / "t.csv"
-                ang = read_angles_csv(truth)[:, 2:]
+                ang = read_angles_csv(out / "truth" / f"{trial}_angles.csv")[:, 2:]
                 for d in "IMRL":
                     lines = marker_flexion_deg(data.points, data.labels, d, "right", None, True)
                     for j, o in (("PIP", "MCP"), ("DIP", "PIP")):
@@ -89,14 +83,8 @@ def framewise(model, points: np.ndarray, q0: np.ndarray) -> np.ndarray:
     from handtrack.model.kinematics import HandKinematics
     from handtrack.tracking.baseline import FramewiseSolver
 
-    kin = HandKinematics(model)
-    solver = FramewiseSolver(kin, np.full(len(q0), -np.inf), np.full(len(q0), np.inf), iterations=30)
-    q, out = q0.copy(), []
-    for z in points:
-        valid = np.isfinite(z).all(axis=1)
-        q, _ = solver.solve(q, np.where(valid[:, None], z, 0.0), valid)
-        out.append(q.copy())
-    return np.array(out)
+    free = np.full(len(q0), np.inf)
+    return FramewiseSolver(HandKinematics(model), -free, free, iterations=30).solve_trial(points, q0)
 
 
 def real() -> None:

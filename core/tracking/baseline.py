@@ -104,6 +104,17 @@ class FramewiseSolver:
         self.all_states = kin.active_states  # the arch's state only where the model has it
         self.all_rows = np.arange(kin.n_markers, dtype=np.int64)
 
+    def solve_trial(self, points: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        """(T, N_STATES): each frame of ``points`` (T, M, 3; NaN = missing) solved alone, warm-started from the
+        previous frame's solution (the first from ``q0``)."""
+        valid = np.isfinite(points).all(axis=2)
+        z = np.where(valid[..., None], points, 0.0)
+        q, out = np.asarray(q0, dtype=np.float64).copy(), np.empty((len(points), len(q0)))
+        for t in range(len(points)):
+            q, _ = self.solve(q, z[t], valid[t])
+            out[t] = q
+        return out
+
     def solve(
         self,
         q0: np.ndarray,

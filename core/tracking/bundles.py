@@ -46,8 +46,7 @@ class FilterBank(NamedTuple):
     sd_row: np.ndarray  # (29,) its row in that filter's covariance
     sd_k: np.ndarray  # (29,) calibrated SD factor
     sd_c: np.ndarray  # (29,) calibrated SD floor (mm, rad)
-    sd_kh: np.ndarray  # (29,) the same two on a frame the state's digit has a marker hidden
-    sd_ch: np.ndarray  # (29,)
+    sd_kh: np.ndarray  # (29,) the factor on a frame the state's digit has a marker hidden (same floor)
     sd_digit: np.ndarray  # (29,) int64 each state's digit (index in DIGITS; -1: root, wrist, arch)
 
 

@@ -119,7 +119,7 @@ def build_bank(
         qd[k, : len(s.idx)] = q
         sd_filter[s.idx] = k
         sd_row[s.idx] = np.arange(len(s.idx))
-    k_sd, c_sd, kh_sd, ch_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme)
+    k_sd, c_sd, kh_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):
@@ -144,6 +144,5 @@ def build_bank(
         sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),
         sd_c=np.ascontiguousarray(c_sd, dtype=np.float64),
         sd_kh=np.ascontiguousarray(kh_sd, dtype=np.float64),
-        sd_ch=np.ascontiguousarray(ch_sd, dtype=np.float64),
         sd_digit=STATE_DIGIT.astype(np.int64),
     )

@@ -77,14 +77,14 @@ CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
 }
 
 
-def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, ...]:
-    """(k, c, k hidden, c hidden) per state, internal units."""
-    out = [np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES), np.zeros(N_STATES)]
+def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(k, c, k hidden) per state, internal units."""
+    k, c, kh = np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
     for g, (kg, cg, khg) in CALIBRATION[scheme]["smoothed" if smoothed else "forward"].items():
         for name in GROUPS[g]:
             i = STATE_INDEX[name]
-            out[0][i], out[1][i], out[2][i], out[3][i] = kg, np.radians(cg), khg, np.radians(cg)
-    return tuple(out)
+            k[i], c[i], kh[i] = kg, np.radians(cg), khg
+    return k, c, kh
 
 
 _FACTORS = {(scheme, smoothed): _factors(scheme, smoothed) for scheme in CALIBRATION for smoothed in (False, True)}
@@ -101,36 +101,35 @@ def calibrated_sd(
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
     ``scheme`` (TrackerOptions.scheme, whose default is stated there only). ``hidden`` (..., 5), per digit of
     DIGITS: the digit has a marker hidden on that frame (None: every digit seen)."""
-    k, c, kh, ch = _FACTORS[scheme, smoothed]
+    k, c, kh = _FACTORS[scheme, smoothed]
     if hidden is not None:
         on = np.take(np.asarray(hidden, bool), np.maximum(STATE_DIGIT, 0), axis=-1) & (STATE_DIGIT >= 0)
-        k, c = np.where(on, kh, k), np.where(on, ch, c)
+        k = np.where(on, kh, k)
     return np.sqrt((k * sd_rad) ** 2 + c**2)
 
 
 def factors(*, scheme: str, smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, ...]:
-    """(k, c, k hidden, c hidden in internal units) per state for a ``scheme``; the identity when not
-    ``calibrated``."""
+    """(k, c in internal units, k hidden) per state for a ``scheme``; the identity when not ``calibrated``."""
     if not calibrated:
-        return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES), np.zeros(N_STATES)
+        return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
     return _FACTORS[scheme, smoothed]
 
 
 @numba.njit(cache=True, nogil=True)
-def sd_from_covariance(p3, sd_filter, sd_row, k, c, kh, ch, state_digit, digit_rows, valid, degrees_from, out) -> None:
-    """``out`` (29,) = sqrt((k sqrt(P_ii))^2 + c^2) per state from the filters' covariances, with the hidden
-    pair ``kh``, ``ch`` for a state whose digit (``state_digit``; rows ``digit_rows`` (D, K), -1 padded) has a
-    marker not ``valid`` this frame; states from ``degrees_from`` on are converted to degrees (the CSVs' units;
-    a value past the end converts none)."""
+def sd_from_covariance(p3, sd_filter, sd_row, k, c, kh, state_digit, digit_rows, valid, degrees_from, out) -> None:
+    """``out`` (29,) = sqrt((k sqrt(P_ii))^2 + c^2) per state from the filters' covariances, with ``kh`` for ``k``
+    where the state's digit (``state_digit``; rows ``digit_rows`` (D, K), -1 padded) has a marker not ``valid``
+    this frame; states from ``degrees_from`` on are converted to degrees (the CSVs' units; a value past the end
+    converts none)."""
     for s in range(out.shape[0]):
         v = p3[sd_filter[s], sd_row[s], sd_row[s]]
-        ks, cs = k[s], c[s]
+        ks = k[s]
         d = state_digit[s]
         if d >= 0:
             for j in range(digit_rows.shape[1]):
                 r = digit_rows[d, j]
                 if r >= 0 and not valid[r]:
-                    ks, cs = kh[s], ch[s]
+                    ks = kh[s]
                     break
-        x = np.sqrt(ks * ks * v + cs * cs)
+        x = np.sqrt(ks * ks * v + c[s] * c[s])
         out[s] = x * 57.29577951308232 if s >= degrees_from else x
