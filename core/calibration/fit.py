@@ -290,6 +290,40 @@ class BundleResult:
     param_sd: np.ndarray | None = None
 
 
+def marker_dependence(packing: Packing, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Which observed markers each shared parameter moves (P, 20 + P markers), found at a generic point: the
+    parameters jittered and three random postures, so that no effect vanishes by coincidence (an arch axis
+    moves nothing while the arch is straight). What moves a marker there moves it everywhere: the kinematic
+    tree decides it."""
+    rng = np.random.default_rng(0)  # fixed: a calibration is repeatable
+    xg = x + rng.normal(0.0, 0.02, len(x))
+    ag = rng.uniform(np.maximum(lo, -1.0), np.minimum(hi, 1.0), (3, len(lo)))
+    base = _predict(packing.model(xg), ag)
+    moves = np.empty((len(x), base.shape[1]), bool)
+    for i in range(len(x)):
+        dx = np.zeros(len(x))
+        dx[i] = 1e-3
+        moves[i] = np.abs(_predict(packing.model(xg + dx), ag) - base).max(axis=(0, 2)) > 0.0
+    return moves
+
+
+def _disjoint_groups(moves: np.ndarray, params: list[int]) -> list[list[int]]:
+    """Parameters in groups whose members move no marker in common (greedy, most-connected first), so one
+    forward difference per group gives every member's Jacobian column (Curtis, Powell and Reid 1974)."""
+    groups: list[list[int]] = []
+    taken: list[np.ndarray] = []
+    for i in sorted(params, key=lambda i: -int(moves[i].sum())):
+        for g, used in zip(groups, taken):
+            if not (used & moves[i]).any():
+                g.append(i)
+                used |= moves[i]
+                break
+        else:
+            groups.append([i])
+            taken.append(moves[i].copy())
+    return groups
+
+
 def bundle_adjust(
     packing: Packing,
     observed: np.ndarray,
@@ -323,6 +357,8 @@ def bundle_adjust(
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]
 
     res = residuals(x, ang)
+    moves = marker_dependence(packing, x, lo, hi)
+    groups = _disjoint_groups(moves, [i for i in range(n_p) if not lat.start <= i < dep.stop])
     done = 0
     for it in range(1, iterations + 1):
         done = it
@@ -338,14 +374,15 @@ def bundle_adjust(
             q[6 : 6 + na] = ang[t]
             _, jac = kin.markers_and_jacobian(q)
             a[t] = (jac[rows, :, 6 : 6 + na] * sw[t][:, :, None]).reshape(n_r, na)
-        # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad
+        # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad. Parameters that
+        # move disjoint markers (one per digit, say) share an evaluation
         b = np.empty((n_t, n_r, n_p))
-        for i in range(n_p):
-            if lat.start <= i < dep.stop:  # the offsets and depths: below
-                continue
+        for group in groups:
             dx = np.zeros(n_p)
-            dx[i] = steps[i]
-            b[:, :, i] = ((residuals(x + dx, ang) - res) / steps[i] * sw).reshape(n_t, n_r)
+            dx[group] = steps[group]
+            diff = residuals(x + dx, ang) - res  # (T, 20 + P, 3)
+            for i in group:
+                b[:, :, i] = (np.where(moves[i][:, None], diff, 0.0) / steps[i] * sw).reshape(n_t, n_r)
         # each marker's offset across its digit moves that marker alone: one evaluation gives them all
         dx = np.zeros(n_p)
         dx[lat] = LATERAL_STEP_MM

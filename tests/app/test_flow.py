@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +125,11 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     results afterwards is GUI-thread work done once (first paint of the plots, ~0.2 s). The batch
     must last long enough to say so (over 50 ticks): 4 trials took 0.45 s once the pool's workers
     came with the kernels loaded, hence 10 copies.
+
+    A gap counts what the GUI thread did or waited on, not the time the kernel kept it on the run
+    queue while other processes had both cores (the other test worker, the pool): on Linux that wait
+    is read per thread from /proc (schedstat, second field) and taken off each gap. A CI run saw a
+    329 ms gap on a loaded 2-core machine that the same test alone never shows (20-34 ms).
     """
     window = _calibrated_window(qtbot, session)
     trk = window.tracking_page
@@ -131,16 +137,17 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     for k in range(copies):
         shutil.copy(session / "pinch.c3d", session / f"copy{k}.c3d")
     trk.add_trials([str(session / f"copy{k}.c3d") for k in range(copies)])
-    gaps = []  # (start of the gap, length) in ms
+    gaps = []  # (start of the gap, length less the run-queue wait) in ms
     clock = QElapsedTimer()
     clock.start()
-    last = [clock.elapsed()]
+    waited = _run_queue_wait_ms()
+    last = [clock.elapsed(), waited()]
     done_at = [None]
 
     def tick():
-        now = clock.elapsed()
-        gaps.append((last[0], now - last[0]))
-        last[0] = now
+        now, queued = clock.elapsed(), waited()
+        gaps.append((last[0], (now - last[0]) - (queued - last[1])))
+        last[:] = [now, queued]
 
     finished = []
 
@@ -159,8 +166,16 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     timer.stop()
     gaps = [g for start, g in gaps[1:] if done_at[0] is None or start < done_at[0]]
     assert len(gaps) > 50
-    print(f"event loop during the batch: {len(gaps)} ticks, longest gap {max(gaps)} ms")
+    print(f"event loop during the batch: {len(gaps)} ticks, longest gap {max(gaps):.0f} ms (less run-queue wait)")
     assert max(gaps) < 100, sorted(gaps)[-5:]  # the event loop was never blocked for 100 ms
+
+
+def _run_queue_wait_ms():
+    """A reader of the calling thread's total run-queue wait in ms (0 where /proc has no schedstat)."""
+    path = Path(f"/proc/self/task/{threading.get_native_id()}/schedstat")
+    if not path.exists():
+        return lambda: 0.0
+    return lambda: int(path.read_text().split()[1]) / 1e6
 
 
 def test_cancel_mid_batch(qtbot, session, no_dialogs):

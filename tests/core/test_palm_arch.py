@@ -122,6 +122,32 @@ def test_calibration_fits_the_arch_a_trial_shows_and_tracking_follows_it(arched,
     ]
 
 
+def test_shared_jacobian_evaluations_give_the_model_one_evaluation_per_parameter_gives(arched, monkeypatch):
+    """The bundle adjustment's finite differences perturb parameters that move disjoint markers together. With the
+    arch, whose axis moves nothing while the arch is straight, the model is the same, to the bit, as with one
+    evaluation per parameter; and the arch's parameters are found to move the ring and little markers."""
+    from handtrack.calibration import fit
+
+    out, _ = arched
+    trial = read_trial(out / "calibration.c3d").select()
+    subject = Subject.load(out / "subject.json")
+    grouped = calibrate(subject, [trial], max_frames=120)
+    calls = []
+
+    def spy(moves, params):
+        calls.append(moves)
+        return [[i] for i in params]
+
+    monkeypatch.setattr(fit, "_disjoint_groups", spy)
+    single = calibrate(subject, [trial], max_frames=120)
+    assert grouped.model.arch is not None
+    assert grouped.model.to_dict() == single.model.to_dict()
+    labels = np.array(single.model.marker_set.labels)[fit.observed_rows(single.model)]
+    obliquity, ratio = calls[-1][-2:]  # the last fit has the arch; its two parameters come last
+    assert {lab[0] for lab in labels[obliquity]} == {"R", "L"}  # the axis tilts both metacarpals' paths
+    assert {lab[0] for lab in labels[ratio]} == {"R"}  # CMC4 = ratio x CMC5: the 4th alone
+
+
 def test_calibration_keeps_a_rigid_palm_rigid(tmp_path):
     out = tmp_path / "rigid"
     simulate_session(out, 0, hand="right", offset_mm=OFFSET_MM, population=True)
