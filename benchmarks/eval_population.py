@@ -26,6 +26,10 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+# The pool's processes share the cores: one BLAS thread each, set before numpy loads (two threads per process
+# on a 2-core machine spend the time contending).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
