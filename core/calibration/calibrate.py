@@ -160,7 +160,8 @@ def _central_frame(g, fallback: int) -> int:
 # in a few directions (the thumb chain turning sideways about its TM, taken up by the markers' offsets across the
 # digit), and with 240 which frames were picked moved a grasp tip by up to 1.0 mm (calibration_repeatability.py).
 # Over the 40 population subject-hands (eval_population.py 20) the worst fingertip went 1.39 / 1.42 -> 1.28 / 1.30 mm
-# with even occlusions and 1.76 / 1.76 -> 1.43 / 1.43 mm with tips-first ones, for 4.1 -> 5.8 s on the sample trial.
+# with even occlusions and 1.76 / 1.76 -> 1.43 / 1.43 mm with tips-first ones, for 4.1 -> 5.8 s on the sample trial
+# (4.1 s again once the finite differences were grouped, fit.marker_dependence).
 CALIBRATION_FRAMES = 480
 
 
