@@ -188,8 +188,10 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
         checks.append(estimated_check(len(estimated), subject.extra[ESTIMATED_KEY].get("hand_scale", float("nan"))))
     checks += visibility_checks(can, ms)
     geo = _digit_geometry(subject, dig, checks)
-    wrist_c, ref = _wrist_centre(dig, root.fallback_wrist, checks, notes)
+    wrist_c, ref, pivoted = _wrist_centre(dig, root.fallback_wrist, checks, notes)
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
+    if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
+        packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
     ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
     ba = _palm_arch(packing, ba, obs, ms, notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
@@ -197,7 +199,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     checks += rom_checks(np.degrees(ba.angles))
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])
     notes += widened
-    notes += provenance_notes(estimated, _depths(packing, ba))
+    notes += provenance_notes(estimated, _depths(packing, ba), pivoted)
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
@@ -318,16 +320,21 @@ def _digit_geometry(subject: Subject, dig: np.ndarray, checks: list[Check]) -> d
 
 
 def _wrist_centre(dig: np.ndarray, fallback: np.ndarray, checks: list[Check], notes: list[str]):
-    """The wrist centre by the pivot fit (step 3), and the reference frame of the initial model."""
+    """The wrist centre by the pivot fit (step 3), the reference frame of the initial model, and whether the
+    pivot fit found it (else the root's anatomical estimate, which the model fit then holds with a prior)."""
     wf = fit_wrist_centre(dig)
     checks += wrist_checks(wf)
     if wf is not None:
         notes.append(f"wrist centre from {len(wf.frames)} still-finger frames")
-        return wf.centre_mm, wf.reference
+        return wf.centre_mm, wf.reference, True
     full = np.flatnonzero(np.isfinite(dig).all(axis=(1, 2)))
     if len(full) == 0:
         raise CalibrationError("no frame has all 20 digit markers; cannot calibrate")
-    return fallback, int(full[len(full) // 2])
+    notes.append(
+        f"wrist centre from the prior: the trial never turns the wrist with the fingers still, so the model fit "
+        f"holds the centre at its estimate from the forearm markers or bracelet ({fit.WRIST_PRIOR_SD_MM:g} mm SD)"
+    )
+    return fallback, int(full[len(full) // 2]), False
 
 
 def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: list[str]):
@@ -348,7 +355,7 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         if missing:
             raise CalibrationError(f"palm marker(s) {', '.join(missing)} never seen with the digit markers")
         model0 = replace(model0, palm_markers_mm=palm_mm)
-        packing = fit.Packing(model0, packing.abd_axis0, packing.thumb_rot0)
+        packing = replace(packing, template=model0)
         obs = np.concatenate([obs, palm_obs[frames]], axis=1)
         angles0, _ = fit.solve_angles(model0, obs, angles0[0])
     ba = fit.bundle_adjust(packing, obs, angles0)
@@ -451,4 +458,5 @@ def _repack(packing: fit.Packing, ba: fit.BundleResult, arch: bool | None = None
     model = ba.model
     rot_t = Rotation.from_rotvec(model.digits["T"].base_rotvec).as_matrix()
     # the abduction axes keep their reference (the palm's normal: their prior is about it)
-    return fit.Packing(model, packing.abd_axis0, rot_t, packing.arch if arch is None else arch)
+    arch = packing.arch if arch is None else arch
+    return fit.Packing(model, packing.abd_axis0, rot_t, arch, packing.centre_prior_mm)

@@ -67,6 +67,11 @@ TILTS = slice(16, 24)  # each finger's abduction axis, tilted from the palm's no
 # else while the finger does not abduct, so a trial flexing one finger would leave that finger's MCP zero to noise
 # (a real little finger's MCP read -48 deg at rest where its marker lines read -11).
 ABD_TILT_SD = np.radians(10.0)
+# The wrist centre where the trial never turns the wrist with the fingers still (Packing.centre_prior_mm): its
+# anatomical estimate from the forearm markers (10 mm distal and 5 mm palmar of the distal ones' centroid, the
+# styloids for the Qualisys set) holds it, 5 mm SD: about the spread of the centre of rotation between the
+# styloids that functional methods find (it moves with the wrist's angle); the trial, where it shows any, wins.
+WRIST_PRIOR_SD_MM = 5.0
 _LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))  # (24,): slice [:n] for 23
 
 
@@ -100,6 +105,10 @@ class Packing:
     abd_axis0: dict[str, np.ndarray]
     thumb_rot0: np.ndarray
     arch: bool = False  # the palm arch's obliquity and ratio (less their priors' centres) are the vector's last two
+    # where the trial never turned the wrist with the fingers still, its centre is not identified (with the digit
+    # bases it is a gauge, and it sets where the wrist-MCP lines, the fingers' flexion zeros, point): held then at
+    # this anatomical estimate (canonical root coordinates, the bracelet centre's position) with WRIST_PRIOR_SD_MM
+    centre_prior_mm: tuple[float, float, float] | None = None
 
     def size(self) -> int:
         return self.depth.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
@@ -218,8 +227,8 @@ def _overshoot(x: np.ndarray, walls: tuple[np.ndarray, np.ndarray]) -> np.ndarra
     return x - np.clip(x, *walls)
 
 
-def _prior_cost(x: np.ndarray, prior: np.ndarray, walls: tuple[np.ndarray, np.ndarray]) -> float:
-    return float(prior @ x**2 + WALL * np.sum(_overshoot(x, walls) ** 2))
+def _prior_cost(x: np.ndarray, prior: np.ndarray, walls: tuple[np.ndarray, np.ndarray], mean: np.ndarray) -> float:
+    return float(prior @ (x - mean) ** 2 + WALL * np.sum(_overshoot(x, walls) ** 2))
 
 
 def _predict(model: HandModel, angles: np.ndarray) -> np.ndarray:
@@ -352,6 +361,10 @@ def bundle_adjust(
     walls = _walls(packing, n_p)
     prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
     prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
+    mean = np.zeros(n_p)  # the priors' centres: zero but for the wrist centre's
+    if packing.centre_prior_mm is not None:
+        prior[0:3] = (MARKER_NOISE_MM / WRIST_PRIOR_SD_MM) ** 2
+        mean[0:3] = packing.centre_prior_mm
 
     def residuals(xv: np.ndarray, av: np.ndarray) -> np.ndarray:
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]
@@ -405,7 +418,7 @@ def bundle_adjust(
         flat = b.reshape(-1, n_p)
         u = flat.T @ flat + np.diag(prior + WALL * beyond)
         ga = (at @ r[..., None])[..., 0]
-        gb = flat.T @ r.reshape(-1) + prior * x + WALL * _overshoot(x, walls)
+        gb = flat.T @ r.reshape(-1) + prior * (x - mean) + WALL * _overshoot(x, walls)
         while True:
             vd = v + lam * (np.einsum("tii->ti", v)[:, :, None] * np.eye(na) + 1e-6 * np.eye(na))
             vinv_wt = np.linalg.solve(vd, wm.transpose(0, 2, 1))  # (T, 23, P)
@@ -418,8 +431,8 @@ def bundle_adjust(
             da = np.clip(ang + da, lo, hi) - ang
             new_res = residuals(x + dx, ang + da)
             new_norms = np.linalg.norm(new_res, axis=2)
-            new_cost = float(np.sum(w * new_norms**2) + _prior_cost(x + dx, prior, walls))
-            old_cost = float(np.sum(w * norms**2) + _prior_cost(x, prior, walls))
+            new_cost = float(np.sum(w * new_norms**2) + _prior_cost(x + dx, prior, walls, mean))
+            old_cost = float(np.sum(w * norms**2) + _prior_cost(x, prior, walls, mean))
             if new_cost < old_cost:
                 x, ang, res = x + dx, ang + da, new_res
                 lam = max(lam / 3, 1e-7)

@@ -260,6 +260,35 @@ def test_trial_without_root_frame_is_an_error():
         calibrate(subject, [MarkerData(trial.labels, trial.rate_hz, pts, "nobracelet")])
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_trial_that_never_turns_the_wrist_holds_its_centre_at_the_estimate(seed, monkeypatch):
+    """No wrist motion at all: nothing in the trial locates the wrist centre (with the digit bases it is a gauge),
+    so the fit holds it at the bracelet's estimate; the report says it came from a prior, and the centre lands
+    nearer the truth than the unheld fit's (population subjects 0 and 1, right hand)."""
+    from handtrack.calibration import fit
+    from handtrack.simulate.population import population_subject
+    from handtrack.simulate.session import subject_of
+    from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, observe
+
+    truth, _ = population_subject(seed, "right")
+    kin = HandKinematics(truth)
+    rng = np.random.default_rng(seed + 500)
+    q = calibration_trajectory(rng, wrist_s=1e-3)  # no wrist-only part, and the wrist held still throughout
+    q[:, STATE_INDEX["wrist_flex"]], q[:, STATE_INDEX["wrist_dev"]] = 0.1, 0.05
+    obs, _ = observe(kin, q, rng)
+    trial = MarkerData(kin.marker_labels, RATE_HZ, obs, "still-wrist")
+    held = calibrate(subject_of(truth), [trial])
+    assert any(n.startswith("wrist centre from the prior") for n in held.report.notes)
+    priors = next(n for n in held.report.notes if n.startswith("from priors"))
+    assert "the wrist centre" in priors
+    assert "the wrist centre" not in next(n for n in held.report.notes if n.startswith("from the trial"))
+    monkeypatch.setattr(fit, "WRIST_PRIOR_SD_MM", 1e9)  # the same fit, the centre free
+    free = calibrate(subject_of(truth), [trial])
+    err_held, err_free = (np.linalg.norm(np.subtract(m.bracelet_centre_mm, truth.bracelet_centre_mm))
+                          for m in (held.model, free.model))  # fmt: skip
+    assert err_held < err_free, (err_held, err_free)
+
+
 def test_several_trials_report_which_trial_covered_which_joint():
     from handtrack.io.markerdata import MarkerData
     from handtrack.model.layout import finger_state_slice
