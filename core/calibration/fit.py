@@ -68,9 +68,10 @@ TILTS = slice(16, 24)  # each finger's abduction axis, tilted from the palm's no
 # (a real little finger's MCP read -48 deg at rest where its marker lines read -11).
 ABD_TILT_SD = np.radians(10.0)
 # The wrist centre where the trial never turns the wrist with the fingers still (Packing.centre_prior_mm): its
-# anatomical estimate from the forearm markers (10 mm distal and 5 mm palmar of the distal ones' centroid, the
-# styloids for the Qualisys set) holds it, 5 mm SD: about the spread of the centre of rotation between the
-# styloids that functional methods find (it moves with the wrist's angle); the trial, where it shows any, wins.
+# estimate from the root markers holds it (forearm markers: 10 mm distal and 5 mm palmar of the distal ones'
+# centroid, the styloids for the Qualisys set; a bracelet: a typical wrist). 5 mm SD is our judgement of how far a
+# wrist's centre of rotation may sit from that (it lies between the styloids and moves with the wrist's angle), not
+# a published figure; whatever wrist motion the trial shows outweighs it.
 WRIST_PRIOR_SD_MM = 5.0
 _LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))  # (24,): slice [:n] for 23
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -119,17 +121,14 @@ def _calibrated_window(qtbot, session):
 
 
 def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
-    """A 10 ms timer in the GUI thread keeps ticking while eleven trials track in the workers.
+    """While eleven trials track, the GUI thread does none of the work and its event loop keeps ticking.
 
-    "During the batch": gaps that start before the worker reports its last progress. Drawing the
-    results afterwards is GUI-thread work done once (first paint of the plots, ~0.2 s). The batch
-    must last long enough to say so (over 50 ticks): 4 trials took 0.45 s once the pool's workers
-    came with the kernels loaded, hence 10 copies.
-
-    A gap counts what the GUI thread did or waited on, not the time the kernel kept it on the run
-    queue while other processes had both cores (the other test worker, the pool): on Linux that wait
-    is read per thread from /proc (schedstat, second field) and taken off each gap. A CI run saw a
-    329 ms gap on a loaded 2-core machine that the same test alone never shows (20-34 ms).
+    A sampler thread looks at the GUI thread's Python stack every 2 ms during the batch: no sample may be inside
+    HandTrack's reading, tracking, calibration or model code (the work is the pool's). That is what "the GUI stays
+    responsive" rests on, and no machine's load changes it. The 10 ms timer's gaps are printed; the only bound on
+    them is a hang (1 s): the wall-clock gaps of a shared 2-core machine are no measure (a CI run saw one 298 ms
+    gap, less the thread's run-queue wait, that this test alone never shows: 20-34 ms). "During the batch": until
+    the last trial is reported; drawing the results afterwards is GUI-thread work done once.
     """
     window = _calibrated_window(qtbot, session)
     trk = window.tracking_page
@@ -142,32 +141,56 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     clock.start()
     waited = _run_queue_wait_ms()
     last = [clock.elapsed(), waited()]
-    done_at = [None]
+    done = threading.Event()
+    finished = []
 
     def tick():
         now, queued = clock.elapsed(), waited()
         gaps.append((last[0], (now - last[0]) - (queued - last[1])))
         last[:] = [now, queued]
 
-    finished = []
-
     def progressed(event):  # the pool's per-trial events; the batch is done when every trial is
         if event[0] in ("done", "failed"):
             finished.append(event[1])
-        if len(finished) == copies and done_at[0] is None:
-            done_at[0] = clock.elapsed()
+        if len(finished) == copies + 1:
+            done.set()
 
+    gui = threading.get_ident()
+    work_seen, samples = [], [0]
+
+    def sample():  # the GUI thread's stack, every 2 ms, until the last trial is reported
+        while not done.is_set():
+            frame = sys._current_frames().get(gui)
+            samples[0] += 1
+            while frame is not None:
+                module = frame.f_globals.get("__name__", "")
+                if module.startswith(GUI_THREAD_NEVER):
+                    work_seen.append(f"{module}.{frame.f_code.co_name}")
+                    break
+                frame = frame.f_back
+            time.sleep(0.002)
+
+    sampler = threading.Thread(target=sample, daemon=True)
     timer = QTimer()
     timer.timeout.connect(tick)
     timer.start(10)
     with qtbot.waitSignal(trk.batchFinished, timeout=120_000):
         trk.run()
         trk.job.jobNotified.connect(progressed)
+        sampler.start()
+    done.set()
+    sampler.join(5)
     timer.stop()
-    gaps = [g for start, g in gaps[1:] if done_at[0] is None or start < done_at[0]]
-    assert len(gaps) > 50
-    print(f"event loop during the batch: {len(gaps)} ticks, longest gap {max(gaps):.0f} ms (less run-queue wait)")
-    assert max(gaps) < 100, sorted(gaps)[-5:]  # the event loop was never blocked for 100 ms
+    end = clock.elapsed()
+    gaps = [g for start, g in gaps[1:] if start < end]
+    print(f"GUI thread sampled {samples[0]} times; event loop {len(gaps)} ticks, longest gap {max(gaps):.0f} ms")
+    assert samples[0] > 100 and len(gaps) > 50  # the batch lasted long enough to say anything
+    assert not work_seen, sorted(set(work_seen))
+    assert max(gaps) < 1000, sorted(gaps)[-5:]  # never a hang
+
+
+# HandTrack's own work, which the GUI thread must leave to the pool during a batch
+GUI_THREAD_NEVER = ("handtrack.tracking", "handtrack.io", "handtrack.calibration", "handtrack.model")
 
 
 def _run_queue_wait_ms():
