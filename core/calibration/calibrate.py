@@ -48,6 +48,7 @@ from handtrack.geometry.rootframe import (
 from handtrack.io.markerdata import MarkerData
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import (
+    DIGIT_NAMES,
     DIGITS,
     FINGERS,
     N_STATES,
@@ -358,6 +359,14 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         packing = replace(packing, template=model0)
         obs = np.concatenate([obs, palm_obs[frames]], axis=1)
         angles0, _ = fit.solve_angles(model0, obs, angles0[0])
+    still = still_fingers(angles0)
+    if still:  # the trial cannot place these fingers' geometry: the geometric method's and the priors' hold it
+        x0 = packing.initial()
+        packing = replace(packing, held=sum((packing.still_finger(d, x0) for d in still), ()))
+        notes.append(
+            f"{', '.join(DIGIT_NAMES[d] for d in still)}: the trial barely moves the MCP, so the base joint, abduction "
+            f"axis, marker depth and offsets across the finger stay at the geometric estimate and the priors"
+        )
     ba = fit.bundle_adjust(packing, obs, angles0)
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
@@ -366,6 +375,18 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         packing = _repack(packing, ba)
         ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8)
     return ba, frames, keep, packing, obs[keep]
+
+
+# A finger counts as still (its geometry then held: fit.STILL_FINGER_SD) when its MCP flexion spans less than this
+# in the frame-wise angles the model fit starts from (2nd-98th percentile): the range-of-motion check's fail level.
+STILL_MCP_DEG = 20.0
+
+
+def still_fingers(angles0: np.ndarray) -> list[str]:
+    """Fingers whose MCP barely moved in the frame-wise angles (T, 23 or 24; rad), in FINGERS order."""
+    names = STATE_NAMES[6 : 6 + angles0.shape[1]]
+    span = dict(zip(names, np.ptp(np.percentile(np.degrees(angles0), [2, 98], axis=0), axis=0)))
+    return [d for d in FINGERS if span[f"{d}_MCP_flex"] < STILL_MCP_DEG]
 
 
 # The palm arch is fitted when the trial shows it: over the frames used it moves at least ARCH_MIN_RANGE_DEG (2nd
@@ -459,4 +480,4 @@ def _repack(packing: fit.Packing, ba: fit.BundleResult, arch: bool | None = None
     rot_t = Rotation.from_rotvec(model.digits["T"].base_rotvec).as_matrix()
     # the abduction axes keep their reference (the palm's normal: their prior is about it)
     arch = packing.arch if arch is None else arch
-    return fit.Packing(model, packing.abd_axis0, rot_t, arch, packing.centre_prior_mm)
+    return fit.Packing(model, packing.abd_axis0, rot_t, arch, packing.centre_prior_mm, packing.held)

@@ -73,6 +73,16 @@ ABD_TILT_SD = np.radians(10.0)
 # wrist's centre of rotation may sit from that (it lies between the styloids and moves with the wrist's angle), not
 # a published figure; whatever wrist motion the trial shows outweighs it.
 WRIST_PRIOR_SD_MM = 5.0
+# A finger whose MCP the trial barely moves (Packing.held): the trial cannot place its base joint, its abduction
+# axis, how deep its joint centres lie or where its markers sit across it (a still finger's four markers are fitted
+# by a whole family of those, its angles compensating). Left free, the bundle adjustment wandered along that family
+# into the walls: on population subjects 0-5 with the ring and little fingers held still through the calibration
+# trial, their depths went to -2 mm (truth +2), an MCP marker 4 mm off the midline, MCP abduction 6-16 deg off, and
+# their bases 3-6 mm too near the middle finger's, where the geometric estimate had them within about 1 mm. So they
+# are held where the geometric method and the priors put them, these SDs small enough to hold them and large
+# enough to keep the normal equations well conditioned: base (mm), abduction-axis tilt (rad), depth (mm),
+# offset across the digit (mm).
+STILL_FINGER_SD = {"base": 0.3, "tilt": 0.01, "depth": 0.2, "lateral": 0.2}
 _LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))  # (24,): slice [:n] for 23
 
 
@@ -110,6 +120,21 @@ class Packing:
     # bases it is a gauge, and it sets where the wrist-MCP lines, the fingers' flexion zeros, point): held then at
     # this anatomical estimate (canonical root coordinates, the bracelet centre's position) with WRIST_PRIOR_SD_MM
     centre_prior_mm: tuple[float, float, float] | None = None
+    # parameters held at a value, as (index in the vector, value, SD): a still finger's (STILL_FINGER_SD)
+    held: tuple[tuple[int, float, float], ...] = ()
+
+    def still_finger(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
+        """The entries of ``held`` for finger ``d``, at the vector ``x0``'s values."""
+        k = FINGERS.index(d)
+        base = (
+            [3]
+            if d == "M"
+            else list(range(4 + 3 * ("T", "I", "R", "L").index(d), 7 + 3 * ("T", "I", "R", "L").index(d)))
+        )
+        kinds = [(i, "base") for i in base] + [(TILTS.start + 2 * k + j, "tilt") for j in (0, 1)]
+        kinds += [(self.depth.start + DIGITS.index(d), "depth")]
+        kinds += [(self.lateral.start + j, "lateral") for j, lab in enumerate(self.digit_labels) if lab[0] == d]
+        return tuple((i, float(x0[i]), STILL_FINGER_SD[kind]) for i, kind in kinds)
 
     def size(self) -> int:
         return self.depth.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
@@ -366,6 +391,10 @@ def bundle_adjust(
     if packing.centre_prior_mm is not None:
         prior[0:3] = (MARKER_NOISE_MM / WRIST_PRIOR_SD_MM) ** 2
         mean[0:3] = packing.centre_prior_mm
+
+    for i, value, sd in packing.held:
+        prior[i] = (MARKER_NOISE_MM / sd) ** 2
+        mean[i] = value
 
     def residuals(xv: np.ndarray, av: np.ndarray) -> np.ndarray:
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]

@@ -289,6 +289,35 @@ def test_a_trial_that_never_turns_the_wrist_holds_its_centre_at_the_estimate(see
     assert err_held < err_free, (err_held, err_free)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fingers_the_trial_holds_still_keep_their_geometric_estimate(seed):
+    """Ring and little held still through the calibration trial (population subjects 0 and 1, right hand): their
+    geometry stays where the geometric method put it, so their MCP centres lie within 1.5 mm of the truth's
+    distance from the moving index and middle MCPs (left free, the fit took them 3-6 mm nearer the middle finger),
+    and the report says which fingers were held."""
+    from handtrack.simulate.population import population_subject
+    from handtrack.simulate.session import subject_of
+    from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, observe
+
+    truth, _ = population_subject(seed, "right")
+    kin = HandKinematics(truth)
+    rng = np.random.default_rng(seed + 900)
+    q = calibration_trajectory(rng)
+    for d in "RL":
+        for joint, deg in (("MCP_flex", 20), ("MCP_abd", 0), ("PIP_flex", 30), ("DIP_flex", 15)):
+            q[:, STATE_INDEX[f"{d}_{joint}"]] = np.radians(deg)
+    obs, _ = observe(kin, q, rng)
+    res = calibrate(subject_of(truth), [MarkerData(kin.marker_labels, RATE_HZ, obs, "still-ring-little")])
+    assert any(n.startswith("ring, little: the trial barely moves the MCP") for n in res.report.notes)
+
+    def apart(model, a, b):  # a distance between MCP centres: the same in any palm frame
+        return np.linalg.norm(np.subtract(model.digits[a].base_mm, model.digits[b].base_mm))
+
+    for a in "RL":
+        for b in "IM":
+            assert abs(apart(res.model, a, b) - apart(truth, a, b)) < 1.5, (a, b)
+
+
 def test_several_trials_report_which_trial_covered_which_joint():
     from handtrack.io.markerdata import MarkerData
     from handtrack.model.layout import finger_state_slice
