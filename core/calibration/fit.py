@@ -126,11 +126,11 @@ class Packing:
     def still_finger(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
         """The entries of ``held`` for finger ``d``, at the vector ``x0``'s values."""
         k = FINGERS.index(d)
-        base = (
-            [3]
-            if d == "M"
-            else list(range(4 + 3 * ("T", "I", "R", "L").index(d), 7 + 3 * ("T", "I", "R", "L").index(d)))
-        )
+        if d == "M":
+            base = [3]  # the middle finger's base: its distance along y alone (the palm frame's gauge)
+        else:
+            start = 4 + 3 * ("T", "I", "R", "L").index(d)  # after the wrist centre and the middle finger's y
+            base = [start, start + 1, start + 2]
         kinds = [(i, "base") for i in base] + [(TILTS.start + 2 * k + j, "tilt") for j in (0, 1)]
         kinds += [(self.depth.start + DIGITS.index(d), "depth")]
         kinds += [(self.lateral.start + j, "lateral") for j, lab in enumerate(self.digit_labels) if lab[0] == d]
