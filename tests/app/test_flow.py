@@ -126,7 +126,7 @@ def test_gui_stays_responsive_during_a_batch(qtbot, session, no_dialogs):
     A sampler thread looks at the GUI thread's Python stack every 2 ms during the batch: no sample may be inside
     HandTrack's reading, tracking, calibration or model code (the work is the pool's). That is what "the GUI stays
     responsive" rests on, and no machine's load changes it. The 10 ms timer's gaps are printed; the only bound on
-    them is a hang (1 s): the wall-clock gaps of a shared 2-core machine are no measure (a CI run saw one 298 ms
+    them is a hang (1 s): the wall-clock gaps of a shared 2-core machine are no measure (a fresh-clone run saw one 298 ms
     gap, less the thread's run-queue wait, that this test alone never shows: 20-34 ms). "During the batch": until
     the last trial is reported; drawing the results afterwards is GUI-thread work done once.
     """
