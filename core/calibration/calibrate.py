@@ -373,7 +373,7 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
     if not keep.all():
         notes.append(f"{int((~keep).sum())} outlying frames left out of the model fit")
         packing = _repack(packing, ba)
-        ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8)
+        ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8, moves=ba.moves)
     return ba, frames, keep, packing, obs[keep]
 
 
@@ -424,7 +424,7 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
     keep = hi - lo >= ARCH_MIN_RANGE_DEG and before > 0 and 1.0 - after / before >= ARCH_MIN_GAIN
     if keep:
         angles0[half] = trial.angles  # the decision's frames start where it left them; the others rigid, arch flat
-        arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12)
+        arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12, moves=trial.moves)
         lo, hi, before, after = figures(arched, ba.residual_mm)
         # the zero to the flattest palm of the trial: the same hand, its angle counted from there
         zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))

@@ -323,6 +323,7 @@ class BundleResult:
     # optimistic), from the last linearisation; set against a prior's SD it says whether the trial or the prior
     # decided the parameter
     param_sd: np.ndarray | None = None
+    moves: np.ndarray | None = None  # marker_dependence of its packing: another fit of the same layout reuses it
 
 
 def marker_dependence(packing: Packing, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -366,8 +367,10 @@ def bundle_adjust(
     iterations: int = 25,
     huber_mm: float = 3.0,
     tol: float = 1e-6,
+    moves: np.ndarray | None = None,
 ) -> BundleResult:
-    """Levenberg-Marquardt over (shared parameters, per-frame angles) with a Schur complement."""
+    """Levenberg-Marquardt over (shared parameters, per-frame angles) with a Schur complement. ``moves``: the
+    ``marker_dependence`` of an earlier fit (``BundleResult.moves``) whose packing has the same layout."""
     x = packing.initial()
     ang = angles0.copy()
     vis = np.isfinite(observed).all(axis=2)  # (T, 20 + P)
@@ -387,11 +390,10 @@ def bundle_adjust(
     walls = _walls(packing, n_p)
     prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
     prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
-    mean = np.zeros(n_p)  # the priors' centres: zero but for the wrist centre's
+    mean = np.zeros(n_p)  # the priors' centres: zero but for a held wrist centre's and a still finger's
     if packing.centre_prior_mm is not None:
         prior[0:3] = (MARKER_NOISE_MM / WRIST_PRIOR_SD_MM) ** 2
         mean[0:3] = packing.centre_prior_mm
-
     for i, value, sd in packing.held:
         prior[i] = (MARKER_NOISE_MM / sd) ** 2
         mean[i] = value
@@ -400,7 +402,8 @@ def bundle_adjust(
         return (_predict(packing.model(xv), av) - obs) * vis[..., None]
 
     res = residuals(x, ang)
-    moves = marker_dependence(packing, x, lo, hi)
+    if moves is None:  # else a fit of the same packing layout found it
+        moves = marker_dependence(packing, x, lo, hi)
     groups = _disjoint_groups(moves, [i for i in range(n_p) if not lat.start <= i < dep.stop])
     done = 0
     for it in range(1, iterations + 1):
@@ -482,4 +485,4 @@ def bundle_adjust(
         param_sd = None
     norms = np.linalg.norm(res, axis=2)
     norms[~vis] = np.nan
-    return BundleResult(x, packing.model(x), ang, norms, done, param_sd)
+    return BundleResult(x, packing.model(x), ang, norms, done, param_sd, moves)
