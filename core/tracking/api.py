@@ -131,7 +131,7 @@ def track(
     check_model_fits_trial(model, data)
     tracker = Tracker(model, data.rate_hz, options)
     n, pts = data.n_frames, data.points
-    log = tracker.log(n)
+    log = tracker.log(n, history=smooth)  # smoothing's first pass is this one
     step_us = np.zeros(n)
     for start in range(0, n, CHUNK):
         if should_stop is not None and should_stop():
@@ -150,7 +150,7 @@ def track(
         )
     states, sd = log.states, log.sd
     if smooth:
-        states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options), pts)
+        states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options), pts, forward=(tracker, log))
         if tracker.options.sd_calibration:
             ms = model.marker_set
             hidden = np.stack([~np.isfinite(pts[:, ms.digit_rows(d)]).all(axis=(1, 2)) for d in DIGITS], axis=1)

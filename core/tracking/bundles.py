@@ -83,7 +83,9 @@ class Coupling(NamedTuple):
     j: np.ndarray  # (C,) driven state's row
     tip: np.ndarray  # (C, K) markers whose absence turns the coupling on (-1 padded)
     rows: np.ndarray  # (C, K) the digit's markers (-1 padded)
-    stats: np.ndarray  # (C, 8) regression sums, offset from the line, frames since the tip was seen
+    stats: np.ndarray  # (C, 10) regression sums, offset from the line, frames since the tip was seen, and the
+    # slope and target applied this frame (NaN: not applied)
+    bridge: np.ndarray  # (T, C, 2) or (0, C, 2): slope and target to apply at frame t instead (NaN: the line's)
 
 
 class StepConfig(NamedTuple):
@@ -114,9 +116,10 @@ class FrameLog(NamedTuple):
     hist_v: np.ndarray  # (H, 2, 29) velocities
     hist_p: np.ndarray  # (H, 2, K) covariances packed filter by filter
     reset: np.ndarray  # (H, F) bool: the filter restarted at this frame
+    coupled: np.ndarray  # (H, C, 2): slope and target of each coupling applied at this frame (NaN: none)
 
 
-def new_log(n_frames: int, n_markers: int, sizes: np.ndarray, history: bool) -> FrameLog:
+def new_log(n_frames: int, n_markers: int, sizes: np.ndarray, n_couplings: int, history: bool) -> FrameLog:
     h = n_frames if history else 0
     k = int((np.asarray(sizes) ** 2).sum())
     return FrameLog(
@@ -129,4 +132,5 @@ def new_log(n_frames: int, n_markers: int, sizes: np.ndarray, history: bool) -> 
         np.full((h, 2, N_STATES), np.nan),
         np.full((h, 2, k), np.nan),
         np.zeros((h, len(sizes)), dtype=np.bool_),
+        np.full((h, n_couplings, 2), np.nan),
     )

@@ -9,6 +9,9 @@ last fully visible frame) while the tip is hidden, and DIP follows PIP by the sl
 While the markers ``hidden[c]`` are all missing or gated out and ``n >= min_n``, the scalar
 pseudo-measurement ``x_j - a x_i - b - offset = 0`` is applied; its noise grows from ``min_sd^2``
 to the regression's residual variance over ``min_n`` frames of the gap (``stats[c, 7]`` counts them).
+The slope and target applied are left in ``stats[c, 8:10]`` (NaN when not applied) for the log. A
+``bridge`` row for the frame (the smoother's second pass, ``core.tracking.smoother.coupling_bridge``)
+replaces them with the ones the whole trial shows.
 """
 
 from __future__ import annotations
@@ -64,7 +67,7 @@ def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_
         hidden = [index[m.label] for m in markers if m.beyond(beyond)]  # distal of the driven joint
         tip.append(hidden + [-1] * (width - len(hidden)))
         rows.append(digit_rows + [-1] * (width - len(digit_rows)))
-        prior.append(np.r_[coupling_prior(rate_hz * 0.5, slope=slope, scatter_deg=scatter), 0.0, 0.0])
+        prior.append(np.r_[coupling_prior(rate_hz * 0.5, slope=slope, scatter_deg=scatter), 0.0, 0.0, np.nan, np.nan])
     n = len(pairs)
     return Coupling(
         np.array(cf, dtype=np.int64),
@@ -72,7 +75,8 @@ def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_
         np.array(cj, dtype=np.int64),
         np.array(tip, dtype=np.int64).reshape(n, width),
         np.array(rows, dtype=np.int64).reshape(n, width),
-        np.array(prior, dtype=np.float64).reshape(n, 8),
+        np.array(prior, dtype=np.float64).reshape(n, 10),
+        np.full((0, n, 2), np.nan),
     )
 
 
@@ -116,11 +120,11 @@ def _pseudo_update(x, v, p, idx, m, cv, i, j, a, target, r_var) -> None:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def coupling_step(x, v, bank, book, cp, cfg) -> int:
+def coupling_step(x, v, bank, book, cp, cfg, t) -> int:
     """Apply the couplings of hidden joints and learn from fully seen digits (after the frame's
-    filter updates). Returns how many were applied."""
+    filter updates) at frame ``t`` (the row of ``cp.bridge``, when it has one). Returns how many were applied."""
     # the bundles unpacked once: a named tuple handed to a helper is copied, references and all
-    filt, ci, cj, tip, rows, stats = cp
+    filt, ci, cj, tip, rows, stats, bridge = cp
     valid, accepted = book.valid, book.accepted
     idx_flat, idx_off, sizes, p3 = bank.idx_flat, bank.idx_off, bank.sizes, bank.p3
     min_n, floor, forget, cv = cfg.min_n, cfg.min_sd * cfg.min_sd, cfg.forget, cfg.cv
@@ -131,6 +135,11 @@ def coupling_step(x, v, bank, book, cp, cfg) -> int:
         idx = idx_flat[idx_off[f] : idx_off[f + 1]]
         gi, gj = idx[ci[c]], idx[cj[c]]
         a, b, res_var = _line(st)
+        slope, target = a, b + st[6]
+        if t < bridge.shape[0] and np.isfinite(bridge[t, c, 0]):  # the smoother's bridge across this gap
+            slope, target = bridge[t, c, 0], bridge[t, c, 1]
+        st[8] = np.nan
+        st[9] = np.nan
         hidden = True
         for k in range(tip.shape[1]):
             if _seen(valid, accepted, tip[c, k]):
@@ -139,7 +148,9 @@ def coupling_step(x, v, bank, book, cp, cfg) -> int:
             grow = min(st[7] / min_n, 1.0)
             r_var = floor + grow * (max(res_var, floor) - floor)
             st[7] += 1.0
-            _pseudo_update(x, v, p3[f], idx, sizes[f], cv, ci[c], cj[c], a, b + st[6], r_var)
+            _pseudo_update(x, v, p3[f], idx, sizes[f], cv, ci[c], cj[c], slope, target, r_var)
+            st[8] = slope
+            st[9] = target
             applied += 1
         all_present = True
         for k in range(rows.shape[1]):

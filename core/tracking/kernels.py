@@ -215,10 +215,11 @@ def mark_misfit_digits(book, cfg) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def frame_step(z, held, planned, tree, bank, book, cp, cfg) -> int:
+def frame_step(z, held, planned, tree, bank, book, cp, cfg, t) -> int:
     """One frame (see the module docstring): the number of gated-out samples, or -1 (nothing changed)
     when the frame needs a plan. ``held`` (29,; NaN = free, or empty): states the caller holds;
-    ``planned``: ``book.mode``/``book.target`` are set for this frame (after a -1)."""
+    ``planned``: ``book.mode``/``book.target`` are set for this frame (after a -1); ``t``: its index (the
+    coupling's bridge row)."""
     if not planned:
         read_frame(z, book)
         if default_plan(held, bank, book, cfg):
@@ -228,7 +229,7 @@ def frame_step(z, held, planned, tree, bank, book, cp, cfg) -> int:
     _bookkeeping(bank, book, cfg, active)
     _predict(x, v, held, bank, book, cfg)
     rejected = _update_all(x, v, tree, bank, book, cfg, active)
-    coupling_step(x, v, bank, book, cp, cfg)
+    coupling_step(x, v, bank, book, cp, cfg, t)
     mark_lost_digits(book, cfg)
     mark_misfit_digits(book, cfg)
     return rejected
@@ -281,8 +282,10 @@ def run(points, held, start, stop, planned, tree, bank, book, cp, cfg, log) -> i
     no_hold = np.empty(0)
     for t in range(start, stop):
         h = held[t] if held.shape[0] > 0 else no_hold
-        rejected = frame_step(points[t], h, planned and t == start, tree, bank, book, cp, cfg)
+        rejected = frame_step(points[t], h, planned and t == start, tree, bank, book, cp, cfg, t)
         if rejected < 0:
             return t
         log_frame(t, rejected, bank, book, cfg, log)
+        if log.coupled.shape[0] > 0:
+            log.coupled[t] = cp.stats[:, 8:10]
     return stop

@@ -12,6 +12,13 @@ filter on its own pairs smoothed upstream states with downstream states that com
 other, forward values — worse positions. :func:`smooth_trial` therefore smooths in cascade order:
 the root; then a forward run of the rest with the smoothed root held, smoothed; then thumb
 and ring-little with root and wrist held, smoothed. The full filter needs one pass.
+
+Across a gap where the interphalangeal coupling held a hidden joint (``core.tracking.coupling``), the
+forward run kept the joint's offset from the learned line as it was before the gap, frame after frame:
+one error, repeated, that the backward pass treats as many independent measurements and so cannot
+undo. Offline, the offset after the gap is known too: :func:`coupling_bridge` reads both ends off the
+first pass's smoothed states and the passes are run again with the offset going linearly from one
+to the other across the gap (the smoothed estimate of an offset that drifts as a random walk).
 """
 
 from __future__ import annotations
@@ -76,26 +83,67 @@ def rts_smooth(log: FrameLog, specs: list[FilterSpec], cv: bool, dt: float) -> t
     return out, sd
 
 
-def smooth_trial(make_tracker: Callable[[], object], points: np.ndarray) -> tuple[np.ndarray, np.ndarray, object]:
+def coupling_bridge(log: FrameLog, tracker, smoothed: np.ndarray) -> np.ndarray | None:
+    """(T, C, 2) slope and target for every frame where a coupling held its joint in the run ``log``
+    (NaN elsewhere), or None if none did. Over a gap ``s..e-1`` the target goes linearly from the
+    smoothed residual ``x_j - a x_i`` at frame ``s-1`` to the one at ``e`` (``a`` the gap's slope);
+    a gap at the start or end of the trial holds the one end it has."""
+    coupled = log.coupled
+    applied = np.isfinite(coupled[:, :, 0])
+    if not applied.any():
+        return None
+    cp, n = tracker.coupling, len(coupled)
+    bridge = np.full(coupled.shape, np.nan)
+    for c in range(coupled.shape[1]):
+        idx = tracker.filters[cp.filt[c]].idx
+        gi, gj = idx[cp.i[c]], idx[cp.j[c]]
+        on = np.flatnonzero(applied[:, c])
+        for gap in np.split(on, np.flatnonzero(np.diff(on) > 1) + 1) if len(on) else []:
+            s, e = gap[0], gap[-1] + 1
+            a = coupled[s, c, 0]
+            ends = [smoothed[k, gj] - a * smoothed[k, gi] if 0 <= k < n else np.nan for k in (s - 1, e)]
+            pre, post = (ends[0] if np.isfinite(ends[0]) else ends[1]), (ends[1] if np.isfinite(ends[1]) else ends[0])
+            if not np.isfinite(pre):
+                continue  # neither end tracked: the run's own line
+            w = (gap - s + 1) / (e - s + 1)
+            bridge[gap, c, 0] = coupled[gap, c, 0]
+            bridge[gap, c, 1] = pre + w * (post - pre)
+    return bridge
+
+
+def smooth_trial(
+    make_tracker: Callable[[], object], points: np.ndarray, forward: tuple[object, FrameLog] | None = None
+) -> tuple[np.ndarray, np.ndarray, object]:
     """Forward pass(es) and RTS smoothing of a whole trial (points (T, M, 3)).
 
-    ``make_tracker()`` returns a fresh tracker. Returns the smoothed states, their SDs (each group's
-    from the pass that smoothed it) and the first forward tracker.
+    ``make_tracker()`` returns a fresh tracker. ``forward``, optional: a tracker that has already run the whole
+    trial from a fresh start, and its log with history (the first pass, not run again). Returns the smoothed
+    states, their SDs (each group's from the pass that smoothed it) and the first forward tracker. Where a
+    coupling held a hidden joint, the first pass is run again with the gaps bridged (:func:`coupling_bridge`).
     """
     n = len(points)
     held = np.full((n, N_STATES), np.nan)
     smoothed = np.full((n, N_STATES), np.nan)
     smoothed_sd = np.full((n, N_STATES), np.nan)
-    first = None
+    first = bridge = None
     stage = 0
     while True:
-        tracker = make_tracker()
-        log = tracker.log(n, history=True)
-        tracker.run(points, log, held=None if stage == 0 else held)
+        if forward is not None and first is None:
+            tracker, log = forward
+            if not len(log.kind):
+                raise ValueError("the forward run kept no history (make its log with history=True)")
+        else:
+            tracker = make_tracker()
+            if bridge is not None:
+                tracker.coupling = tracker.coupling._replace(bridge=bridge)
+            log = tracker.log(n, history=True)
+            tracker.run(points, log, held=None if stage == 0 else held)
         first = first or tracker
         # filters grouped by the stage whose evaluation they use: 0 root, 1 wrist, 2 palm
         stages = sorted({f.stage for f in tracker.filters})
         result, sd = rts_smooth(log, tracker.filters, tracker.cv, tracker.dt)
+        if bridge is None and (bridge := coupling_bridge(log, tracker, result)) is not None:
+            continue  # the same stage again, its coupled gaps bridged
         for f in tracker.filters:
             if f.stage == stages[stage]:
                 smoothed[:, f.idx] = result[:, f.idx]

@@ -100,7 +100,8 @@ class Tracker:
         # a digit's states, re-solved when it comes back or misfits; the arch is none of them (it moves two
         # digits): ring-little's filter re-solves it when that whole filter returns
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
-        self.last_log = new_log(1, self.n_markers, self.bank.sizes, history=False)  # what step() logged
+        # what step() logged
+        self.last_log = new_log(1, self.n_markers, self.bank.sizes, len(self.coupling.filt), history=False)
         self._entry = None  # the compiled frame loop's entry point for this tracker's argument types
         self.initialised = False
         self.frame = -1
@@ -137,7 +138,7 @@ class Tracker:
     # -- the frame loop -----------------------------------------------------------------
     def log(self, n_frames: int, history: bool = False) -> FrameLog:
         """An empty log for :meth:`run` over ``n_frames`` (with the smoother's history if asked)."""
-        return new_log(n_frames, self.n_markers, self.bank.sizes, history)
+        return new_log(n_frames, self.n_markers, self.bank.sizes, len(self.coupling.filt), history)
 
     def run(self, points: np.ndarray, log: FrameLog, start: int = 0, stop: int | None = None, held=None) -> None:
         """Frames ``start:stop`` of ``points`` (T, M, 3) into ``log`` (rows at the same index).

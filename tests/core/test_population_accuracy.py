@@ -14,10 +14,11 @@ from handtrack.calibration.calibrate import calibrate
 from handtrack.calibration.subject import Subject
 from handtrack.io import read_trial
 from handtrack.io.results import read_positions_csv
-from handtrack.model.layout import POSITION_POINTS
+from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, digit_marker_labels
 from handtrack.model.params import HandModel
 from handtrack.simulate.population import OFFSET_MM, lateral_sizes, placement_rng
 from handtrack.simulate.session import simulate_session
+from handtrack.tracking import smoother
 from handtrack.tracking.api import track
 from handtrack.tracking.options import TrackerOptions
 
@@ -72,3 +73,31 @@ def test_fingertips_within_1_5_mm_on_markers_placed_off_the_midline(population_c
     rmse = np.sqrt(np.nanmean(err**2, axis=0))
     assert rmse.max() <= 1.5, rmse.round(2)
     assert np.isfinite(res.states[res.init_frame :]).all()
+
+
+def test_smoothing_bridges_the_coupled_gaps_with_what_follows_them(population_case, monkeypatch):
+    """Over the grasp's frames where a digit has a marker hidden, the smoother's bridged coupling
+    (``smoother.coupling_bridge``) brings the tips nearer the truth than smoothing without it, and removes at
+    least a fifth of the error hiding adds to the forward pass (hidden-frame error with the seen-frame error
+    taken off in quadrature: what a calibration bias leaves, smoothing cannot remove). Measured: bridged 0.79 and
+    0.84 mm against 0.80 and 0.91 without the bridge; 0.70 and 0.62 of the forward pass's added error."""
+    _, _, out, cal = population_case
+    data = read_trial(out / "grasp.c3d").select()
+    pos = read_positions_csv(out / "truth" / "grasp_positions.csv")
+    vis = data.visible()
+    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in "TIMRL"], 1)
+
+    def hidden_and_seen(res):
+        err = np.linalg.norm(res.positions(cal.model)[:, TIPS] - pos[:, TIPS], axis=2)
+        return np.sqrt(np.nanmean(err[hidden] ** 2)), np.sqrt(np.nanmean(err[~hidden] ** 2))
+
+    forward = hidden_and_seen(track(cal.model, data))
+    bridged = hidden_and_seen(track(cal.model, data, smooth=True))
+    monkeypatch.setattr(smoother, "coupling_bridge", lambda *args: None)
+    plain = hidden_and_seen(track(cal.model, data, smooth=True))
+    assert bridged[0] < plain[0], (bridged, plain)
+
+    def added(hs):
+        return np.sqrt(max(hs[0] ** 2 - hs[1] ** 2, 0.0))
+
+    assert added(bridged) <= 0.8 * added(forward), (bridged, forward)

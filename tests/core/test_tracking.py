@@ -37,6 +37,7 @@ from handtrack.simulate.session import read_contacts, simulate_session
 from handtrack.tracking.api import track
 from handtrack.tracking.baseline import FramewiseSolver
 from handtrack.tracking.options import TrackerOptions
+from handtrack.tracking.smoother import coupling_bridge
 from handtrack.tracking.tracker import Tracker, usable_for_init
 
 TIPS = [POSITION_POINTS.index(f"{d}_tip") for d in "TIMRL"]
@@ -269,6 +270,41 @@ def test_one_step_path_whether_stepped_run_or_smoothed(session):
         np.testing.assert_array_equal(a, log.states)
         np.testing.assert_array_equal(log.hist_x[1:, 1], log.states[1:])  # the history's posteriors
         np.testing.assert_array_equal(live.coupling.stats, whole.coupling.stats)
+
+
+def test_the_smoother_bridges_a_coupled_gap_from_the_offset_before_it_to_the_one_after(session):
+    """Where a coupling held the index DIP (frames 10-19), the bridge's target goes linearly from the smoothed
+    residual DIP - a PIP at frame 9 to the one at frame 20; a gap at the start holds the end after it, one at
+    the end the end before it; frames no coupling held are left to the line (NaN)."""
+    _, model = session
+    tracker = Tracker(model, 120.0)
+    cp = tracker.coupling
+    c = next(k for k in range(len(cp.filt)) if tracker.filters[cp.filt[k]].idx[cp.j[k]] == STATE_INDEX["I_DIP_flex"])
+    assert tracker.filters[cp.filt[c]].idx[cp.i[c]] == STATE_INDEX["I_PIP_flex"]
+    n = 40
+    log = tracker.log(n, history=True)
+    log.coupled[0:4, c] = (0.7, -0.3)  # what the forward run applied (its slope, its target)
+    log.coupled[10:20, c] = (0.6, 0.05)
+    log.coupled[35:, c] = (0.5, 0.0)
+    smoothed = np.zeros((n, len(STATE_INDEX)))
+    pip = np.linspace(0.2, 1.0, n)
+    smoothed[:, STATE_INDEX["I_PIP_flex"]] = pip
+    offset = np.linspace(0.0, 0.2, n)  # the smoothed DIP's residual from the gap's slope drifts
+    smoothed[:, STATE_INDEX["I_DIP_flex"]] = 0.6 * pip + offset
+    bridge = coupling_bridge(log, tracker, smoothed)
+    k = np.arange(10, 20)
+    np.testing.assert_allclose(bridge[10:20, c, 0], 0.6)
+    np.testing.assert_allclose(bridge[10:20, c, 1], offset[9] + (k - 9) / 11 * (offset[20] - offset[9]))
+    dip = smoothed[:, STATE_INDEX["I_DIP_flex"]]
+    np.testing.assert_allclose(bridge[0:4, c, 1], dip[4] - 0.7 * pip[4])
+    np.testing.assert_allclose(bridge[35:, c, 1], dip[34] - 0.5 * pip[34])
+    free = np.ones(n, bool)
+    free[[*range(4), *range(10, 20), *range(35, n)]] = False
+    assert np.isnan(bridge[free, c]).all()
+    others = np.delete(np.arange(len(cp.filt)), c)
+    assert np.isnan(bridge[:, others]).all()
+    log.coupled[:] = np.nan
+    assert coupling_bridge(log, tracker, smoothed) is None  # nothing coupled: no second pass
 
 
 def test_a_label_swap_is_flagged_and_forgotten_within_10_frames(session):
