@@ -36,6 +36,8 @@ from handtrack.model.params import HandModel
 from handtrack.simulate.session import read_contacts, simulate_session
 from handtrack.tracking.api import track
 from handtrack.tracking.baseline import FramewiseSolver
+from handtrack.tracking.coupling import _line as coupling_line
+from handtrack.tracking.coupling import coupling_step
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.smoother import coupling_bridge
 from handtrack.tracking.tracker import Tracker, usable_for_init
@@ -305,6 +307,40 @@ def test_the_smoother_bridges_a_coupled_gap_from_the_offset_before_it_to_the_one
     assert np.isnan(bridge[:, others]).all()
     log.coupled[:] = np.nan
     assert coupling_bridge(log, tracker, smoothed) is None  # nothing coupled: no second pass
+
+
+def test_a_hidden_mcp_marker_leaves_the_dip_offset_following_the_nail(session):
+    """The offset a coupling keeps for the next gap is read on every frame its driver's marker and the markers
+    distal of it are seen. With the index MCP marker hidden, the DIP-PIP coupling's offset still follows the DIP
+    (PIP, DIP and nail markers seen) and the MCP-PIP coupling's stays (its driver's own marker is the hidden one);
+    when the nail goes too, the DIP is held at the line plus the offset of that last frame."""
+    _, model = session
+    tracker = Tracker(model, 120.0)
+    cp, book, cfg, bank = tracker.coupling, tracker.book, tracker.config, tracker.bank
+
+    def coupling(driver, driven):
+        return next(k for k in range(len(cp.filt)) if tracker.filters[cp.filt[k]].idx[cp.i[k]] == STATE_INDEX[driver]
+                    and tracker.filters[cp.filt[k]].idx[cp.j[k]] == STATE_INDEX[driven])  # fmt: skip
+
+    dip, pip = coupling("I_PIP_flex", "I_DIP_flex"), coupling("I_MCP_flex", "I_PIP_flex")
+    i_mcp, i_pip, i_dip = (STATE_INDEX[f"I_{j}_flex"] for j in ("MCP", "PIP", "DIP"))
+    x, st = book.x, cp.stats
+    book.valid[:], book.accepted[:] = True, True
+    x[[i_mcp, i_pip, i_dip]] = 0.3, 0.5, 0.45
+    coupling_step(x, book.v, bank, book, cp, cfg, 0)  # every marker seen
+    pip_offset = st[pip, 6]
+    book.valid[MARKER_INDEX["I_MCP"]] = False
+    x[i_dip] = 0.6
+    a, b, _ = coupling_line(st[dip].copy())
+    coupling_step(x, book.v, bank, book, cp, cfg, 1)
+    assert st[dip, 6] == pytest.approx(0.6 - a * 0.5 - b)
+    assert st[pip, 6] == pip_offset
+    book.valid[MARKER_INDEX["I_TIP"]] = False
+    x[i_dip] = 0.1  # where the prediction left it: the coupling pulls it back towards the line plus the offset
+    coupling_step(x, book.v, bank, book, cp, cfg, 2)
+    assert tuple(st[dip, 8:10]) == pytest.approx((a, b + (0.6 - a * 0.5 - b)))
+    assert x[i_dip] > 0.1
+    assert np.isnan(st[pip, 8])  # the DIP marker is seen: PIP is not coupled
 
 
 def test_a_label_swap_is_flagged_and_forgotten_within_10_frames(session):
