@@ -83,7 +83,6 @@ class Coupling(NamedTuple):
     j: np.ndarray  # (C,) driven state's row
     tip: np.ndarray  # (C, K) markers whose absence turns the coupling on (-1 padded)
     rows: np.ndarray  # (C, K) the digit's markers (-1 padded): all seen, the frame enters the regression
-    near: np.ndarray  # (C, K) the driver joint's marker and those distal of it: all seen, the offset is read
     stats: np.ndarray  # (C, 10) regression sums, offset from the line, frames since the tip was seen, and the
     # slope and target applied this frame (NaN: not applied)
     bridge: np.ndarray  # (T, C, 2) or (0, C, 2): slope and target to apply at frame t instead (NaN: the line's)

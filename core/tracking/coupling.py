@@ -5,8 +5,8 @@ Coupling c ties a driven state (DIP, thumb IP; row ``j`` in filter ``filt``) to 
 exponentially weighted sums ``stats[c, :6]`` = (n, sx, sy, sxx, sxy, syy) (factor ``forget`` per
 frame). The coupling holds the *change* of the pair along the regression line: a digit whose DIP
 sat off the line (a firm grip, a curled tip) keeps that offset ``stats[c, 6]`` (its residual at the
-last frame the driver's marker and every marker distal of it were seen: a hidden MCP marker does not stop the
-DIP's offset from following the nail) while the tip is hidden, and DIP follows PIP by the slope from there.
+last frame the coupling did not hold it, whatever else of the digit was hidden: a DIP whose MCP marker went
+first keeps following the nail) while the tip is hidden, and DIP follows PIP by the slope from there.
 While the markers ``hidden[c]`` are all missing or gated out and ``n >= min_n``, the scalar
 pseudo-measurement ``x_j - a x_i - b - offset = 0`` is applied; its noise grows from ``min_sd^2``
 to the regression's residual variance over ``min_n`` frames of the gap (``stats[c, 7]`` counts them).
@@ -56,7 +56,7 @@ def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_
         pairs = []
     width = max((len(marker_set.digit_rows(d)) for d in DIGITS), default=0)
     index = marker_set.index
-    cf, ci, cj, tip, rows, near, prior = [], [], [], [], [], [], []
+    cf, ci, cj, tip, rows, prior = [], [], [], [], [], []
     for drv, dvn, d, beyond, slope, scatter in pairs:
         si, sj = STATE_INDEX[drv], STATE_INDEX[dvn]
         k = next(k for k, idx in enumerate(filter_states) if si in idx and sj in idx)
@@ -68,8 +68,6 @@ def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_
         hidden = [index[m.label] for m in markers if m.beyond(beyond)]  # distal of the driven joint
         tip.append(hidden + [-1] * (width - len(hidden)))
         rows.append(digit_rows + [-1] * (width - len(digit_rows)))
-        pair = [index[m.label] for m in markers if m.beyond(beyond - 2)]  # the driver's own marker and distal
-        near.append(pair + [-1] * (width - len(pair)))
         prior.append(np.r_[coupling_prior(rate_hz * 0.5, slope=slope, scatter_deg=scatter), 0.0, 0.0, np.nan, np.nan])
     n = len(pairs)
     return Coupling(
@@ -78,7 +76,6 @@ def build_coupling(marker_set: MarkerSet, filter_states: list[np.ndarray], rate_
         np.array(cj, dtype=np.int64),
         np.array(tip, dtype=np.int64).reshape(n, width),
         np.array(rows, dtype=np.int64).reshape(n, width),
-        np.array(near, dtype=np.int64).reshape(n, width),
         np.array(prior, dtype=np.float64).reshape(n, 10),
         np.full((0, n, 2), np.nan),
     )
@@ -136,7 +133,7 @@ def coupling_step(x, v, bank, book, cp, cfg, t) -> int:
     """Apply the couplings of hidden joints and learn from fully seen digits (after the frame's
     filter updates) at frame ``t`` (the row of ``cp.bridge``, when it has one). Returns how many were applied."""
     # the bundles unpacked once: a named tuple handed to a helper is copied, references and all
-    filt, ci, cj, tip, rows, near, stats, bridge = cp
+    filt, ci, cj, tip, rows, stats, bridge = cp
     valid, accepted = book.valid, book.accepted
     idx_flat, idx_off, sizes, p3 = bank.idx_flat, bank.idx_off, bank.sizes, bank.p3
     min_n, floor, forget, cv = cfg.min_n, cfg.min_sd * cfg.min_sd, cfg.forget, cfg.cv
@@ -164,7 +161,7 @@ def coupling_step(x, v, bank, book, cp, cfg, t) -> int:
             st[8] = slope
             st[9] = target
             applied += 1
-        if _all_seen(valid, accepted, near[c]):  # the pair is seen: its offset from the line, for the next gap
+        if not hidden:  # the joint is seen, not held: where it sits off the line is kept for the next gap
             st[6] = x[gj] - a * x[gi] - b
             st[7] = 0.0
         if _all_seen(valid, accepted, rows[c]):

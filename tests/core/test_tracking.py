@@ -310,10 +310,10 @@ def test_the_smoother_bridges_a_coupled_gap_from_the_offset_before_it_to_the_one
 
 
 def test_a_hidden_mcp_marker_leaves_the_dip_offset_following_the_nail(session):
-    """The offset a coupling keeps for the next gap is read on every frame its driver's marker and the markers
-    distal of it are seen. With the index MCP marker hidden, the DIP-PIP coupling's offset still follows the DIP
-    (PIP, DIP and nail markers seen) and the MCP-PIP coupling's stays (its driver's own marker is the hidden one);
-    when the nail goes too, the DIP is held at the line plus the offset of that last frame."""
+    """The offset a coupling keeps for the next gap is read on every frame the coupling does not hold its joint.
+    With the index MCP marker hidden, the DIP-PIP coupling's offset still follows the DIP (the nail is seen); when
+    the nail goes too, the DIP is held at the line plus the offset of that last frame; while a coupling holds its
+    joint (the PIP, once the DIP marker goes as well), its offset stays."""
     _, model = session
     tracker = Tracker(model, 120.0)
     cp, book, cfg, bank = tracker.coupling, tracker.book, tracker.config, tracker.bank
@@ -328,19 +328,22 @@ def test_a_hidden_mcp_marker_leaves_the_dip_offset_following_the_nail(session):
     book.valid[:], book.accepted[:] = True, True
     x[[i_mcp, i_pip, i_dip]] = 0.3, 0.5, 0.45
     coupling_step(x, book.v, bank, book, cp, cfg, 0)  # every marker seen
-    pip_offset = st[pip, 6]
     book.valid[MARKER_INDEX["I_MCP"]] = False
     x[i_dip] = 0.6
     a, b, _ = coupling_line(st[dip].copy())
     coupling_step(x, book.v, bank, book, cp, cfg, 1)
     assert st[dip, 6] == pytest.approx(0.6 - a * 0.5 - b)
-    assert st[pip, 6] == pip_offset
     book.valid[MARKER_INDEX["I_TIP"]] = False
     x[i_dip] = 0.1  # where the prediction left it: the coupling pulls it back towards the line plus the offset
     coupling_step(x, book.v, bank, book, cp, cfg, 2)
     assert tuple(st[dip, 8:10]) == pytest.approx((a, b + (0.6 - a * 0.5 - b)))
     assert x[i_dip] > 0.1
     assert np.isnan(st[pip, 8])  # the DIP marker is seen: PIP is not coupled
+    pip_offset = st[pip, 6]
+    book.valid[MARKER_INDEX["I_DIP"]] = False
+    x[i_pip] = 0.9
+    coupling_step(x, book.v, bank, book, cp, cfg, 3)
+    assert np.isfinite(st[pip, 8]) and st[pip, 6] == pip_offset
 
 
 def test_a_label_swap_is_flagged_and_forgotten_within_10_frames(session):
