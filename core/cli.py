@@ -203,7 +203,7 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--positions", metavar="POSITIONS.csv")
     p.add_argument("--mot", metavar="MOTION.mot", help="also write the angles as an OpenSim motion file (degrees)")
     p.add_argument("--sd", metavar="SD.csv", help="also write the standard deviation of every angle, frame by frame")
-    p.add_argument("--smooth", action="store_true", help="add a Rauch-Tung-Striebel backward pass (offline)")
+    p.add_argument("--smooth", action="store_true", help="add an RTS backward pass, bridging hidden-tip gaps (offline)")
     p.add_argument("--labels", metavar="MAP.json")
     p.add_argument("--rate", type=float, help="sampling rate (Hz) for CSV files without a time column")
     _add_track_options(p)

@@ -52,7 +52,10 @@ class SettingsPanelWidget(QGroupBox):
         self.trust.setToolTip("How much to believe each marker sample: sets marker noise and skin slide")
         self.limits = QCheckBox("keep joint angles within physiological limits")
         self.smooth = QCheckBox("smooth offline (better angles; not live)")
-        self.smooth.setToolTip("A backward (Rauch-Tung-Striebel) pass after the filter; offline tracking only")
+        self.smooth.setToolTip(
+            "A backward (Rauch-Tung-Striebel) pass after the filter; across a hidden fingertip it also uses the "
+            "posture after the gap. Offline tracking only"
+        )
         basic.addRow("Movement speed", self.speed)
         basic.addRow("Trust the markers", self.trust)
         basic.addRow(self.limits)
