@@ -1,13 +1,14 @@
 """Occlusion on real recordings: hide markers that were recorded, and compare the prediction with them.
 
-    .venv/bin/python benchmarks/eval_real_occlusion.py [--every FRAMES] [--burst FRAMES] [OPTION=VALUE ...]
+    .venv/bin/python benchmarks/eval_real_occlusion.py [--every FRAMES] [--burst FRAMES] [--smooth] [OPTION=VALUE ...]
 
 The simulator's missing/visible error ratio has ground truth; real files have one too for a marker
 that was recorded and is then hidden on purpose. For each real Qualisys trial (calibrated per marker
 placement, as in ``eval_realdata.py``), the moving digit's tip marker, then its last two markers,
 are hidden in bursts (``--burst`` frames, one every ``--every`` frames from frame 60); the trial is
 tracked; the model's prediction of the tip marker is compared with the recorded one. Printed: RMS
-distance (mm) over the hidden frames and over the other frames, and their ratio. ``OPTION=VALUE``
+distance (mm) over the hidden frames and over the other frames, and their ratio; with ``--smooth``, the
+same for the smoothed track. ``OPTION=VALUE``
 pairs are TrackerOptions fields (e.g. ``coupling=False``, ``coupling_memory_s=20``) for comparison
 with the defaults.
 """
@@ -49,12 +50,14 @@ def options_from(pairs: list[str]) -> TrackerOptions:
     return replace(TrackerOptions(), **values)
 
 
-def hidden_tip_error(model, data: MarkerData, hide: list[str], mask: np.ndarray, options: TrackerOptions):
+def hidden_tip_error(
+    model, data: MarkerData, hide: list[str], mask: np.ndarray, options: TrackerOptions, smooth: bool = False
+):
     """RMS tip-marker prediction error (mm) over the hidden frames and over the rest."""
     pts = data.points.copy()
     for label in hide:
         pts[mask, data.labels.index(label)] = np.nan
-    res = track(model, MarkerData(data.labels, data.rate_hz, pts, data.source + " (hidden)"), options)
+    res = track(model, MarkerData(data.labels, data.rate_hz, pts, data.source + " (hidden)"), options, smooth=smooth)
     ok = np.isfinite(res.states).all(axis=1)
     tip = data.labels.index(hide[-1])
     pred = HandKinematics(model).points_many(np.where(ok[:, None], res.states, 0.0))[:, tip]
@@ -67,6 +70,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--every", type=int, default=120)
     ap.add_argument("--burst", type=int, default=30)
+    ap.add_argument("--smooth", action="store_true", help="also track smoothed and print its errors")
     ap.add_argument("option", nargs="*", help="TrackerOptions field=value")
     args = ap.parse_args()
     options = options_from(args.option)
@@ -74,7 +78,10 @@ def main() -> int:
     print(
         f"bursts of {args.burst} frames every {args.every}; options differing from the defaults: {args.option or 'none'}"
     )
-    print("trial            hidden markers   hidden mm  visible mm  ratio")
+    print(
+        "trial            hidden markers   hidden mm  visible mm  ratio"
+        + ("  | smoothed: hidden  visible" * args.smooth)
+    )
     for group in placement_groups_of(trials):
         model = calibrate_group(trials, group).model
         for i in group:
@@ -85,10 +92,14 @@ def main() -> int:
                 mask[start : start + args.burst] = True
             for hide in (labels[3:], labels[2:]):
                 hidden, visible = hidden_tip_error(model, data, hide, mask, options)
-                print(
+                line = (
                     f"{files[i].stem.removesuffix('_trial0'):16s} {'+'.join(hide):16s} "
                     f"{hidden:9.2f}  {visible:10.2f}  {hidden / visible:5.2f}"
                 )
+                if args.smooth:
+                    sm_hidden, sm_visible = hidden_tip_error(model, data, hide, mask, options, smooth=True)
+                    line += f"  |          {sm_hidden:6.2f}  {sm_visible:7.2f}"
+                print(line)
     return 0
 
 
