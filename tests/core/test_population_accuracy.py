@@ -80,7 +80,8 @@ def test_smoothing_bridges_the_coupled_gaps_with_what_follows_them(population_ca
     (``smoother.coupling_bridge``) brings the tips nearer the truth than smoothing without it, and removes at
     least a fifth of the error hiding adds to the forward pass (hidden-frame error with the seen-frame error
     taken off in quadrature: what a calibration bias leaves, smoothing cannot remove). Measured: bridged 0.79 and
-    0.84 mm against 0.80 and 0.91 without the bridge; 0.70 and 0.62 of the forward pass's added error."""
+    0.84 mm against 0.80 and 0.88 without the bridge; 0.70 and 0.65 of the forward pass's added error (0.76 and 0.78
+    without the bridge, so the first assertion is the one that fails without it)."""
     _, _, out, cal = population_case
     data = read_trial(out / "grasp.c3d").select()
     pos = read_positions_csv(out / "truth" / "grasp_positions.csv")
