@@ -143,7 +143,10 @@ def smooth_trial(
         stages = sorted({f.stage for f in tracker.filters})
         result, sd = rts_smooth(log, tracker.filters, tracker.cv, tracker.dt)
         if bridge is None and (bridge := coupling_bridge(log, tracker, result)) is not None:
-            continue  # the same stage again, its coupled gaps bridged
+            coupled = {tracker.filters[f].stage for f in tracker.coupling.filt}
+            if stages[stage] in coupled:
+                continue  # the same stage again, its coupled gaps bridged (a stage without couplings, the
+                # cascade's root, does not depend on them: the later stages' passes take the bridge)
         for f in tracker.filters:
             if f.stage == stages[stage]:
                 smoothed[:, f.idx] = result[:, f.idx]
