@@ -1,6 +1,6 @@
 """Calibrate and track the real Qualisys recordings of ``tests/data/realdata`` and print the figures.
 
-    .venv/bin/python benchmarks/eval_realdata.py [--together]
+    .venv/bin/python benchmarks/eval_realdata.py [--together] [--all [--only NAME]] [--scheme S] [--smooth]
 
 The six single-digit trials carry our 20 digit markers, an anatomical forearm (RS, US, EM, EL:
 the root frame, geometry learned) and two palm markers (CMC2, CMC5); the label map is
@@ -21,7 +21,7 @@ PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flex
 between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle, and per
 trial the little MCP's range tracked without limits next to its marker-line range over the same frames and the
 median difference (the lines join skin markers, which sit dorsal of the joint centres, so their zero is not the
-model's).
+model's). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does.
 """
 
 from __future__ import annotations
@@ -74,10 +74,10 @@ def wrist_point(points: np.ndarray, labels: tuple[str, ...]) -> np.ndarray | Non
     return None
 
 
-def evaluate(model, data, task: str, hand: str, scheme: str = "full") -> dict:
+def evaluate(model, data, task: str, hand: str, scheme: str = "full", smooth: bool = False) -> dict:
     opts = TrackerOptions(scheme=scheme)
-    res = track(model, data, opts)
-    free = track(model, data, replace(opts, joint_limits=False))
+    res = track(model, data, opts, smooth=smooth)
+    free = track(model, data, replace(opts, joint_limits=False), smooth=smooth)
     kin = HandKinematics(model)
     ok = np.isfinite(res.states).all(axis=1)
     pred = kin.points_many(res.states[ok])[:, : kin.n_markers]
@@ -162,7 +162,7 @@ def calibrate_group(trials: list, group: list[int], hand: str = "right"):
 MORE = ROOT.parent / "shared" / "realdata" / "qualisys-hand-flexion-more"
 
 
-def summary_of_all(hand: str, only: str = "", scheme: str = "full") -> int:
+def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool = False) -> int:
     """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each
     calibrated on itself with estimated thicknesses, against the generalisation issue's real-data criteria."""
     mapping = load_label_map(LABEL_MAP)
@@ -177,7 +177,7 @@ def summary_of_all(hand: str, only: str = "", scheme: str = "full") -> int:
         except ValueError as exc:
             refused.append(f"{f.name}: {exc}")
             continue
-        r = evaluate(model, data, task, hand, scheme)
+        r = evaluate(model, data, task, hand, scheme, smooth)
         lost += r["frames"] - r["tracked"]
         over_3mm += [f"{f.stem} {d} {v:.1f}" for d, v in r["rms"].items() if v > 3.0]
         for ref in weak_corr:
@@ -210,9 +210,10 @@ def main() -> int:
     ap.add_argument("--hand", default="right")
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES, help="the tracker's filter layout")
+    ap.add_argument("--smooth", action="store_true", help="track with the smoother (track --smooth)")
     args = ap.parse_args()
     if args.all:
-        return summary_of_all(args.hand, args.only, args.scheme)
+        return summary_of_all(args.hand, args.only, args.scheme, args.smooth)
     files, trials = load_trials()
     groups = placement_groups_of(trials, args.together)
     print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))
@@ -225,7 +226,7 @@ def main() -> int:
         print(f"   failed checks: {', '.join(fails) or 'none'}")
         for i in g:
             task = files[i].stem.removesuffix("_trial0")
-            r = evaluate(cal.model, trials[i], task, args.hand, args.scheme)
+            r = evaluate(cal.model, trials[i], task, args.hand, args.scheme, args.smooth)
             print(f"-- {task}: tracked {r['tracked']}/{r['frames']} frames")
             print("   marker RMS per digit (mm): " + ", ".join(f"{d} {v:.2f}" for d, v in r["rms"].items()))
             print(f"   inside physiological ranges without limits: {100 * r['inside']:.1f} % of frames {r['outside']}")
