@@ -2,11 +2,12 @@
 and the spread, never one seed.
 
 Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--tips-first]
-[--workers K] (default 20 subjects; ``--scheme cascade``: the paper's four filters instead of the default one;
-``--tips-first``: occlusions as a real grasping recording loses markers, mostly fingertips in longer gaps,
-instead of evenly over the digit markers; ``core.simulate.trials.occlusion_shares``).
+[--noise MM] [--first-seed S] [--workers K] (default 20 subjects, seeds 0-19, markers with 0.4 mm of noise;
+``--scheme cascade``: the paper's four filters instead of the default one; ``--tips-first``: occlusions as a
+real grasping recording loses markers, mostly fingertips in longer gaps, instead of evenly over the digit markers;
+``core.simulate.trials.occlusion_shares``).
 ``--arch``: subjects whose palm arches (issue 15); without it, how many rigid palms calibration gave an arch.
-Each subject (seeds 0..N-1, right and left) is calibrated by the library from its own 30 s trial, then its
+Each subject (seeds S..S+N-1, right and left) is calibrated by the library from its own 30 s trial, then its
 pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
 hand), then min / median / 90th percentile / max over subjects:
 
@@ -46,7 +47,13 @@ FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
 
 
 def evaluate(
-    seed: int, hand: str, limits: bool, arch: bool = False, scheme: str = "full", tips_first: bool = False
+    seed: int,
+    hand: str,
+    limits: bool,
+    arch: bool = False,
+    scheme: str = "full",
+    tips_first: bool = False,
+    noise_mm: float = 0.4,
 ) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
@@ -62,7 +69,8 @@ def evaluate(
     out_row: dict = {"seed": seed, "hand": hand}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first)
+        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first,
+                         noise_mm=noise_mm)  # fmt: skip
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
         model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme)
         out_row["verdict"] = cal.report.verdict
@@ -140,14 +148,22 @@ def spread(values: list[float], rows: list[dict]) -> str:
 
 
 def main(
-    n: int, limits: bool, workers: int, arch: bool = False, scheme: str = "full", tips_first: bool = False
+    n: int,
+    limits: bool,
+    workers: int,
+    arch: bool = False,
+    scheme: str = "full",
+    tips_first: bool = False,
+    noise_mm: float = 0.4,
+    first_seed: int = 0,
 ) -> None:
-    jobs = [(s, h, limits, arch, scheme, tips_first) for s in range(n) for h in ("right", "left")]
+    seeds = range(first_seed, first_seed + n)
+    jobs = [(s, h, limits, arch, scheme, tips_first, noise_mm) for s in seeds for h in ("right", "left")]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
-    print(f"{len(rows)} subject-hands (seeds 0-{n - 1}, right and left), joint limits {'on' if limits else 'off'}, "
-          f"palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
-          f"occlusions {'tips first' if tips_first else 'even'}")  # fmt: skip
+    print(f"{len(rows)} subject-hands (seeds {seeds[0]}-{seeds[-1]}, right and left), joint limits "
+          f"{'on' if limits else 'off'}, palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
+          f"occlusions {'tips first' if tips_first else 'even'}, marker noise {noise_mm:g} mm")  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
     fitted = [r for r in rows if r["arch_fitted"]]
@@ -225,5 +241,7 @@ if __name__ == "__main__":
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES)
     ap.add_argument("--tips-first", action="store_true")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--noise", type=float, default=0.4, help="marker noise, SD per axis (mm); the training's 0.4")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds FIRST..FIRST+N-1")
     a = ap.parse_args()
-    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme, a.tips_first)
+    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme, a.tips_first, a.noise, a.first_seed)

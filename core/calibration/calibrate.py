@@ -57,7 +57,7 @@ from handtrack.model.layout import (
     digit_marker_labels,
 )
 from handtrack.model.limits import LIMITS_KEY, learned_limits
-from handtrack.model.params import DigitGeometry, HandModel
+from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, DigitGeometry, HandModel
 
 MIN_DURATION_S = 2.0
 _X = np.array([1.0, 0.0, 0.0])
@@ -204,6 +204,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
+    noise = _noise_mm(trials, notes)
     report = QualityReport(tuple(checks), tuple(notes))
     # per-marker fit residual (RMS distance over the frames used), for the tracker's measurement noise
     fit_labels = ms.labels[ms.digit_slice] + ms.palm
@@ -212,8 +213,23 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     meta = {"quality": report.to_dict(), "frames_used": int(len(ba.angles)), "trials": [tr.source for tr in trials]}
     meta |= {LIMITS_KEY: limits}
     meta |= {"thickness_estimated": subject.extra[ESTIMATED_KEY]} if estimated else {}
+    meta |= {NOISE_KEY: round(noise, 4)} if np.isfinite(noise) else {}
     model = replace(ba.model, hand=subject.hand, meta=meta | {"marker_residual_mm": residual})
     return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles, subject)
+
+
+def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
+    """The trials' marker noise (median of ``MarkerData.noise_sd_mm``, NaN if unreadable), with a note."""
+    per = np.array([tr.noise_sd_mm() for tr in trials])
+    if not np.isfinite(per).any():
+        return float("nan")
+    noise = float(np.nanmedian(per))
+    notes.append(
+        f"marker noise {noise:.2f} mm SD per axis (read from the trial's frame-to-frame jitter)"
+        + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
+           "they were calibrated at" if noise > NOISE_REF_MM else "")
+    )  # fmt: skip
+    return noise
 
 
 def _marker_set(trials: list[MarkerData]) -> MarkerSet:

@@ -28,6 +28,12 @@ from handtrack.model.layout import BRACELET_LABELS, DIGITS, DigitMarker, MarkerS
 
 MODEL_SCHEMA = "handtrack.model/1"
 PROTOCOL = "fu-santello-24"  # the 24-marker protocol of interfaces.md
+# In a model's meta: the calibration trials' marker noise, SD per axis in mm (MarkerData.noise_sd_mm), which the
+# tracker's reported SDs scale with (core.tracking.uncertainty.noise_scale)
+NOISE_KEY = "marker_noise_mm"
+# ... and the noise the SD factors were fitted at: the training population's, simulate_session's default, which
+# MarkerData.noise_sd_mm reads as 0.397-0.401 mm on its trials
+NOISE_REF_MM = 0.4
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,13 @@ both hands, each with evenly spread and with tips-first occlusions) so that the 
 within +-1.96 SD on 95 % of the frames its digit is seen whole and of those it has a marker hidden;
 the acceptance figures are measured on other subjects (``benchmarks/eval_population.py``: seeds
 0-19). Joints outside these groups keep the filter's SD (k = 1, c = 0).
+
+The training population's markers carry 0.4 mm of noise (SD per axis). A lab whose markers are noisier
+gets errors that grow with it while the filter's covariance barely moves (its measurement noise is at least
+``marker_sd_mm``, 0.6 mm): at 0.6 mm the same factors covered 80-82 % of the frames. The calibration's error
+grows with it too (one subject's middle fingertip, 1.0 mm off on average at 0.4 mm of noise, 1.6 mm at 0.6). So
+the whole SD is multiplied by :func:`noise_scale`, the calibration trial's own noise (``MarkerData.noise_sd_mm``,
+stored in the model) over the training population's, never below 1: ``k``, ``k hidden`` and ``c`` alike.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import numba
 import numpy as np
 
 from handtrack.model.layout import ARCH_STATE, DIGITS, N_STATES, STATE_INDEX, STATE_NAMES
+from handtrack.model.params import NOISE_KEY, NOISE_REF_MM
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
@@ -77,6 +85,18 @@ CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
 }
 
 
+def noise_scale(model) -> float:
+    """How much noisier the model's calibration trial was than the training population's (``NOISE_REF_MM``), at
+    least 1; 1 for a model calibrated before the noise was stored. Not below 1: a quieter trial does not make the
+    error smaller where it is the model's misfit and the skin's slide, which no noise figure sees (the real
+    Qualisys exports read 0.005 mm, their markers sit 0.3-2.4 mm RMS from the model)."""
+    meta = getattr(model, "meta", None)
+    noise = meta.get(NOISE_KEY) if isinstance(meta, dict) else None
+    if not isinstance(noise, (int, float)) or not np.isfinite(noise):
+        return 1.0
+    return max(1.0, float(noise) / NOISE_REF_MM)
+
+
 def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(k, c, k hidden) per state, internal units."""
     k, c, kh = np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
@@ -96,23 +116,31 @@ STATE_DIGIT = np.array(
 
 
 def calibrated_sd(
-    sd_rad: np.ndarray, *, scheme: str, smoothed: bool = False, hidden: np.ndarray | None = None
+    sd_rad: np.ndarray,
+    *,
+    scheme: str,
+    smoothed: bool = False,
+    hidden: np.ndarray | None = None,
+    noise: float = 1.0,
 ) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
     ``scheme`` (TrackerOptions.scheme, whose default is stated there only). ``hidden`` (..., 5), per digit of
-    DIGITS: the digit has a marker hidden on that frame (None: every digit seen)."""
-    k, c, kh = _FACTORS[scheme, smoothed]
+    DIGITS: the digit has a marker hidden on that frame (None: every digit seen). ``noise``: :func:`noise_scale`."""
+    k, c, kh = (noise * f for f in _FACTORS[scheme, smoothed])
     if hidden is not None:
         on = np.take(np.asarray(hidden, bool), np.maximum(STATE_DIGIT, 0), axis=-1) & (STATE_DIGIT >= 0)
         k = np.where(on, kh, k)
     return np.sqrt((k * sd_rad) ** 2 + c**2)
 
 
-def factors(*, scheme: str, smoothed: bool = False, calibrated: bool = True) -> tuple[np.ndarray, ...]:
-    """(k, c in internal units, k hidden) per state for a ``scheme``; the identity when not ``calibrated``."""
+def factors(
+    *, scheme: str, smoothed: bool = False, calibrated: bool = True, noise: float = 1.0
+) -> tuple[np.ndarray, ...]:
+    """(k, c in internal units, k hidden) per state for a ``scheme``, each times ``noise`` (:func:`noise_scale`);
+    the identity when not ``calibrated``."""
     if not calibrated:
         return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
-    return _FACTORS[scheme, smoothed]
+    return tuple(noise * f for f in _FACTORS[scheme, smoothed])
 
 
 @numba.njit(cache=True, nogil=True)

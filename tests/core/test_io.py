@@ -224,3 +224,20 @@ def test_mot_follows_opensims_layout(tmp_path):
     # the smoothed path writes it too
     assert main(args[:-2] + ["--mot", str(m), "--smooth"]) == 0
     assert int(read_mot(m)[0]["nRows"]) == len(angles)
+
+
+def test_the_marker_noise_is_read_from_the_trial_itself():
+    """``MarkerData.noise_sd_mm``: white noise of a known SD on a smooth 1.5 Hz, 40 mm motion at 120 Hz, with a
+    60-frame gap and a 30 mm glitch, reads within 5 % of that SD (the motion adds 0.02 mm to a third difference
+    whose noise is 0.45 mm at the smallest SD); too short a trial reads NaN."""
+    rng = np.random.default_rng(3)
+    t = np.arange(1200) / 120.0
+    motion = 40.0 * np.sin(2 * np.pi * 1.5 * t)[:, None, None] * np.array([1.0, 0.5, 0.2])
+    motion = motion + rng.uniform(-100.0, 100.0, (1, 6, 3))
+    labels = tuple(f"m{i}" for i in range(6))
+    for sd in (0.1, 0.4, 0.8):
+        pts = motion + rng.normal(0.0, sd, motion.shape)
+        pts[100:160, 2] = np.nan
+        pts[500, 4] += 30.0
+        assert MarkerData(labels, 120.0, pts).noise_sd_mm() == pytest.approx(sd, rel=0.05)
+    assert np.isnan(MarkerData(labels, 120.0, pts[:4]).noise_sd_mm())

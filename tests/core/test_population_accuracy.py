@@ -102,3 +102,37 @@ def test_smoothing_bridges_the_coupled_gaps_with_what_follows_them(population_ca
         return np.sqrt(max(hs[0] ** 2 - hs[1] ** 2, 0.0))
 
     assert added(bridged) <= 0.8 * added(forward), (bridged, forward)
+
+
+def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth(tmp_path):
+    """A lab whose markers carry twice the noise of the population the SD factors were fitted on (0.8 mm SD per
+    axis against 0.4): calibration reads it from its trial and the reported SDs widen with it, so the true flexion
+    of each joint group stays within +-1.96 SD on >= 90 % of the pinch trial's frames (the target is 95 %; single
+    subject-trials of the population benchmark read 92-96 % at 0.4 mm; measured here 96.5-98.2 %). Without the
+    widening the same frames are covered 70.9-76.2 %, under 90 % in every group."""
+    from handtrack.io.results import read_angles_csv
+    from handtrack.model.layout import DIGITS, STATE_INDEX
+    from handtrack.model.params import NOISE_KEY
+    from handtrack.tracking.uncertainty import GROUPS, calibrated_sd, noise_scale
+
+    simulate_session(tmp_path, 2, hand="right", noise_mm=0.8, offset_mm=OFFSET_MM, population=True)
+    cal = calibrate(Subject.load(tmp_path / "subject.json"), [read_trial(tmp_path / "calibration.c3d").select()])
+    model = cal.model
+    assert model.meta[NOISE_KEY] == pytest.approx(0.8, rel=0.05)
+    assert noise_scale(model) == pytest.approx(2.0, rel=0.05)
+    assert any("marker noise 0.8" in n for n in cal.report.notes)
+    data = read_trial(tmp_path / "pinch.c3d").select()
+    truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[:, 2:-1]
+    res = track(model, data)
+    raw = track(model, data, TrackerOptions(sd_calibration=False))
+    vis = data.visible()
+    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=1.0)
+    for group, joints in GROUPS.items():
+        idx = [STATE_INDEX[j] for j in joints]
+        err = np.abs(np.degrees(res.states[:, idx]) - truth[:, idx])
+        ok = np.isfinite(err)
+        covered = (err <= 1.96 * np.degrees(res.sd[:, idx]))[ok].mean()
+        covered_before = (err <= 1.96 * np.degrees(unwidened[:, idx]))[ok].mean()
+        assert covered >= 0.90, (group, covered)
+        assert covered_before < 0.90, (group, covered_before)  # the case where it matters

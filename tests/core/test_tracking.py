@@ -430,22 +430,24 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth):
     """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's and the pass's own (k, c), and k hidden
     in place of k on the frames the joint's digit has a marker hidden; --raw-sd (sd_calibration=False) gives the
-    filter's."""
-    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd
+    filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``)."""
+    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd, noise_scale
 
     out, model = session
+    s = noise_scale(model)
     data = read_trial(out / "pinch.c3d").select()
     raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
     cal = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
     vis = data.visible()
     hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
-    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden), rtol=1e-12)
+    expected = calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden, noise=s)
+    np.testing.assert_allclose(cal.sd, expected, rtol=1e-12)
     for group, digit in (("finger PIP", "I"), ("thumb IP", "T")):
         k, c, kh = CALIBRATION[scheme]["smoothed" if smooth else "forward"][group]
         i = STATE_INDEX[GROUPS[group][0]]
         h = hidden[:, DIGITS.index(digit)]
         assert 0 < h.sum() < len(h)  # both kinds of frame are checked
-        expected = np.sqrt((np.where(h, kh, k) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
+        expected = s * np.sqrt((np.where(h, kh, k) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
         np.testing.assert_allclose(cal.sd[:, i], expected, rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
