@@ -1,6 +1,6 @@
 """Calibrate and track the real Qualisys recordings of ``tests/data/realdata`` and print the figures.
 
-    .venv/bin/python benchmarks/eval_realdata.py [--together] [--all [--only NAME]] [--scheme S] [--smooth]
+    .venv/bin/python benchmarks/eval_realdata.py [--together] [--all [--only NAME]] [--scheme S] [--smooth] [--set N=V]
 
 The six single-digit trials carry our 20 digit markers, an anatomical forearm (RS, US, EM, EL:
 the root frame, geometry learned) and two palm markers (CMC2, CMC5); the label map is
@@ -21,7 +21,8 @@ PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flex
 between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle, and per
 trial the little MCP's range tracked without limits next to its marker-line range over the same frames and the
 median difference (the lines join skin markers, which sit dorsal of the joint centres, so their zero is not the
-model's). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does.
+model's). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does; ``--set NAME=VALUE`` sets
+a tracker option (a ``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``.
 """
 
 from __future__ import annotations
@@ -74,8 +75,18 @@ def wrist_point(points: np.ndarray, labels: tuple[str, ...]) -> np.ndarray | Non
     return None
 
 
+OVERRIDES: dict = {}  # --set NAME=VALUE: tracker options other than the defaults
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``NAME=VALUE`` of a TrackerOptions field, the value in the field's type."""
+    name, _, value = text.partition("=")
+    default = getattr(TrackerOptions(), name)  # AttributeError names an unknown option
+    return name, (value.lower() in ("1", "true", "yes") if isinstance(default, bool) else type(default)(value))
+
+
 def evaluate(model, data, task: str, hand: str, scheme: str = "full", smooth: bool = False) -> dict:
-    opts = TrackerOptions(scheme=scheme)
+    opts = replace(TrackerOptions(scheme=scheme), **OVERRIDES)
     res = track(model, data, opts, smooth=smooth)
     free = track(model, data, replace(opts, joint_limits=False), smooth=smooth)
     kin = HandKinematics(model)
@@ -211,7 +222,9 @@ def main() -> int:
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES, help="the tracker's filter layout")
     ap.add_argument("--smooth", action="store_true", help="track with the smoother (track --smooth)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a tracker option (repeatable)")
     args = ap.parse_args()
+    OVERRIDES.update(parse_override(t) for t in args.set)
     if args.all:
         return summary_of_all(args.hand, args.only, args.scheme, args.smooth)
     files, trials = load_trials()

@@ -26,10 +26,10 @@ from PySide6.QtWidgets import (
 from handtrack.tracking.options import TrackerOptions, option_specs, scaled_speeds
 
 SPEEDS = {"slow, careful movements": 0.5, "normal": 1.0, "fast movements": 2.0}
-TRUST = {  # marker noise (mm), skin slide (mm)
-    "more (clean markers, rigid placement)": (0.4, 1.5),
-    "normal": (0.6, 2.0),
-    "less (noisy markers, loose skin)": (1.0, 3.0),
+TRUST = {  # marker noise (mm), skin slide (mm); "normal" is TrackerOptions' defaults
+    "more (clean markers, rigid placement)": (0.4, 0.0),
+    "normal": (0.6, 0.0),
+    "less (noisy markers, loose skin)": (1.0, 2.0),
 }
 
 

@@ -42,6 +42,7 @@ class FilterBank(NamedTuple):
     hi: np.ndarray  # (29,)
     r_var: np.ndarray  # (M,) measurement variance per marker, mm^2
     slide_state: np.ndarray  # (M,) flexion state whose half-angle slides the marker (-1: none)
+    slide_var: np.ndarray  # (M,) mm^2 along the marker's arc (0: none)
     sd_filter: np.ndarray  # (29,) filter owning each state
     sd_row: np.ndarray  # (29,) its row in that filter's covariance
     sd_k: np.ndarray  # (29,) calibrated SD factor
@@ -93,7 +94,6 @@ class StepConfig(NamedTuple):
     dt: float  # s
     gate: float  # innovation gate (chi-square, 3 dof; 0: off)
     clip: bool  # joint limits on
-    slide_var: float  # mm^2 along a joint marker's arc
     reinit_frames: int  # frames of absence after which a chain or digit is re-solved
     lost_frames: int  # frames of a digit mostly gated out before it is re-solved (0: never)
     misfit_frames: int  # frames of a digit far from its markers before it is re-solved (0: never)

@@ -122,14 +122,14 @@ def _slide_tangent(r, jac, slide_state, slide_var, tan) -> float:
     """A skin-stretch joint marker is less certain along its arc (alpha = theta / 2 is only an
     approximation of skin stretch): the arc's unit tangent into ``tan``, and the extra variance."""
     ss = slide_state[r]
-    if ss < 0 or slide_var <= 0.0:
+    if ss < 0 or slide_var[r] <= 0.0:
         return 0.0
     norm = np.sqrt(jac[r, 0, ss] ** 2 + jac[r, 1, ss] ** 2 + jac[r, 2, ss] ** 2)
     if norm <= 1e-9:
         return 0.0
     for i in range(3):
         tan[i] = jac[r, i, ss] / norm
-    return slide_var
+    return slide_var[r]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -145,7 +145,7 @@ def _residual_after(sinv, nu, r_var, slide, tan) -> float:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var, residuals) -> int:
+def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
     """One EKF measurement update of the filter owning ``idx`` (states) and ``rows`` (markers).
 
     ``x``/``v`` are the 29-vectors of positions/velocities (updated in place at ``idx``); the model's
@@ -160,7 +160,7 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, slide_var, residuals) -> in
     from a fast movement. With nothing gated out this equals the batch update.
     """
     zc, valid, accepted, pts, jac = book.zc, book.valid, book.accepted, book.pts, book.jac
-    r_var, slide_state = bank.r_var, bank.slide_state
+    r_var, slide_state, slide_var = bank.r_var, bank.slide_state, bank.slide_var
     n = idx.shape[0]
     m = 2 * n if cv else n
     dx = np.zeros(m)

@@ -66,6 +66,18 @@ def skin_slide_states(ms: MarkerSet) -> np.ndarray:
     return out
 
 
+def skin_slide_variances(model: HandModel, opts: TrackerOptions) -> np.ndarray:
+    """(M,) each joint marker's extra variance along its arc (mm^2; 0 for the others): the fingers'
+    ``skin_slide_sd_mm``, the thumb's ``thumb_skin_slide_sd_mm``."""
+    ms = model.marker_set
+    sd = np.zeros(ms.n)
+    for d in DIGITS:
+        for m in ms.digit_markers(d):
+            if m.joint >= 0:
+                sd[ms.index[m.label]] = opts.thumb_skin_slide_sd_mm if d == "T" else opts.skin_slide_sd_mm
+    return sd**2
+
+
 def marker_variances(model: HandModel, marker_sd_mm: float) -> np.ndarray:
     """Measurement variance per marker (M,): the marker SD, or the calibration's fit residual if larger.
 
@@ -139,6 +151,7 @@ def build_bank(
         hi=np.ascontiguousarray(hi, dtype=np.float64),
         r_var=marker_variances(model, opts.marker_sd_mm),
         slide_state=skin_slide_states(model.marker_set),
+        slide_var=skin_slide_variances(model, opts),
         sd_filter=sd_filter,
         sd_row=sd_row,
         sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),

@@ -147,9 +147,7 @@ def _update_all(x, v, tree, bank, book, cfg, active) -> int:
             dirty = False
         idx = bank.idx_flat[bank.idx_off[f] : bank.idx_off[f + 1]]
         rows = bank.rows_flat[bank.rows_off[f] : bank.rows_off[f + 1]]
-        rejected += update(
-            x, v, bank.p3[f], idx, rows, book, bank, book.gates[f], cfg.cv, cfg.slide_var, cfg.misfit_frames > 0
-        )
+        rejected += update(x, v, bank.p3[f], idx, rows, book, bank, book.gates[f], cfg.cv, cfg.misfit_frames > 0)
         dirty = True
         if cfg.clip:
             for j in range(idx.shape[0]):

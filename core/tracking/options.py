@@ -16,9 +16,18 @@ process : ``random_walk`` (the paper's static model; ``*_velocity_sd`` are the p
 missing : ``drop`` (missing markers contribute no rows) or ``extrapolate`` (the paper: a
     sub-filter with a missing marker continues its last change, x_k = 2 x_{k-1} - x_{k-2}).
 marker_sd_mm : measurement noise per axis (marker noise, placement error).
-skin_slide_sd_mm : extra noise of a joint marker along its arc: the skin-stretch model
-    alpha = theta / 2 is approximate, and without it a hidden fingertip marker would leave the
-    last joint's angle to be read from the joint marker's sub-millimetre slide.
+skin_slide_sd_mm : extra noise of a finger's joint marker along its arc (the skin-stretch model
+    alpha = theta / 2 is approximate). Off by default: it was there so that a hidden fingertip
+    marker would not leave the last joint's angle to be read from the joint marker's
+    sub-millimetre slide, which the DIP-PIP coupling now holds. With 2 mm the population's
+    worst PIP/DIP/IP was 1.84 deg (grasp) against 1.59 without, and on the real Qualisys trials
+    the fingertips hidden on purpose came out worse (ring 1.58 -> 2.68 mm) and more resting
+    digits moved over twice their marker lines (16 against 12 of 72).
+thumb_skin_slide_sd_mm : the same for the thumb's joint markers, kept at 2 mm: the model fits
+    real thumbs worst (1.5-2.4 mm RMS on the Qualisys trials; a 5-DoF chain), so a hidden thumb
+    tip must not be read from the IP marker's slide (real thumb tips hidden on purpose: 2.19 and
+    2.70 mm with it, 2.84 and 2.57 without; the simulator, whose thumb follows the model exactly,
+    prefers none).
 gate : innovation gate on each marker's squared Mahalanobis distance (0 disables); the default
     is the chi-square(3) 0.9999 quantile, so a genuine sample is rejected about once in 10^4.
 coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP) to the one
@@ -61,7 +70,10 @@ class TrackerOptions:
                         choices=MISSING_MODES)  # fmt: skip
     marker_sd_mm: float = _opt(0.6, "Marker noise", "how far a marker sample may stray from where it is (per axis)",
                                "mm", basic=True)  # fmt: skip
-    skin_slide_sd_mm: float = _opt(2.0, "Skin slide", "extra uncertainty of a joint marker along its arc", "mm")
+    skin_slide_sd_mm: float = _opt(0.0, "Skin slide", "extra uncertainty of a finger's joint marker along its arc",
+                                   "mm")  # fmt: skip
+    thumb_skin_slide_sd_mm: float = _opt(2.0, "Thumb skin slide", "extra uncertainty of a thumb joint marker along "
+                                         "its arc", "mm")  # fmt: skip
     coupling: bool = _opt(True, "DIP-PIP coupling", "while a fingertip marker is hidden, tie DIP to PIP "
                           "(thumb IP to MCP) as this trial's visible frames show", flag="--no-coupling")  # fmt: skip
     coupling_memory_s: float = _opt(2.0, "Coupling memory", "time constant of the learned DIP-PIP line", "s")

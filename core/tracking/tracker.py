@@ -92,7 +92,7 @@ class Tracker:
         lost = int(opts.lost_after_frames) if opts.gate > 0 else 0
         forget = 1.0 - 1.0 / (opts.coupling_memory_s * self.rate_hz)
         self.config = StepConfig(
-            self.cv, self.dt, float(opts.gate), bool(opts.joint_limits), opts.skin_slide_sd_mm**2,
+            self.cv, self.dt, float(opts.gate), bool(opts.joint_limits),
             self.reinit_frames, lost, int(opts.misfit_after_frames), opts.missing == "extrapolate", False,
             forget, 0.5 * self.rate_hz, opts.coupling_min_sd_deg * DEG,
         )  # fmt: skip

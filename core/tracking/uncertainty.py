@@ -47,37 +47,38 @@ GROUPS: dict[str, tuple[str, ...]] = {
 
 # (k, c_deg, k_hidden) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --occlusions both
 # [--scheme cascade], fitted on seeds 100-119, both hands, each with even and with tips-first occlusions (80 simulated
-# sessions), pinch and grasp. The two filters' raw SDs differ: the full filter's cover 99.3-100 % in every group; the
-# cascade's 97-98 % for MCP (whose error there is mostly a per-trial bias), so each scheme has its own factors.
+# sessions), pinch and grasp, with the fingers' skin slide off (TrackerOptions). The two filters' raw SDs differ: the
+# full filter's cover 99.6-100 % in every group; the cascade's 96-97 % for MCP (whose error there is mostly a
+# per-trial bias), so each scheme has its own factors.
 CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
     "full": {
         "forward": {
-            "finger MCP": (0.45, 0.3, 0.45),
-            "finger PIP": (0.4, 0.6, 0.45),
+            "finger MCP": (0.3, 0.4, 0.4),
+            "finger PIP": (0.45, 0.5, 0.5),
             "finger DIP": (0.5, 0.4, 0.65),
-            "thumb MCP": (0.3, 0.7, 0.4),
+            "thumb MCP": (0.55, 0.1, 0.55),
             "thumb IP": (0.35, 0.8, 0.7),
         },
         "smoothed": {
-            "finger MCP": (0.35, 0.3, 0.4),
-            "finger PIP": (0.45, 0.3, 0.45),
-            "finger DIP": (0.4, 0.5, 0.55),
+            "finger MCP": (0.55, 0.0, 0.55),
+            "finger PIP": (0.35, 0.5, 0.4),
+            "finger DIP": (0.35, 0.6, 0.5),
             "thumb MCP": (0.2, 0.6, 0.3),
             "thumb IP": (0.5, 0.0, 0.65),
         },
     },
     "cascade": {
         "forward": {
-            "finger MCP": (0.45, 0.5, 0.5),
+            "finger MCP": (0.2, 0.6, 0.4),
             "finger PIP": (0.55, 0.3, 0.6),
-            "finger DIP": (0.55, 0.3, 0.75),
-            "thumb MCP": (0.25, 0.8, 0.4),
-            "thumb IP": (0.55, 0.2, 0.85),
+            "finger DIP": (0.55, 0.1, 0.75),
+            "thumb MCP": (0.35, 0.7, 0.45),
+            "thumb IP": (0.3, 0.9, 0.7),
         },
         "smoothed": {
-            "finger MCP": (0.45, 0.4, 0.5),
+            "finger MCP": (0.65, 0.3, 0.65),
             "finger PIP": (0.45, 0.4, 0.5),
-            "finger DIP": (0.4, 0.6, 0.6),
+            "finger DIP": (0.5, 0.2, 0.65),
             "thumb MCP": (0.45, 0.4, 0.5),
             "thumb IP": (0.5, 0.2, 0.7),
         },

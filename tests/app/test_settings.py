@@ -49,7 +49,7 @@ def test_the_basic_choices_set_the_options_and_the_advanced_fields(qtbot):
     assert panel.fields["finger_velocity_sd"].value() == 2 * d.finger_velocity_sd
     panel.trust.setCurrentText("less (noisy markers, loose skin)")
     panel.trust.activated.emit(panel.trust.currentIndex())
-    assert panel.options().marker_sd_mm == 1.0 and panel.options().skin_slide_sd_mm == 3.0
+    assert panel.options().marker_sd_mm == 1.0 and panel.options().skin_slide_sd_mm == 2.0
     panel.fields["lost_after_frames"].setValue(7)  # an advanced field (an int with a unit)
     assert panel.options().lost_after_frames == 7 and panel.options().finger_velocity_sd == 2 * d.finger_velocity_sd
     panel.reset()

@@ -108,8 +108,8 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
     """A lab whose markers carry twice the noise of the population the SD factors were fitted on (0.8 mm SD per
     axis against 0.4): calibration reads it from its trial and the reported SDs widen with it, so the true flexion
     of each joint group stays within +-1.96 SD on >= 90 % of the pinch trial's frames (the target is 95 %; single
-    subject-trials of the population benchmark read 92-96 % at 0.4 mm; measured here 96.5-98.2 %). Without the
-    widening the same frames are covered 70.9-76.2 %, under 90 % in every group."""
+    subject-trials of the population benchmark read 90-94 % at 0.4 mm; measured here 96.3-97.3 %). Without the
+    widening the same frames are covered 70.8-73.9 %, under 90 % in every group."""
     from handtrack.io.results import read_angles_csv
     from handtrack.model.layout import DIGITS, STATE_INDEX
     from handtrack.model.params import NOISE_KEY
