@@ -13,6 +13,7 @@ import queue
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -146,6 +147,10 @@ def track_batch(
                 except (ValueError, OSError) as exc:  # a bad trial: say so, go on with the others
                     if on_failed is not None:
                         on_failed(k, " ".join(str(exc).split()))
+                    continue
+                except BrokenProcessPool:  # a worker died (killed, out of memory, crashed): its trials fail, said so
+                    if on_failed is not None:
+                        on_failed(k, f"{Path(paths[k]).name}: the process tracking it died before it finished")
                     continue
                 results[paths[k]] = result
                 if on_done is not None:

@@ -104,9 +104,20 @@ def _worker(model: dict, job: TrackJob, options: TrackerOptions, label_map: dict
         return False, [msg if Path(job.trial).name in msg else f"{job.trial}: {msg}"]
 
 
+def _threads() -> int:
+    """This process's threads, native ones included where the system lists them (Linux): Qt's and LSL's threads
+    are not Python's, and ``threading`` does not see them."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return threading.active_count()
+
+
 def pool_context():
-    """Fork from here if this process runs one thread, else from a fork server (``PRELOAD``)."""
-    if threading.active_count() == 1:
+    """Fork from here if this process runs one thread, else from a fork server (``PRELOAD``). Counting only
+    Python's threads, the app (a QThread) forked its batch pool with Qt's and an LSL inlet's threads alive, and a
+    child crashed collecting the inlet it inherited (a segmentation fault; the batch then never finished)."""
+    if _threads() == 1:
         return mp.get_context("fork")
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)

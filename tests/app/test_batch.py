@@ -50,3 +50,23 @@ def test_a_folder_of_trials_tracks_on_a_pool_with_a_row_per_trial(qtbot, session
         == int(read_mot(out / "pinch_angles.mot")[0]["nRows"])
     )
     assert not no_dialogs
+
+
+def test_the_pool_counts_native_threads_before_it_forks():
+    """A thread Python's ``threading`` does not know of (here a QThread; in the app Qt's and LSL's) still counts:
+    with it running, the batch pool is not forked from this process."""
+    from PySide6.QtCore import QCoreApplication, QThread
+
+    from handtrack.tracking import files
+
+    app = QCoreApplication.instance() or QCoreApplication([])
+    before = files._threads()
+    th = QThread()
+    th.start()
+    try:
+        assert files._threads() == before + 1
+        assert files.pool_context().get_start_method() == "forkserver"
+    finally:
+        th.quit()
+        th.wait()
+    assert app is not None

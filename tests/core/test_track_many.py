@@ -38,3 +38,28 @@ def test_two_trials_with_one_name_are_refused(tmp_path, capsys):
     code = main(["track", str(SAMPLE / "truth" / "model.json"), str(tmp_path / "a" / "grasp.c3d"),
                  str(tmp_path / "b" / "grasp.c3d"), "-o", str(tmp_path / "out")])  # fmt: skip
     assert code == 2 and "would overwrite each other" in capsys.readouterr().err
+
+
+def _dies(*_args):
+    import os
+
+    os._exit(3)  # as a worker killed mid-trial (out of memory, a crash in a library) ends
+
+
+def test_a_batch_whose_worker_dies_reports_each_trial_failed_and_returns(monkeypatch, tmp_path):
+    """``track_batch``: a worker process that dies does not hang the batch or raise past it; every trial it left
+    unfinished is reported failed with the reason, and the batch returns (the app then shows the rows)."""
+    import multiprocessing as mp
+
+    from handtrack.model.params import HandModel
+    from handtrack.tracking import batch
+
+    model = HandModel.load(SAMPLE / "truth" / "model.json")
+    paths = [str(SAMPLE / "pinch.c3d"), str(SAMPLE / "grasp.c3d")]
+    monkeypatch.setattr(batch, "_track_one", _dies)  # a forked child sees the patched module
+    monkeypatch.setattr(batch, "pool_context", lambda: mp.get_context("fork"))
+    failed = {}
+    results = batch.track_batch(model, paths, workers=2, on_failed=lambda k, msg: failed.setdefault(k, msg))
+    assert results == {}
+    assert sorted(failed) == [0, 1]
+    assert "pinch.c3d" in failed[0] and "died" in failed[0] and "grasp.c3d" in failed[1]

@@ -560,3 +560,21 @@ def test_a_digit_stuck_off_its_markers_is_re_solved_when_it_misfits(session):
     err, ref_err, events = _thrown_off(session, slow, frames=40)
     assert err[9] < 2.0 and any("reinit:I" in e for e in events), (err.round(1), events)
     assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
+
+
+def test_skin_slide_noise_is_the_thumbs_by_default_and_each_digits_own(session):
+    """The extra noise along a joint marker's arc: by default none on the fingers' joint markers and 2 mm on the
+    thumb's (the thumb's model misfits real thumbs most); the nail markers never carry it; each option moves only
+    its own digits' markers."""
+    from handtrack.model.layout import DIGITS
+
+    _, model = session
+    ms = model.marker_set
+    joint = {d: [ms.index[m.label] for m in ms.digit_markers(d) if m.joint >= 0] for d in DIGITS}
+    nails = [ms.index[m.label] for d in DIGITS for m in ms.digit_markers(d) if m.joint < 0]
+    fingers = [r for d in "IMRL" for r in joint[d]]
+    default = Tracker(model, 120.0).bank.slide_var
+    assert np.all(default[fingers] == 0.0) and np.allclose(default[joint["T"]], 2.0**2)
+    assert np.all(default[nails] == 0.0) and np.all(default[list(ms.root_rows) + list(ms.palm_rows)] == 0.0)
+    both = Tracker(model, 120.0, TrackerOptions(skin_slide_sd_mm=1.5, thumb_skin_slide_sd_mm=0.0)).bank.slide_var
+    assert np.allclose(both[fingers], 1.5**2) and np.all(both[joint["T"]] == 0.0) and np.all(both[nails] == 0.0)
