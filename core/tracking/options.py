@@ -20,9 +20,10 @@ skin_slide_sd_mm : extra noise of a finger's joint marker along its arc (the ski
     alpha = theta / 2 is approximate). Off by default: it was there so that a hidden fingertip
     marker would not leave the last joint's angle to be read from the joint marker's
     sub-millimetre slide, which the DIP-PIP coupling now holds. With 2 mm the population's
-    worst PIP/DIP/IP was 1.84 deg (grasp) against 1.59 without; on the real Qualisys trials the
-    fingertips hidden on purpose came out worse (ring 2.68 mm against 1.58 without) and more
-    resting digits moved over twice their marker lines (16 against 12 of 72).
+    worst PIP/DIP/IP was 1.84 deg (grasp) against 1.59 without, and on the 18 real Qualisys trials
+    more resting digits moved over twice their marker lines (16 against 12 of 72); real
+    fingertips hidden on purpose are mixed (six trials: ring 2.68 mm against 1.58 without; the
+    other twelve: forward worst 13.55 against 7.09 mm, smoothed mean 1.68 against 1.87).
 thumb_skin_slide_sd_mm : the same for the thumb's joint markers, kept at 2 mm: the model fits
     real thumbs worst (1.5-2.4 mm RMS on the Qualisys trials; a 5-DoF chain), so a hidden thumb
     tip must not be read from the IP marker's slide (real thumb tips hidden on purpose: 2.19 and
