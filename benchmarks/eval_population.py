@@ -2,7 +2,8 @@
 and the spread, never one seed.
 
 Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--tips-first]
-[--noise MM] [--first-seed S] [--workers K] (default 20 subjects, seeds 0-19, markers with 0.4 mm of noise;
+[--noise MM] [--rate-step K] [--first-seed S] [--workers K] (default 20 subjects, seeds 0-19, markers with 0.4 mm of
+noise; ``--rate-step K``: every Kth frame of every trial, the calibration's too, as a camera at 120 / K Hz;
 ``--scheme cascade``: the paper's four filters instead of the default one; ``--tips-first``: occlusions as a
 real grasping recording loses markers, mostly fingertips in longer gaps, instead of evenly over the digit markers;
 ``core.simulate.trials.occlusion_shares``).
@@ -54,6 +55,7 @@ def evaluate(
     scheme: str = "full",
     tips_first: bool = False,
     noise_mm: float = 0.4,
+    step: int = 1,
 ) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
@@ -71,16 +73,18 @@ def evaluate(
         out = Path(tmp)
         simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first,
                          noise_mm=noise_mm)  # fmt: skip
-        cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+        cal = calibrate(
+            Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select().decimated(step)]
+        )
         model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme)
         out_row["verdict"] = cal.report.verdict
         out_row["arch_fitted"] = model.arch is not None
         out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
             model.arch is not None) else 0.0  # fmt: skip
         for trial in ("pinch", "grasp"):
-            data = read_trial(out / f"{trial}.c3d").select()
-            pos = read_positions_csv(out / "truth" / f"{trial}_positions.csv")
-            ang = read_angles_csv(out / "truth" / f"{trial}_angles.csv")[:, 2:-1]
+            data = read_trial(out / f"{trial}.c3d").select().decimated(step)
+            pos = read_positions_csv(out / "truth" / f"{trial}_positions.csv")[::step]
+            ang = read_angles_csv(out / "truth" / f"{trial}_angles.csv")[::step, 2:-1]
             vis = data.visible()
             for name, smooth in (("fwd", False), ("sm", True)):
                 res = track(model, data, opts, smooth=smooth)
@@ -94,6 +98,7 @@ def evaluate(
                 out_row[f"{trial}_{name}_flex"] = np.array(flex)
                 true_arch = read_arch_angles(out / "truth" / f"{trial}_angles.csv")
                 if true_arch is not None:  # CMC4 and CMC5 flexion RMSE (deg): a rigid model's is the truth's RMS
+                    true_arch = true_arch[::step]
                     est_arch = (np.degrees(res.states[:, STATE_INDEX["L_CMC_flex"]])[:, None]
                                 * np.array([model.arch.ratio, 1.0]) if model.arch is not None else 0.0)  # fmt: skip
                     out_row[f"{trial}_{name}_arch"] = np.sqrt(np.nanmean((est_arch - true_arch) ** 2, axis=0))
@@ -128,10 +133,12 @@ def evaluate(
                 if trial == "pinch" and name == "fwd":
                     contact = []
                     for d in "IMRL":
-                        e = [np.nanmean(np.abs(np.linalg.norm(est[c.start_frame : c.end_frame, tips[0]]
-                                                              - est[c.start_frame : c.end_frame, tips["TIMRL".index(d)]],
-                                                              axis=1) - c.distance_mm))
-                             for c in read_contacts(out / "truth" / "pinch_contacts.csv") if c.digit == d]  # fmt: skip
+                        e = []
+                        for c in read_contacts(out / "truth" / "pinch_contacts.csv"):
+                            if c.digit == d:  # the frames of the contact that a slower camera kept
+                                a, b = -(-c.start_frame // step), -(-c.end_frame // step)
+                                gap = np.linalg.norm(est[a:b, tips[0]] - est[a:b, tips["TIMRL".index(d)]], axis=1)
+                                e.append(np.nanmean(np.abs(gap - c.distance_mm)))
                         contact.append(np.mean(e))
                     out_row["contact"] = np.array(contact)
     return out_row
@@ -156,14 +163,16 @@ def main(
     tips_first: bool = False,
     noise_mm: float = 0.4,
     first_seed: int = 0,
+    step: int = 1,
 ) -> None:
     seeds = range(first_seed, first_seed + n)
-    jobs = [(s, h, limits, arch, scheme, tips_first, noise_mm) for s in seeds for h in ("right", "left")]
+    jobs = [(s, h, limits, arch, scheme, tips_first, noise_mm, step) for s in seeds for h in ("right", "left")]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
     print(f"{len(rows)} subject-hands (seeds {seeds[0]}-{seeds[-1]}, right and left), joint limits "
           f"{'on' if limits else 'off'}, palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
-          f"occlusions {'tips first' if tips_first else 'even'}, marker noise {noise_mm:g} mm")  # fmt: skip
+          f"occlusions {'tips first' if tips_first else 'even'}, marker noise {noise_mm:g} mm, "
+          f"capture {120 / step:g} Hz")  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
     fitted = [r for r in rows if r["arch_fitted"]]
@@ -243,5 +252,6 @@ if __name__ == "__main__":
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--noise", type=float, default=0.4, help="marker noise, SD per axis (mm); the training's 0.4")
     ap.add_argument("--first-seed", type=int, default=0, help="seeds FIRST..FIRST+N-1")
+    ap.add_argument("--rate-step", type=int, default=1, help="every Nth frame: a camera at 120 / N Hz")
     a = ap.parse_args()
-    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme, a.tips_first, a.noise, a.first_seed)
+    main(a.n_subjects, not a.no_limits, a.workers, a.arch, a.scheme, a.tips_first, a.noise, a.first_seed, a.rate_step)

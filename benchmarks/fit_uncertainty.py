@@ -31,9 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 TARGET = 0.95
 
 
-def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False) -> dict:
+def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False, step: int = 1) -> dict:
     """{(pass, group): (abs error deg, raw SD deg, hidden)} over pinch and grasp of one subject-hand, its
-    occlusions spread evenly over the digit markers or lost tips first (``simulate_session``'s ``tips_first``)."""
+    occlusions spread evenly over the digit markers or lost tips first (``simulate_session``'s ``tips_first``);
+    every ``step``-th frame of its trials (the capture rate divided by ``step``), the calibration's too."""
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
@@ -50,11 +51,11 @@ def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False
         folder = Path(tmp)
         simulate_session(folder, seed, hand=hand, offset_mm=OFFSET_MM, population=True, tips_first=tips_first)
         model = calibrate(
-            Subject.load(folder / "subject.json"), [read_trial(folder / "calibration.c3d").select()]
+            Subject.load(folder / "subject.json"), [read_trial(folder / "calibration.c3d").select().decimated(step)]
         ).model
         for trial in ("pinch", "grasp"):
-            data = read_trial(folder / f"{trial}.c3d").select()
-            truth = read_angles_csv(folder / "truth" / f"{trial}_angles.csv")[:, 2:-1]
+            data = read_trial(folder / f"{trial}.c3d").select().decimated(step)
+            truth = read_angles_csv(folder / "truth" / f"{trial}_angles.csv")[::step, 2:-1]
             vis = data.visible()
             for name, smooth in (("forward", False), ("smoothed", True)):
                 res = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
@@ -99,9 +100,24 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, flo
 OCCLUSIONS = {"even": (False,), "tips": (True,), "both": (False, True)}
 
 
-def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cache: str = "") -> None:
+def rate_exponent(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray, kch: tuple, step: int) -> tuple[float, float]:
+    """(p, coverage): the exponent of ``uncertainty.rate_scale`` that brings the table's SD (``kch`` = (k, c, k
+    hidden), fitted at the simulator's rate) back to TARGET coverage over all frames ``step`` times slower, on a grid
+    of 0.01; never below 0 (a slower camera does not make the angles surer)."""
+    k, c, kh = kch
+    width = np.sqrt((np.where(hidden, kh, k) * sd) ** 2 + c**2)
+    ps = np.arange(0.0, 1.51, 0.01)
+    cov = np.array([(err <= 1.96 * step**p * width).mean() for p in ps])
+    i = int(np.argmax(cov >= TARGET)) if (cov >= TARGET).any() else len(ps) - 1
+    return float(ps[i]), float(cov[i])
+
+
+def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cache: str = "", step: int = 1) -> None:
     jobs = [
-        (s, h, scheme, t) for s in range(first, first + n) for h in ("right", "left") for t in OCCLUSIONS[occlusions]
+        (s, h, scheme, t, step)
+        for s in range(first, first + n)
+        for h in ("right", "left")
+        for t in OCCLUSIONS[occlusions]
     ]
     if cache and Path(cache).exists():
         with open(cache, "rb") as f:
@@ -116,6 +132,23 @@ def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cac
                 pickle.dump((jobs, rows), f)
     print(f"{scheme} filter, fitted on seeds {first}-{first + n - 1}, both hands, occlusions {occlusions} "
           f"({len(rows)} simulated sessions), pinch and grasp")  # fmt: skip
+    if step > 1:  # the rate exponents of the table fitted at the simulator's rate
+        from handtrack.tracking.uncertainty import CALIBRATION
+
+        print(f"  every {step}th frame (the simulator's rate / {step}), with CALIBRATION[{scheme!r}]:")
+        exps: dict[str, dict[str, float]] = {}
+        for key in rows[0]:
+            err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
+            kch = CALIBRATION[scheme][key[0]][key[1]]
+            p, cov = rate_exponent(err, sd, hidden, kch, step)
+            width = np.sqrt((np.where(hidden, kch[2], kch[0]) * sd) ** 2 + kch[1] ** 2)
+            before = (err <= 1.96 * width).mean()
+            print(
+                f"  {key[0]:8s} {key[1]:10s} {100 * before:5.1f} % -> p {p:.2f} (x {step**p:.2f}): {100 * cov:5.1f} %"
+            )
+            exps.setdefault(key[0], {})[key[1]] = round(p, 2)
+        print(f"RATE_EXPONENT[{scheme!r}] = " + repr(exps))
+        return
     table: dict[str, dict[str, tuple[float, float, float]]] = {}
     for key in rows[0]:
         err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
@@ -140,5 +173,8 @@ if __name__ == "__main__":
         "--occlusions", default="both", choices=list(OCCLUSIONS), help="spread evenly, tips first, or each subject both"
     )
     ap.add_argument("--cache", default="", help="keep the tracked errors in this file and reuse them (refits only)")
+    ap.add_argument(
+        "--rate-step", type=int, default=1, help="track every Nth frame and fit the rate exponents (RATE_EXPONENT)"
+    )
     a = ap.parse_args()
-    main(a.n_subjects, a.first_seed, a.scheme, a.occlusions, a.cache)
+    main(a.n_subjects, a.first_seed, a.scheme, a.occlusions, a.cache, a.rate_step)

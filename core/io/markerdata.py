@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -59,6 +59,12 @@ class MarkerData:
     def visible(self) -> np.ndarray:
         """(frames, markers) bool: True where the sample is present."""
         return np.isfinite(self.points).all(axis=2)
+
+    def decimated(self, step: int) -> MarkerData:
+        """Every ``step``-th frame, at the rate over ``step``: the same motion seen by a slower camera."""
+        if step < 1:
+            raise ValueError(f"{self.source}: a decimation step is 1 or more, not {step}")
+        return self if step == 1 else replace(self, points=self.points[::step], rate_hz=self.rate_hz / step)
 
     def noise_sd_mm(self) -> float:
         """The markers' measurement noise, SD per axis (mm), read from the trial itself; NaN if it cannot be.

@@ -18,7 +18,7 @@ from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.quality import trial_quality
 from handtrack.tracking.smoother import smooth_trial
 from handtrack.tracking.tracker import Tracker
-from handtrack.tracking.uncertainty import calibrated_sd, noise_scale
+from handtrack.tracking.uncertainty import calibrated_sd, sd_scale
 
 CHUNK = 256  # frames per call of the compiled loop: cancel and row-writing granularity
 
@@ -154,9 +154,9 @@ def track(
         if tracker.options.sd_calibration:
             ms = model.marker_set
             hidden = np.stack([~np.isfinite(pts[:, ms.digit_rows(d)]).all(axis=(1, 2)) for d in DIGITS], axis=1)
-            sd = calibrated_sd(
-                sd, smoothed=True, scheme=tracker.options.scheme, hidden=hidden, noise=noise_scale(model)
-            )
+            scheme = tracker.options.scheme
+            scale = sd_scale(model, data.rate_hz, scheme=scheme, smoothed=True)
+            sd = calibrated_sd(sd, smoothed=True, scheme=scheme, hidden=hidden, noise=scale)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)

@@ -15,7 +15,7 @@ from handtrack.model.layout import ARCH, DIGITS, N_PAPER_STATES, N_STATES, STATE
 from handtrack.model.params import HandModel
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
-from handtrack.tracking.uncertainty import STATE_DIGIT, factors, noise_scale
+from handtrack.tracking.uncertainty import STATE_DIGIT, factors, sd_scale
 
 DEG = np.pi / 180.0
 _STAGES = {"root": 0, "index_middle_wrist": 1, "thumb": 2, "ring_little": 2}
@@ -131,7 +131,8 @@ def build_bank(
         qd[k, : len(s.idx)] = q
         sd_filter[s.idx] = k
         sd_row[s.idx] = np.arange(len(s.idx))
-    k_sd, c_sd, kh_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme, noise=noise_scale(model))
+    scale = sd_scale(model, 1.0 / dt, scheme=opts.scheme)
+    k_sd, c_sd, kh_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme, noise=scale)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):

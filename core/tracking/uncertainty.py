@@ -27,6 +27,14 @@ gets errors that grow with it while the filter's covariance barely moves (its me
 grows with it too (one subject's middle fingertip, 1.0 mm off on average at 0.4 mm of noise, 1.6 mm at 0.6). So
 the whole SD is multiplied by :func:`noise_scale`, the calibration trial's own noise (``MarkerData.noise_sd_mm``,
 stored in the model) over the training population's, never below 1: ``k``, ``k hidden`` and ``c`` alike.
+
+The training population is captured at 120 Hz (``RATE_REF_HZ``). A slower camera sees each motion in fewer,
+farther-apart samples: at 60 Hz the angle errors grew 1.2-1.35x and the filter's SDs only 1.05-1.2x (the
+random walk's step grows with the frame interval, but much of the SD is the constant ``c``), so the same factors
+covered 85.7-93.1 % of the frames. Below the reference rate the whole SD is also multiplied by :func:`rate_scale`,
+``(RATE_REF_HZ / rate) ** p`` per group, ``p`` fitted on the training population tracked at half its rate
+(``benchmarks/fit_uncertainty.py 20 --rate-step 2``); at or above the reference it is 1 (never narrowed: the
+real Qualisys trials, at 150 Hz, are no quieter for it).
 """
 
 from __future__ import annotations
@@ -86,6 +94,39 @@ CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
 }
 
 
+RATE_REF_HZ = 120.0  # the training population's capture rate (core.simulate.trials.RATE_HZ)
+# p of rate_scale per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --rate-step 2
+# [--scheme cascade] (seeds 100-119, both hands, both occlusions, every 2nd frame: 60 Hz) with CALIBRATION above
+RATE_EXPONENT: dict[str, dict[str, dict[str, float]]] = {
+    "full": {
+        "forward": {"finger MCP": 0.22, "finger PIP": 0.19, "finger DIP": 0.17, "thumb MCP": 0.13, "thumb IP": 0.27},
+        "smoothed": {"finger MCP": 0.13, "finger PIP": 0.29, "finger DIP": 0.3, "thumb MCP": 0.41, "thumb IP": 0.13},
+    },
+    "cascade": {
+        "forward": {"finger MCP": 0.28, "finger PIP": 0.16, "finger DIP": 0.15, "thumb MCP": 0.28, "thumb IP": 0.31},
+        "smoothed": {"finger MCP": 0.28, "finger PIP": 0.23, "finger DIP": 0.15, "thumb MCP": 0.23, "thumb IP": 0.15},
+    },
+}
+
+
+def rate_scale(rate_hz: float, *, scheme: str, smoothed: bool = False) -> np.ndarray:
+    """(29,) per state: ``(RATE_REF_HZ / rate_hz) ** p`` of its group (``RATE_EXPONENT``) below the reference rate,
+    1 at or above it and for the states outside the groups."""
+    out = np.ones(N_STATES)
+    if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz >= RATE_REF_HZ:
+        return out
+    for g, p in RATE_EXPONENT[scheme]["smoothed" if smoothed else "forward"].items():
+        for name in GROUPS[g]:
+            out[STATE_INDEX[name]] = (RATE_REF_HZ / rate_hz) ** p
+    return out
+
+
+def sd_scale(model, rate_hz: float, *, scheme: str, smoothed: bool = False) -> np.ndarray:
+    """(29,) what the calibrated SD is multiplied by for this model and capture rate: :func:`noise_scale` times
+    :func:`rate_scale` (the ``noise`` of :func:`factors` and :func:`calibrated_sd`)."""
+    return noise_scale(model) * rate_scale(rate_hz, scheme=scheme, smoothed=smoothed)
+
+
 def noise_scale(model) -> float:
     """How much noisier the model's calibration trial was than the training population's (``NOISE_REF_MM``), at
     least 1; 1 for a model calibrated before the noise was stored. Not below 1: a quieter trial does not make the
@@ -126,7 +167,8 @@ def calibrated_sd(
 ) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
     ``scheme`` (TrackerOptions.scheme, whose default is stated there only). ``hidden`` (..., 5), per digit of
-    DIGITS: the digit has a marker hidden on that frame (None: every digit seen). ``noise``: :func:`noise_scale`."""
+    DIGITS: the digit has a marker hidden on that frame (None: every digit seen). ``noise``: :func:`sd_scale` (or
+    :func:`noise_scale`), a scalar or per state."""
     k, c, kh = (noise * f for f in _FACTORS[scheme, smoothed])
     if hidden is not None:
         on = np.take(np.asarray(hidden, bool), np.maximum(STATE_DIGIT, 0), axis=-1) & (STATE_DIGIT >= 0)
@@ -137,8 +179,8 @@ def calibrated_sd(
 def factors(
     *, scheme: str, smoothed: bool = False, calibrated: bool = True, noise: float = 1.0
 ) -> tuple[np.ndarray, ...]:
-    """(k, c in internal units, k hidden) per state for a ``scheme``, each times ``noise`` (:func:`noise_scale`);
-    the identity when not ``calibrated``."""
+    """(k, c in internal units, k hidden) per state for a ``scheme``, each times ``noise`` (:func:`sd_scale`, a
+    scalar or per state); the identity when not ``calibrated``."""
     if not calibrated:
         return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
     return tuple(noise * f for f in _FACTORS[scheme, smoothed])

@@ -229,7 +229,8 @@ def test_mot_follows_opensims_layout(tmp_path):
 def test_the_marker_noise_is_read_from_the_trial_itself():
     """``MarkerData.noise_sd_mm``: white noise of a known SD on a smooth 1.5 Hz, 40 mm motion at 120 Hz, with a
     60-frame gap and a 30 mm glitch, reads within 5 % of that SD (the motion adds 0.02 mm to a third difference
-    whose noise is 0.45 mm at the smallest SD); too short a trial reads NaN."""
+    whose noise is 0.45 mm at the smallest SD); too short a trial reads NaN. ``MarkerData.decimated``: every
+    2nd frame at half the rate, whose noise reads the same."""
     rng = np.random.default_rng(3)
     t = np.arange(1200) / 120.0
     motion = 40.0 * np.sin(2 * np.pi * 1.5 * t)[:, None, None] * np.array([1.0, 0.5, 0.2])
@@ -241,3 +242,8 @@ def test_the_marker_noise_is_read_from_the_trial_itself():
         pts[500, 4] += 30.0
         assert MarkerData(labels, 120.0, pts).noise_sd_mm() == pytest.approx(sd, rel=0.05)
     assert np.isnan(MarkerData(labels, 120.0, pts[:4]).noise_sd_mm())
+    slow = MarkerData(labels, 120.0, pts).decimated(2)  # a 60 Hz camera on the same motion reads the same noise
+    assert slow.rate_hz == 60.0 and slow.n_frames == 600 and slow.noise_sd_mm() == pytest.approx(0.8, rel=0.05)
+    np.testing.assert_array_equal(slow.points, pts[::2])
+    with pytest.raises(ValueError, match="decimation step"):
+        MarkerData(labels, 120.0, pts).decimated(0)

@@ -136,3 +136,36 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
         covered_before = (err <= 1.96 * np.degrees(unwidened[:, idx]))[ok].mean()
         assert covered >= 0.90, (group, covered)
         assert covered_before < 0.90, (group, covered_before)  # the case where it matters
+
+
+def test_a_slower_camera_widens_the_reported_sd_so_that_it_still_covers_the_truth(tmp_path):
+    """The same population subject as the noise test, its calibration and pinch taken at 60 Hz (every 2nd frame;
+    the SD factors were fitted at 120 Hz): the reported SDs widen by (120 / 60) ** p per group
+    (``uncertainty.rate_scale``), so the true flexion of the joint groups, pooled, stays within +-1.96 SD on
+    >= 93 % of the frames (target 95 %; measured MEASURED), and no group falls below 90 %. Without the widening
+    the pooled figure is lower (measured BEFORE)."""
+    from handtrack.io.results import read_angles_csv
+    from handtrack.model.layout import DIGITS, STATE_INDEX
+    from handtrack.tracking.uncertainty import GROUPS, calibrated_sd, noise_scale
+
+    simulate_session(tmp_path, 2, hand="right", offset_mm=OFFSET_MM, population=True)
+    cal_data = read_trial(tmp_path / "calibration.c3d").select().decimated(2)
+    model = calibrate(Subject.load(tmp_path / "subject.json"), [cal_data]).model
+    data = read_trial(tmp_path / "pinch.c3d").select().decimated(2)
+    truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[::2, 2:-1]
+    res = track(model, data)
+    raw = track(model, data, TrackerOptions(sd_calibration=False))
+    vis = data.visible()
+    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_scale(model))
+    inside, inside_before = [], []
+    for group, joints in GROUPS.items():
+        idx = [STATE_INDEX[j] for j in joints]
+        err = np.abs(np.degrees(res.states[:, idx]) - truth[:, idx])
+        ok = np.isfinite(err)
+        inside.append((err <= 1.96 * np.degrees(res.sd[:, idx]))[ok])
+        inside_before.append((err <= 1.96 * np.degrees(unwidened[:, idx]))[ok])
+        assert inside[-1].mean() >= 0.90, (group, inside[-1].mean())
+    covered, covered_before = np.concatenate(inside).mean(), np.concatenate(inside_before).mean()
+    assert covered >= 0.93, covered
+    assert covered_before < covered - 0.02, (covered_before, covered)

@@ -427,23 +427,29 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 
 @pytest.mark.parametrize("scheme", ["full", "cascade"])
 @pytest.mark.parametrize("smooth", [False, True])
-def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth):
+@pytest.mark.parametrize("step", [1, 2], ids=["120Hz", "60Hz"])
+def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's and the pass's own (k, c), and k hidden
     in place of k on the frames the joint's digit has a marker hidden; --raw-sd (sd_calibration=False) gives the
-    filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``)."""
-    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd, noise_scale
+    filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``) and, for a camera
+    slower than the training population's 120 Hz (here every 2nd frame), (120 / rate) ** p of the group."""
+    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, RATE_EXPONENT, calibrated_sd, noise_scale, sd_scale
 
     out, model = session
-    s = noise_scale(model)
-    data = read_trial(out / "pinch.c3d").select()
+    data = read_trial(out / "pinch.c3d").select().decimated(step)
+    assert data.rate_hz == 120.0 / step
     raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
     cal = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
     vis = data.visible()
     hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
-    expected = calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden, noise=s)
+    scale = sd_scale(model, data.rate_hz, scheme=scheme, smoothed=smooth)
+    expected = calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden, noise=scale)
     np.testing.assert_allclose(cal.sd, expected, rtol=1e-12)
+    passed = "smoothed" if smooth else "forward"
     for group, digit in (("finger PIP", "I"), ("thumb IP", "T")):
-        k, c, kh = CALIBRATION[scheme]["smoothed" if smooth else "forward"][group]
+        k, c, kh = CALIBRATION[scheme][passed][group]
+        s = noise_scale(model) * step ** RATE_EXPONENT[scheme][passed][group]
+        assert (s > noise_scale(model)) == (step > 1)
         i = STATE_INDEX[GROUPS[group][0]]
         h = hidden[:, DIGITS.index(digit)]
         assert 0 < h.sum() < len(h)  # both kinds of frame are checked
@@ -451,6 +457,23 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth):
         np.testing.assert_allclose(cal.sd[:, i], expected, rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
+
+
+def test_the_rate_scale_widens_below_the_training_rate_only():
+    """1 at and above the training population's 120 Hz (a faster camera is not taken to make the angles surer),
+    (120 / rate) ** p of the group below it, growing as the camera slows; 1 outside the calibrated groups."""
+    from handtrack.tracking.uncertainty import GROUPS, RATE_EXPONENT, RATE_REF_HZ, rate_scale
+
+    assert RATE_REF_HZ == 120.0
+    for rate in (120.0, 150.0, 1000.0, float("nan")):
+        np.testing.assert_array_equal(rate_scale(rate, scheme="full"), 1.0)
+    for scheme in ("full", "cascade"):
+        for smoothed in (False, True):
+            at = {r: rate_scale(r, scheme=scheme, smoothed=smoothed) for r in (100.0, 60.0, 30.0)}
+            for g, p in RATE_EXPONENT[scheme]["smoothed" if smoothed else "forward"].items():
+                i = STATE_INDEX[GROUPS[g][0]]
+                assert at[60.0][i] == pytest.approx(2.0**p) and 1.0 < at[100.0][i] < at[60.0][i] < at[30.0][i]
+            assert at[30.0][STATE_INDEX["wrist_flex"]] == 1.0
 
 
 def test_the_sd_csv_holds_the_trackers_sd_of_every_frame(session, tmp_path):
