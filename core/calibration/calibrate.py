@@ -57,7 +57,7 @@ from handtrack.model.layout import (
     digit_marker_labels,
 )
 from handtrack.model.limits import LIMITS_KEY, learned_limits
-from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, DigitGeometry, HandModel
+from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, RATE_REF_HZ, DigitGeometry, HandModel
 
 MIN_DURATION_S = 2.0
 _X = np.array([1.0, 0.0, 0.0])
@@ -229,6 +229,12 @@ def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
         + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
            "they were calibrated at" if noise > NOISE_REF_MM else "")
     )  # fmt: skip
+    rate = min(tr.rate_hz for tr in trials)
+    if rate < RATE_REF_HZ:
+        notes.append(
+            f"captured at {rate:g} Hz, below the {RATE_REF_HZ:g} Hz the tracker's reported SDs were calibrated at: "
+            "the tracker widens them for it, by (rate ratio)^p per joint group"
+        )
     return noise
 
 

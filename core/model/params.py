@@ -34,6 +34,9 @@ NOISE_KEY = "marker_noise_mm"
 # ... and the noise the SD factors were fitted at: the training population's, simulate_session's default, which
 # MarkerData.noise_sd_mm reads as 0.397-0.401 mm on its trials
 NOISE_REF_MM = 0.4
+# ... and the capture rate they were fitted at (the simulator's, core.simulate.trials.RATE_HZ); below it the reported
+# SDs widen (core.tracking.uncertainty.rate_scale)
+RATE_REF_HZ = 120.0
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ import numba
 import numpy as np
 
 from handtrack.model.layout import ARCH_STATE, DIGITS, N_STATES, STATE_INDEX, STATE_NAMES
-from handtrack.model.params import NOISE_KEY, NOISE_REF_MM
+from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, RATE_REF_HZ
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
@@ -94,7 +94,6 @@ CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
 }
 
 
-RATE_REF_HZ = 120.0  # the training population's capture rate (core.simulate.trials.RATE_HZ)
 # p of rate_scale per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --rate-step 2
 # [--scheme cascade] (seeds 100-119, both hands, both occlusions, every 2nd frame: 60 Hz) with CALIBRATION above
 RATE_EXPONENT: dict[str, dict[str, dict[str, float]]] = {

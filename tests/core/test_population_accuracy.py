@@ -121,6 +121,7 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
     assert model.meta[NOISE_KEY] == pytest.approx(0.8, rel=0.05)
     assert noise_scale(model) == pytest.approx(2.0, rel=0.05)
     assert any("marker noise 0.8" in n for n in cal.report.notes)
+    assert not any(n.startswith("captured at") for n in cal.report.notes)  # 120 Hz: no rate note
     data = read_trial(tmp_path / "pinch.c3d").select()
     truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[:, 2:-1]
     res = track(model, data)
@@ -150,7 +151,9 @@ def test_a_slower_camera_widens_the_reported_sd_so_that_it_still_covers_the_trut
 
     simulate_session(tmp_path, 2, hand="right", offset_mm=OFFSET_MM, population=True)
     cal_data = read_trial(tmp_path / "calibration.c3d").select().decimated(2)
-    model = calibrate(Subject.load(tmp_path / "subject.json"), [cal_data]).model
+    cal = calibrate(Subject.load(tmp_path / "subject.json"), [cal_data])
+    model = cal.model
+    assert any(n.startswith("captured at 60 Hz, below the 120 Hz") for n in cal.report.notes), cal.report.notes
     data = read_trial(tmp_path / "pinch.c3d").select().decimated(2)
     truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[::2, 2:-1]
     res = track(model, data)
