@@ -227,7 +227,7 @@ def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
     notes.append(
         f"marker noise {noise:.2f} mm SD per axis (read from the trial's frame-to-frame jitter)"
         + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
-           "they were calibrated at" if noise > NOISE_REF_MM else "")
+           "they were calibrated at" if noise / NOISE_REF_MM >= 1.005 else "")  # not "widen 1.00x" at 0.401 mm
     )  # fmt: skip
     rate = min(tr.rate_hz for tr in trials)
     if rate < RATE_REF_HZ:
