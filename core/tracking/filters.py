@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handtrack.model.layout import ARCH, DIGITS, N_PAPER_STATES, N_STATES, STATE_INDEX, MarkerSet
+from handtrack.model.layout import ARCH, DIGITS, FINGERS, N_PAPER_STATES, N_STATES, STATE_INDEX, MarkerSet
 from handtrack.model.params import HandModel
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
@@ -78,17 +78,21 @@ def skin_slide_variances(model: HandModel, opts: TrackerOptions) -> np.ndarray:
     return sd**2
 
 
-def marker_variances(model: HandModel, marker_sd_mm: float) -> np.ndarray:
-    """Measurement variance per marker (M,): the marker SD, or the calibration's fit residual if larger.
+def marker_variances(model: HandModel, marker_sd_mm: float, knuckle_sd_mm: float = 0.0) -> np.ndarray:
+    """Measurement variance per marker (M,): the marker SD (a finger's MCP marker: ``knuckle_sd_mm`` if larger), or
+    the calibration's fit residual if larger.
 
     The residual (RMS per axis of the calibrated model against that marker over the calibration
     frames, stored in the model's meta) is what the model cannot explain: real skin markers over
     a real thumb miss a 5-DoF chain by millimetres. Taking it as noise keeps the innovation gate
-    from rejecting good samples of a digit the model only roughly fits.
+    from rejecting good samples of a digit the model only roughly fits. The knuckle's own floor is the skin's
+    slide over the MCP joint (``TrackerOptions.knuckle_sd_mm``).
     """
-    labels = model.marker_set.labels
+    ms = model.marker_set
+    knuckles = {m.label for d in FINGERS for m in ms.digit_markers(d) if m.joint == 0}
     fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
-    sd = np.array([max(marker_sd_mm, float(fit.get(lab, 0.0)) / np.sqrt(3.0)) for lab in labels])
+    floor = [max(marker_sd_mm, knuckle_sd_mm) if lab in knuckles else marker_sd_mm for lab in ms.labels]
+    sd = np.array([max(f, float(fit.get(lab, 0.0)) / np.sqrt(3.0)) for f, lab in zip(floor, ms.labels)])
     return sd**2
 
 
@@ -150,7 +154,7 @@ def build_bank(
         stage=np.array([s.stage for s in specs], dtype=np.int64),
         lo=np.ascontiguousarray(lo, dtype=np.float64),
         hi=np.ascontiguousarray(hi, dtype=np.float64),
-        r_var=marker_variances(model, opts.marker_sd_mm),
+        r_var=marker_variances(model, opts.marker_sd_mm, opts.knuckle_sd_mm),
         slide_state=skin_slide_states(model.marker_set),
         slide_var=skin_slide_variances(model, opts),
         sd_filter=sd_filter,

@@ -29,6 +29,12 @@ thumb_skin_slide_sd_mm : the same for the thumb's joint markers, kept at 2 mm: t
     tip must not be read from the IP marker's slide (real thumb tips hidden on purpose: 2.19 and
     2.70 mm with it, 2.84 and 2.57 without; the simulator, whose thumb follows the model exactly,
     prefers none).
+knuckle_sd_mm : the least measurement noise of a finger's MCP (knuckle) marker, per axis, in place of
+    ``marker_sd_mm``: the skin over the knuckle slides on its own. On the real Qualisys trials a resting ring
+    finger's MCP-PIP marker distance varied 1.2 mm SD while its distal distances held within 0.2 mm, and the
+    filter read the slide as flexion. With 1.8 mm (3x the marker noise) resting digits moving more than twice
+    their marker lines went 12 -> 9 of 72 (Pinky / Ring trials 4 -> 3 of 24); the population simulator, whose
+    knuckle markers do not slide, is unchanged (its worst tips, PIP/DIP/IP and hidden tips within 0.02).
 gate : innovation gate on each marker's squared Mahalanobis distance (0 disables); the default
     is the chi-square(3) 0.9999 quantile, so a genuine sample is rejected about once in 10^4.
 coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP) to the one
@@ -75,6 +81,8 @@ class TrackerOptions:
                                    "mm")  # fmt: skip
     thumb_skin_slide_sd_mm: float = _opt(2.0, "Thumb skin slide", "extra uncertainty of a thumb joint marker along "
                                          "its arc", "mm")  # fmt: skip
+    knuckle_sd_mm: float = _opt(1.8, "Knuckle marker noise", "how far a finger's MCP (knuckle) marker may stray "
+                                "from the model: the skin over the knuckle slides (per axis)", "mm")  # fmt: skip
     coupling: bool = _opt(True, "DIP-PIP coupling", "while a fingertip marker is hidden, tie DIP to PIP "
                           "(thumb IP to MCP) as this trial's visible frames show", flag="--no-coupling")  # fmt: skip
     coupling_memory_s: float = _opt(2.0, "Coupling memory", "time constant of the learned DIP-PIP line", "s")

@@ -55,9 +55,11 @@ GROUPS: dict[str, tuple[str, ...]] = {
 
 # (k, c_deg, k_hidden) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --occlusions both
 # [--scheme cascade], fitted on seeds 100-119, both hands, each with even and with tips-first occlusions (80 simulated
-# sessions), pinch and grasp, with the fingers' skin slide off (TrackerOptions). The two filters' raw SDs differ: the
-# full filter's cover 99.6-100 % in every group; the cascade's 96-97 % for MCP (whose error there is mostly a
-# per-trial bias), so each scheme has its own factors.
+# sessions), pinch and grasp, with the fingers' skin slide off (TrackerOptions); the cascade's refitted with the
+# knuckle marker's own noise (knuckle_sd_mm 1.8), which left the full filter's within target (92.0-97.7 %) but took
+# the cascade's finger MCP to 84 % (its errors grew there, its SDs did not; the cascade fixes the wrist from the palm,
+# index and middle markers alone, which may be why: not measured). The two filters' raw SDs differ: the full filter's cover 99.6-100 % in every group; the
+# cascade's 90-93 % for MCP (whose error there is mostly a per-trial bias), so each scheme has its own factors.
 CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
     "full": {
         "forward": {
@@ -77,16 +79,16 @@ CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
     },
     "cascade": {
         "forward": {
-            "finger MCP": (0.2, 0.6, 0.4),
-            "finger PIP": (0.55, 0.3, 0.6),
-            "finger DIP": (0.55, 0.1, 0.75),
-            "thumb MCP": (0.35, 0.7, 0.45),
+            "finger MCP": (0.45, 0.8, 0.45),
+            "finger PIP": (0.5, 0.6, 0.55),
+            "finger DIP": (0.4, 0.8, 0.6),
+            "thumb MCP": (0.25, 0.8, 0.4),
             "thumb IP": (0.3, 0.9, 0.7),
         },
         "smoothed": {
-            "finger MCP": (0.65, 0.3, 0.65),
-            "finger PIP": (0.45, 0.4, 0.5),
-            "finger DIP": (0.5, 0.2, 0.65),
+            "finger MCP": (0.5, 0.6, 0.45),
+            "finger PIP": (0.25, 0.7, 0.4),
+            "finger DIP": (0.5, 0.1, 0.65),
             "thumb MCP": (0.45, 0.4, 0.5),
             "thumb IP": (0.5, 0.2, 0.7),
         },
@@ -95,15 +97,16 @@ CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
 
 
 # p of rate_scale per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --rate-step 2
-# [--scheme cascade] (seeds 100-119, both hands, both occlusions, every 2nd frame: 60 Hz) with CALIBRATION above
+# [--scheme cascade] (seeds 100-119, both hands, both occlusions, every 2nd frame: 60 Hz) with CALIBRATION above and
+# the knuckle marker's own noise (0 where 60 Hz is covered already: the full filter's smoothed finger MCP, 97.2 %)
 RATE_EXPONENT: dict[str, dict[str, dict[str, float]]] = {
     "full": {
-        "forward": {"finger MCP": 0.22, "finger PIP": 0.19, "finger DIP": 0.17, "thumb MCP": 0.13, "thumb IP": 0.27},
-        "smoothed": {"finger MCP": 0.13, "finger PIP": 0.29, "finger DIP": 0.3, "thumb MCP": 0.41, "thumb IP": 0.13},
+        "forward": {"finger MCP": 0.19, "finger PIP": 0.14, "finger DIP": 0.16, "thumb MCP": 0.12, "thumb IP": 0.27},
+        "smoothed": {"finger MCP": 0.0, "finger PIP": 0.25, "finger DIP": 0.3, "thumb MCP": 0.41, "thumb IP": 0.13},
     },
     "cascade": {
-        "forward": {"finger MCP": 0.28, "finger PIP": 0.16, "finger DIP": 0.15, "thumb MCP": 0.28, "thumb IP": 0.31},
-        "smoothed": {"finger MCP": 0.28, "finger PIP": 0.23, "finger DIP": 0.15, "thumb MCP": 0.23, "thumb IP": 0.15},
+        "forward": {"finger MCP": 0.38, "finger PIP": 0.22, "finger DIP": 0.26, "thumb MCP": 0.32, "thumb IP": 0.31},
+        "smoothed": {"finger MCP": 0.43, "finger PIP": 0.41, "finger DIP": 0.13, "thumb MCP": 0.24, "thumb IP": 0.15},
     },
 }
 

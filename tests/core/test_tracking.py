@@ -461,7 +461,8 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
 
 def test_the_rate_scale_widens_below_the_training_rate_only():
     """1 at and above the training population's 120 Hz (a faster camera is not taken to make the angles surer),
-    (120 / rate) ** p of the group below it, growing as the camera slows; 1 outside the calibrated groups."""
+    (120 / rate) ** p of the group below it (p >= 0), growing as the camera slows where p > 0; 1 outside the
+    calibrated groups."""
     from handtrack.tracking.uncertainty import GROUPS, RATE_EXPONENT, RATE_REF_HZ, rate_scale
 
     assert RATE_REF_HZ == 120.0
@@ -472,7 +473,8 @@ def test_the_rate_scale_widens_below_the_training_rate_only():
             at = {r: rate_scale(r, scheme=scheme, smoothed=smoothed) for r in (100.0, 60.0, 30.0)}
             for g, p in RATE_EXPONENT[scheme]["smoothed" if smoothed else "forward"].items():
                 i = STATE_INDEX[GROUPS[g][0]]
-                assert at[60.0][i] == pytest.approx(2.0**p) and 1.0 < at[100.0][i] < at[60.0][i] < at[30.0][i]
+                assert at[60.0][i] == pytest.approx(2.0**p) and p >= 0.0
+                assert 1.0 < at[100.0][i] < at[60.0][i] < at[30.0][i] if p > 0 else at[30.0][i] == 1.0
             assert at[30.0][STATE_INDEX["wrist_flex"]] == 1.0
 
 
@@ -583,6 +585,29 @@ def test_a_digit_stuck_off_its_markers_is_re_solved_when_it_misfits(session):
     err, ref_err, events = _thrown_off(session, slow, frames=40)
     assert err[9] < 2.0 and any("reinit:I" in e for e in events), (err.round(1), events)
     assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
+
+
+def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own(session):
+    """Each finger's MCP (knuckle) marker is measured with at least ``knuckle_sd_mm`` (1.8 mm) in place of the
+    marker noise (the skin over the knuckle slides); the calibration's residual still wins where it is larger; the
+    thumb's markers, the nails and the other joint markers keep the marker noise; 0 gives the knuckles it too."""
+    _, model = session
+    ms = model.marker_set
+    fit = model.meta["marker_residual_mm"]
+    knuckles = [ms.index[m.label] for d in "IMRL" for m in ms.digit_markers(d) if m.joint == 0]
+    assert len(knuckles) == 4 and all(ms.labels[r].endswith("_MCP") and ms.labels[r][0] in "IMRL" for r in knuckles)
+    expect = {
+        r: max(1.8 if r in knuckles else 0.6, fit.get(lab, 0.0) / np.sqrt(3.0)) ** 2 for r, lab in enumerate(ms.labels)
+    }
+    default = Tracker(model, 120.0).bank.r_var
+    np.testing.assert_allclose(default, [expect[r] for r in range(ms.n)], rtol=1e-12)
+    assert (default[knuckles] >= 1.8**2).all() and default[ms.index["T_TM"]] < 1.8**2
+    off = Tracker(model, 120.0, TrackerOptions(knuckle_sd_mm=0.0)).bank.r_var
+    np.testing.assert_allclose(
+        off[knuckles], [max(0.6, fit.get(ms.labels[r], 0.0) / np.sqrt(3.0)) ** 2 for r in knuckles]
+    )
+    others = [r for r in range(ms.n) if r not in knuckles]
+    np.testing.assert_array_equal(off[others], default[others])
 
 
 def test_skin_slide_noise_is_the_thumbs_by_default_and_each_digits_own(session):
