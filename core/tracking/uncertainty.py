@@ -29,9 +29,8 @@ the whole SD is multiplied by :func:`noise_scale`, the calibration trial's own n
 stored in the model) over the training population's, never below 1: ``k``, ``k hidden`` and ``c`` alike.
 
 The training population is captured at 120 Hz (``RATE_REF_HZ``). A slower camera sees each motion in fewer,
-farther-apart samples: at 60 Hz the angle errors grew 1.2-1.35x and the filter's SDs only 1.05-1.2x (the
-random walk's step grows with the frame interval, but much of the SD is the constant ``c``), so the same factors
-covered 85.7-93.1 % of the frames. Below the reference rate the whole SD is also multiplied by :func:`rate_scale`,
+farther-apart samples: at 60 Hz the angle errors grew 1.2-1.35x and the reported SDs only 1.05-1.2x (much of
+them is the constant ``c``), so the same factors covered 85.7-93.1 % of the frames. Below the reference rate the whole SD is also multiplied by :func:`rate_scale`,
 ``(RATE_REF_HZ / rate) ** p`` per group, ``p`` fitted on the training population tracked at half its rate
 (``benchmarks/fit_uncertainty.py 20 --rate-step 2``); at or above the reference it is 1 (never narrowed: the
 real Qualisys trials, at 150 Hz, are no quieter for it).
@@ -55,11 +54,12 @@ GROUPS: dict[str, tuple[str, ...]] = {
 
 # (k, c_deg, k_hidden) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --occlusions both
 # [--scheme cascade], fitted on seeds 100-119, both hands, each with even and with tips-first occlusions (80 simulated
-# sessions), pinch and grasp, with the fingers' skin slide off (TrackerOptions); the cascade's refitted with the
+# sessions), pinch and grasp, with the fingers' skin slide off (TrackerOptions). The cascade's were refitted with the
 # knuckle marker's own noise (knuckle_sd_mm 1.8), which left the full filter's within target (92.0-97.7 %) but took
-# the cascade's finger MCP to 84 % (its errors grew there, its SDs did not; the cascade fixes the wrist from the palm,
-# index and middle markers alone, which may be why: not measured). The two filters' raw SDs differ: the full filter's cover 99.6-100 % in every group; the
-# cascade's 90-93 % for MCP (whose error there is mostly a per-trial bias), so each scheme has its own factors.
+# the cascade's finger MCP to 84 %: its errors grew there, its SDs did not (the cascade fixes the wrist from the palm,
+# index and middle markers alone, which may be why; not measured). The two filters' raw SDs differ: the full
+# filter's cover 99.6-100 % in every group; the cascade's 90-93 % for MCP (whose error there is mostly a per-trial
+# bias), so each scheme has its own factors.
 CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
     "full": {
         "forward": {
@@ -165,7 +165,7 @@ def calibrated_sd(
     scheme: str,
     smoothed: bool = False,
     hidden: np.ndarray | None = None,
-    noise: float = 1.0,
+    noise: float | np.ndarray = 1.0,
 ) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
     ``scheme`` (TrackerOptions.scheme, whose default is stated there only). ``hidden`` (..., 5), per digit of
@@ -179,7 +179,7 @@ def calibrated_sd(
 
 
 def factors(
-    *, scheme: str, smoothed: bool = False, calibrated: bool = True, noise: float = 1.0
+    *, scheme: str, smoothed: bool = False, calibrated: bool = True, noise: float | np.ndarray = 1.0
 ) -> tuple[np.ndarray, ...]:
     """(k, c in internal units, k hidden) per state for a ``scheme``, each times ``noise`` (:func:`sd_scale`, a
     scalar or per state); the identity when not ``calibrated``."""
