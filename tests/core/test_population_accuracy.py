@@ -143,8 +143,8 @@ def test_a_slower_camera_widens_the_reported_sd_so_that_it_still_covers_the_trut
     """The same population subject as the noise test, its calibration and pinch taken at 60 Hz (every 2nd frame;
     the SD factors were fitted at 120 Hz): the reported SDs widen by (120 / 60) ** p per group
     (``uncertainty.rate_scale``), so the true flexion of the joint groups, pooled, stays within +-1.96 SD on
-    >= 93 % of the frames (target 95 %; measured 95.0 %, groups 94.6-95.6 %), and no group falls below 90 %.
-    Without the widening the same frames are covered 91.2 % (groups 89.5-92.5 %): asserted 2 points lower at least.
+    >= 93 % of the frames (target 95 %; measured 94.7 %, groups 94.0-95.5 %), and no group falls below 90 %.
+    Without the widening the same frames are covered 91.7 % (groups 89.4-92.8 %): asserted 2 points lower at least.
     The calibration report says the trial was captured below the 120 Hz."""
     from handtrack.io.results import read_angles_csv
     from handtrack.model.layout import DIGITS, STATE_INDEX
