@@ -18,9 +18,8 @@ with the defaults.
 from __future__ import annotations
 
 import argparse
-import ast
 import sys
-from dataclasses import fields, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from eval_realdata import LABEL_MAP, MORE, MOVING, calibrate_group, load_trials, placement_groups_of  # noqa: E402
+from eval_realdata import (  # noqa: E402
+    LABEL_MAP,
+    MORE,
+    MOVING,
+    calibrate_group,
+    load_trials,
+    option_overrides,
+    placement_groups_of,
+)
 
 from handtrack.io.labels import load_label_map  # noqa: E402
 from handtrack.io.markerdata import MarkerData  # noqa: E402
@@ -38,20 +45,6 @@ from handtrack.model.kinematics import HandKinematics  # noqa: E402
 from handtrack.model.layout import digit_marker_labels  # noqa: E402
 from handtrack.tracking.api import track  # noqa: E402
 from handtrack.tracking.options import TrackerOptions  # noqa: E402
-
-
-def options_from(pairs: list[str]) -> TrackerOptions:
-    known = {f.name for f in fields(TrackerOptions)}
-    values = {}
-    for pair in pairs:
-        name, _, text = pair.partition("=")
-        if name not in known:
-            raise SystemExit(f"unknown tracker option {name!r}; known: {', '.join(sorted(known))}")
-        try:
-            values[name] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            values[name] = text
-    return replace(TrackerOptions(), **values)
 
 
 def hidden_tip_error(
@@ -79,7 +72,7 @@ def main() -> int:
                     "each calibrated on itself")  # fmt: skip
     ap.add_argument("option", nargs="*", help="TrackerOptions field=value")
     args = ap.parse_args()
-    options = options_from(args.option)
+    options = replace(TrackerOptions(), **option_overrides(args.option))
     if args.more:
         mapping = load_label_map(LABEL_MAP)
         files = sorted(MORE.glob("*.csv"))

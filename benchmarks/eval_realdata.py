@@ -78,11 +78,18 @@ def wrist_point(points: np.ndarray, labels: tuple[str, ...]) -> np.ndarray | Non
 OVERRIDES: dict = {}  # --set NAME=VALUE: tracker options other than the defaults
 
 
-def parse_override(text: str) -> tuple[str, object]:
-    """``NAME=VALUE`` of a TrackerOptions field, the value in the field's type."""
-    name, _, value = text.partition("=")
-    default = getattr(TrackerOptions(), name)  # AttributeError names an unknown option
-    return name, (value.lower() in ("1", "true", "yes") if isinstance(default, bool) else type(default)(value))
+def option_overrides(pairs: list[str]) -> dict:
+    """``NAME=VALUE`` pairs of TrackerOptions fields as {name: value}, each value in its field's type (also
+    ``eval_real_occlusion.py``'s ``OPTION=VALUE``)."""
+    defaults = TrackerOptions()
+    out = {}
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        if not hasattr(defaults, name):
+            raise SystemExit(f"unknown tracker option {name!r}; known: {', '.join(sorted(vars(defaults)))}")
+        default = getattr(defaults, name)
+        out[name] = value.lower() in ("1", "true", "yes") if isinstance(default, bool) else type(default)(value)
+    return out
 
 
 def evaluate(model, data, task: str, hand: str, scheme: str = "full", smooth: bool = False) -> dict:
@@ -224,7 +231,7 @@ def main() -> int:
     ap.add_argument("--smooth", action="store_true", help="track with the smoother (track --smooth)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a tracker option (repeatable)")
     args = ap.parse_args()
-    OVERRIDES.update(parse_override(t) for t in args.set)
+    OVERRIDES.update(option_overrides(args.set))
     if args.all:
         return summary_of_all(args.hand, args.only, args.scheme, args.smooth)
     files, trials = load_trials()

@@ -100,16 +100,18 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, flo
 OCCLUSIONS = {"even": (False,), "tips": (True,), "both": (False, True)}
 
 
-def rate_exponent(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray, kch: tuple, step: int) -> tuple[float, float]:
-    """(p, coverage): the exponent of ``uncertainty.rate_scale`` that brings the table's SD (``kch`` = (k, c, k
-    hidden), fitted at the simulator's rate) back to TARGET coverage over all frames ``step`` times slower, on a grid
-    of 0.01; never below 0 (a slower camera does not make the angles surer)."""
+def rate_exponent(
+    err: np.ndarray, sd: np.ndarray, hidden: np.ndarray, kch: tuple, step: int
+) -> tuple[float, float, float]:
+    """(p, coverage with p = 0, coverage with p): the exponent of ``uncertainty.rate_scale`` that brings the
+    table's SD (``kch`` = (k, c, k hidden), fitted at the simulator's rate) back to TARGET coverage over all frames
+    ``step`` times slower, on a grid of 0.01; never below 0 (a slower camera does not make the angles surer)."""
     k, c, kh = kch
     width = np.sqrt((np.where(hidden, kh, k) * sd) ** 2 + c**2)
     ps = np.arange(0.0, 1.51, 0.01)
     cov = np.array([(err <= 1.96 * step**p * width).mean() for p in ps])
     i = int(np.argmax(cov >= TARGET)) if (cov >= TARGET).any() else len(ps) - 1
-    return float(ps[i]), float(cov[i])
+    return float(ps[i]), float(cov[0]), float(cov[i])
 
 
 def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cache: str = "", step: int = 1) -> None:
@@ -139,10 +141,7 @@ def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cac
         exps: dict[str, dict[str, float]] = {}
         for key in rows[0]:
             err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
-            kch = CALIBRATION[scheme][key[0]][key[1]]
-            p, cov = rate_exponent(err, sd, hidden, kch, step)
-            width = np.sqrt((np.where(hidden, kch[2], kch[0]) * sd) ** 2 + kch[1] ** 2)
-            before = (err <= 1.96 * width).mean()
+            p, before, cov = rate_exponent(err, sd, hidden, CALIBRATION[scheme][key[0]][key[1]], step)
             print(
                 f"  {key[0]:8s} {key[1]:10s} {100 * before:5.1f} % -> p {p:.2f} (x {step**p:.2f}): {100 * cov:5.1f} %"
             )

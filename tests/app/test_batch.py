@@ -59,7 +59,7 @@ def test_the_pool_counts_native_threads_before_it_forks():
 
     from handtrack.tracking import files
 
-    app = QCoreApplication.instance() or QCoreApplication([])
+    _app = QCoreApplication.instance() or QCoreApplication([])  # held while the thread runs
     before = files._threads()
     th = QThread()
     th.start()
@@ -69,4 +69,3 @@ def test_the_pool_counts_native_threads_before_it_forks():
     finally:
         th.quit()
         th.wait()
-    assert app is not None
