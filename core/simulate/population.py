@@ -17,7 +17,10 @@ Per subject (seeded, uniform ranges; the issue that asked for it lists them):
 - with ``arch``: a palm that arches (4th/5th CMC flexion, ``PalmArch``): the CMC centres 0.25-0.35 of the way
   from the wrist centre to the MCPs (calibration assumes 0.3), the axis 30-90 deg oblique in the palm plane (the
   real Qualisys hands' fits came out 50-90), CMC4 0.35-0.65 times CMC5. Its draws have their own generator: a
-  subject with the arch is otherwise the same hand as without.
+  subject with the arch is otherwise the same hand as without;
+- with ``soft_tissue`` (``session.simulate_session``; off by default): the skin carrying each digit marker off its
+  segment as the joints under it flex (``soft_tissue_shift``), the misfit every real hand shows and the markers of
+  this simulator otherwise lack. Its own generator too.
 
 Right and left hands of one seed are mirror images of the same subject.
 """
@@ -132,17 +135,12 @@ def lateral_sizes(rng: np.random.Generator, n_markers: int, sd_mm: float) -> np.
     return rng.normal(0.0, sd_mm, n_markers)
 
 
-def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Generator, sd_mm: float) -> np.ndarray:
-    """(T, M, 3) fixed placement errors of the digit markers across the digit (off its dorsal line), in the lab.
-
-    Each digit marker gets one offset ``c ~ N(0, sd_mm)`` along the digit's lateral direction
-    (perpendicular to its segment and to the marker's dorsal direction), which turns with the
-    segment: a marker stuck 1 mm to the side of the line stays 1 mm to the side whatever the pose.
-    """
+def _marker_frames(kin: HandKinematics, truth: np.ndarray) -> np.ndarray:
+    """(T, M, 3, 3) each digit marker's skin frame in the lab, rows (across the digit, along its segment, dorsal);
+    zero for the other markers."""
     n = kin.n_markers
     ms = kin.marker_set
-    out = np.zeros((truth.shape[0], n, 3))
-    sizes = iter(lateral_sizes(rng, len(ms.digit_labels), sd_mm))
+    out = np.zeros((truth.shape[0], n, 3, 3))
     for d in "TIMRL":
         rows = ms.digit_rows(d)
         joints = [n + POSITION_POINTS.index(f"{d}_{j}") for j in (("TM", "MCP", "IP", "tip") if d == "T"
@@ -150,8 +148,72 @@ def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Gener
         for k, r in enumerate(rows):
             a, b = (joints[k], joints[k + 1]) if k < 3 else (joints[2], joints[3])
             seg = truth[:, b] - truth[:, a]
+            seg /= np.linalg.norm(seg, axis=1, keepdims=True)
             dorsal = truth[:, r] - truth[:, joints[k]]
             lateral = np.cross(seg, dorsal)
             lateral /= np.linalg.norm(lateral, axis=1, keepdims=True)
-            out[:, r] = next(sizes) * lateral
+            out[:, r] = np.stack([lateral, seg, np.cross(lateral, seg)], axis=1)
+    return out
+
+
+# Soft tissue: how far (mm per rad of flexion, SD per axis) a marker slides on the skin against the model's
+# marker, by the joint it rides (-1: the nail). Chosen so that, without noise, the tracked pinch and grasp markers
+# miss their calibrated model as the real Qualisys hands' moving digit misses its own (whose exports carry 0.005 mm
+# of noise, so what is left is misfit): median RMS per marker, real / here (seeds 20-25) at scale 1: knuckle
+# 1.07 / 1.14 mm, PIP 0.55 / 0.50, DIP 0.37 / 0.35, nail 0.44 / 0.30, thumb IP 0.46 / 0.47. The real trials move
+# one digit at a time, these every digit through more range, so the real skin may slide more per degree.
+STA_MM_PER_RAD = {0: 1.5, 1: 1.5, 2: 1.0, -1: 1.0}
+
+
+def sta_rng(seed: int) -> np.random.Generator:
+    """The generator of subject ``seed``'s soft-tissue coefficients (its own stream)."""
+    return np.random.default_rng((seed, 4242))
+
+
+def soft_tissue_shift(kin: HandKinematics, q: np.ndarray, truth: np.ndarray, rng: np.random.Generator,
+                      scale: float = 1.0) -> np.ndarray:  # fmt: skip
+    """(T, M, 3) where the skin carries each digit marker off its place on the segment, in the lab.
+
+    Each digit marker slides in its skin frame (across, along, dorsal) linearly with the flexions that pull
+    its skin: the joint it rides (weight 1), the digit's neighbouring joints (0.5); a knuckle (a finger's MCP
+    marker, the thumb's TM marker) also with the other fingers' MCP flexion and the wrist (0.5 each): the dorsal
+    skin of the hand is one sheet. Coefficients ~ N(0, ``STA_MM_PER_RAD`` x weight x ``scale``), fixed per
+    subject (``rng``), the same on every trial.
+    """
+    ms = kin.marker_set
+    frames = _marker_frames(kin, truth)
+    out = np.zeros((len(q), kin.n_markers, 3))
+    for d in "TIMRL":
+        joints = ["TM_flex", "MCP_flex", "IP_flex"] if d == "T" else ["MCP_flex", "PIP_flex", "DIP_flex"]
+        for m, r in zip(ms.digit_markers(d), ms.digit_rows(d)):
+            own = m.joint if m.joint >= 0 else 2
+            drivers = {f"{d}_{joints[own]}": 1.0}
+            for j in (own - 1, own + 1):
+                if 0 <= j < 3:
+                    drivers[f"{d}_{joints[j]}"] = 0.5
+            if own == 0 and m.joint == 0:  # a knuckle
+                drivers |= {f"{f}_MCP_flex": 0.5 for f in "IMRL" if f != d}
+                drivers |= {"wrist_flex": 0.5, "wrist_dev": 0.5}
+            names = sorted(drivers)
+            w = np.array([drivers[n] for n in names])
+            c = rng.normal(0.0, 1.0, (len(names), 3)) * w[:, None] * STA_MM_PER_RAD[m.joint] * scale
+            local = q[:, [STATE_INDEX[n] for n in names]] @ c  # (T, 3)
+            out[:, r] = np.einsum("ti,tij->tj", local, frames[:, r])
+    return out
+
+
+def lateral_offsets(kin: HandKinematics, truth: np.ndarray, rng: np.random.Generator, sd_mm: float) -> np.ndarray:
+    """(T, M, 3) fixed placement errors of the digit markers across the digit (off its dorsal line), in the lab.
+
+    Each digit marker gets one offset ``c ~ N(0, sd_mm)`` along the digit's lateral direction
+    (perpendicular to its segment and to the marker's dorsal direction), which turns with the
+    segment: a marker stuck 1 mm to the side of the line stays 1 mm to the side whatever the pose.
+    """
+    ms = kin.marker_set
+    lateral = _marker_frames(kin, truth)[:, :, 0]
+    out = np.zeros((truth.shape[0], kin.n_markers, 3))
+    sizes = iter(lateral_sizes(rng, len(ms.digit_labels), sd_mm))
+    for d in "TIMRL":
+        for r in ms.digit_rows(d):
+            out[:, r] = next(sizes) * lateral[:, r]
     return out

@@ -19,6 +19,8 @@ from handtrack.simulate.population import (
     lateral_offsets,
     placement_rng,
     population_subject,
+    soft_tissue_shift,
+    sta_rng,
     true_points,
 )
 from handtrack.simulate.subject import make_subject
@@ -83,13 +85,15 @@ def simulate_session(
     population: bool = False,
     arch: bool = False,
     tips_first: bool = False,
+    soft_tissue: float = 0.0,
 ) -> dict[str, Path]:
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
 
     ``population``: a subject of ``core.simulate.population`` (pass ``offset_mm`` = its 1 mm) instead
     of the sample session's narrower simulator. ``tips_first``: occlusions as a real grasping recording
     loses markers (``trials.occlusion_shares``: mostly fingertips, the thumb's above all, in longer gaps)
-    instead of evenly over the digit markers.
+    instead of evenly over the digit markers. ``soft_tissue`` (population only): the skin slide of the digit
+    markers (``population.soft_tissue_shift``) at that multiple of ``population.STA_MM_PER_RAD``; 0: none.
 
     ``truth/`` holds ``model.json`` (the true hand model) and, per trial, ``<trial>_angles.csv``,
     ``<trial>_positions.csv`` (interfaces.md columns) and ``<trial>_missing.csv``;
@@ -126,6 +130,8 @@ def simulate_session(
             obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=0.0, occlusion=occlusion, truth=truth,
                                  tips_first=tips_first)  # fmt: skip
             obs += lateral_offsets(kin, truth, placement_rng(seed), offset_mm)
+            if soft_tissue > 0:
+                obs += soft_tissue_shift(kin, q, truth, sta_rng(seed), soft_tissue)
         else:
             obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion,
                                  tips_first=tips_first)  # fmt: skip

@@ -7,7 +7,13 @@ import numpy as np
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import POSITION_POINTS, STATE_INDEX
 from handtrack.model.nominal import NOMINAL_FINGER_LENGTHS_MM, NOMINAL_THICKNESS_MM
-from handtrack.simulate.population import lateral_offsets, population_subject, true_points
+from handtrack.simulate.population import (
+    lateral_offsets,
+    population_subject,
+    soft_tissue_shift,
+    sta_rng,
+    true_points,
+)
 from handtrack.simulate.trials import calibration_trajectory
 
 SEEDS = range(40)
@@ -90,3 +96,24 @@ def test_tips_first_occlusion_loses_fingertips_as_the_real_glove_recording_does(
     assert 0.08 < share["T_TIP"] < 0.16  # the thumb tip 4x the 3 % mean
     runs = np.array(lengths)
     assert runs.min() >= 19 and np.percentile(runs, 90) <= 68 + 20  # overlapping gaps may join
+
+
+def test_the_skin_slides_with_the_flexions_that_pull_it():
+    """A knuckle marker slides as the wrist flexes, a PIP marker does not; the slide is fixed per subject and
+    scales with ``scale``; nothing slides at scale 0."""
+    model, _ = population_subject(4)
+    kin = HandKinematics(model)
+    q = np.zeros((40, 30))
+    q[:, STATE_INDEX["wrist_flex"]] = np.radians(np.linspace(-40, 40, 40))
+    truth = true_points(kin, q, 0.0)
+    shift = soft_tissue_shift(kin, q, truth, sta_rng(4))
+    labels = kin.marker_set.labels
+    knuckle, pip = labels.index("R_MCP"), labels.index("R_PIP")
+    assert np.ptp(np.linalg.norm(shift[:, knuckle], axis=1)) > 0.1  # 1.4 rad of wrist x N(0, 0.75 mm/rad) per axis
+    np.testing.assert_array_equal(shift[:, pip], 0.0)  # no flexion of its own digit: it stays on its segment
+    np.testing.assert_array_equal(shift, soft_tissue_shift(kin, q, truth, sta_rng(4)))  # the same subject's skin
+    np.testing.assert_allclose(soft_tissue_shift(kin, q, truth, sta_rng(4), 2.0), 2.0 * shift)
+    np.testing.assert_array_equal(soft_tissue_shift(kin, q, truth, sta_rng(4), 0.0), 0.0)
+    q[:, STATE_INDEX["R_PIP_flex"]] = np.radians(60.0)
+    moved = soft_tissue_shift(kin, q, true_points(kin, q, 0.0), sta_rng(4))
+    assert np.linalg.norm(moved[0, pip]) > 0.05  # now its own joint pulls it
