@@ -57,9 +57,17 @@ from handtrack.model.layout import (
     digit_marker_labels,
 )
 from handtrack.model.limits import LIMITS_KEY, learned_limits
-from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, RATE_REF_HZ, DigitGeometry, HandModel
+from handtrack.model.params import (
+    NOISE_KEY,
+    NOISE_REF_MM,
+    RATE_REF_HZ,
+    DigitGeometry,
+    HandModel,
+    digit_misfit_mm,
+)
 
 MIN_DURATION_S = 2.0
+MISFIT_NOTE_MM = 0.2  # a digit whose markers miss the model by this much beyond their noise is noted
 _X = np.array([1.0, 0.0, 0.0])
 
 
@@ -205,11 +213,13 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
     noise = _noise_mm(trials, notes)
-    report = QualityReport(tuple(checks), tuple(notes))
     # per-marker fit residual (RMS distance over the frames used), for the tracker's measurement noise
     fit_labels = ms.labels[ms.digit_slice] + ms.palm
     residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(fit_labels)}
     residual |= {lab: float(np.nanmedian(root_rms)) for lab in ms.root}
+    if np.isfinite(noise):
+        notes += _misfit_notes(digit_misfit_mm(residual, noise, ms))
+    report = QualityReport(tuple(checks), tuple(notes))
     meta = {"quality": report.to_dict(), "frames_used": int(len(ba.angles)), "trials": [tr.source for tr in trials]}
     meta |= {LIMITS_KEY: limits}
     meta |= {"thickness_estimated": subject.extra[ESTIMATED_KEY]} if estimated else {}
@@ -236,6 +246,18 @@ def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
             "the tracker widens them for it, by (rate ratio)^p per joint group"
         )
     return noise
+
+
+def _misfit_notes(misfit: np.ndarray) -> list[str]:
+    """A note naming the digits whose markers miss the model beyond their noise (``params.digit_misfit_mm``)."""
+    over = [f"{d} {m:.1f}" for d, m in zip(DIGITS, misfit) if m >= MISFIT_NOTE_MM]
+    if not over:
+        return []
+    return [
+        "markers miss the calibrated model beyond their noise (mm, per digit): " + ", ".join(over)
+        + ": skin sliding over the joints or a hand the model does not fit; the tracker widens these digits' "
+        "reported SDs for it"
+    ]  # fmt: skip
 
 
 def _marker_set(trials: list[MarkerData]) -> MarkerSet:

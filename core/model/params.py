@@ -37,6 +37,10 @@ NOISE_REF_MM = 0.4
 # ... and the capture rate they were fitted at (the simulator's, core.simulate.trials.RATE_HZ); below it the reported
 # SDs widen (core.tracking.uncertainty.rate_scale)
 RATE_REF_HZ = 120.0
+# ... and the calibration residual per mm of that noise (RMS over a digit's markers, in the model's meta): what
+# noise alone leaves on the training population (seeds 100-109, both hands, markers fixed on their segments): its
+# 95th percentile over subject-hands is 1.59-1.66 per digit (median 1.50-1.58); a digit over it misfits (misfit_mm)
+RESIDUAL_PER_NOISE = 1.6
 
 
 @dataclass(frozen=True)
@@ -233,3 +237,25 @@ def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.
     z = z - np.dot(z, y) * y
     z = z / np.linalg.norm(z)
     return np.column_stack([np.cross(y, z), y, z])
+
+
+def misfit_mm(model) -> np.ndarray:
+    """(5,) per digit of DIGITS: how far its markers missed the calibrated model beyond what their noise explains
+    (mm), from the model's meta (:func:`digit_misfit_mm`); zeros for a model calibrated before both were stored."""
+    meta = getattr(model, "meta", None)
+    resid = meta.get("marker_residual_mm") if isinstance(meta, dict) else None
+    noise = meta.get(NOISE_KEY) if isinstance(meta, dict) else None
+    if not isinstance(resid, dict) or not isinstance(noise, (int, float)) or not np.isfinite(noise):
+        return np.zeros(len(DIGITS))
+    return digit_misfit_mm(resid, float(noise), model.marker_set)
+
+
+def digit_misfit_mm(residual_mm: dict[str, float], noise_mm: float, marker_set: MarkerSet) -> np.ndarray:
+    """(5,) per digit: ``sqrt(max(0, r^2 - (RESIDUAL_PER_NOISE * noise_mm)^2))``, ``r`` the RMS over the digit's
+    markers of the calibration's residual (``residual_mm`` per label)."""
+    out = np.zeros(len(DIGITS))
+    for k, d in enumerate(DIGITS):
+        r = [float(residual_mm[m.label]) for m in marker_set.digit_markers(d) if m.label in residual_mm]
+        if r:
+            out[k] = np.sqrt(max(0.0, float(np.mean(np.square(r))) - (RESIDUAL_PER_NOISE * noise_mm) ** 2))
+    return out

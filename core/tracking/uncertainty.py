@@ -34,6 +34,16 @@ them is the constant ``c``), so the same factors covered 85.7-93.1 % of the fram
 ``(RATE_REF_HZ / rate) ** p`` per group, ``p`` fitted on the training population tracked at half its rate
 (``benchmarks/fit_uncertainty.py 20 --rate-step 2``); at or above the reference it is 1 (never narrowed: the
 real Qualisys trials, at 150 Hz, are no quieter for it).
+
+The training population's markers sit fixed on their segments. A real hand's skin slides over its joints: the
+real Qualisys markers, whose exports carry 0.005 mm of noise, miss their own calibrated model by 0.3-0.8 mm RMS
+(calibration residual, median by joint). On simulated hands whose markers slide that much
+(``core.simulate.population.soft_tissue_shift``) the angle errors grew 2-4x and the filter's covariance did not:
+the same factors covered 41-77 % of the frames (training population, slide 1). The residual shows it where noise
+does not explain it: each digit's SD is also multiplied by :func:`misfit_scale`, ``1 + gain * misfit``, the
+misfit (``params.misfit_mm``) being the digit's calibration residual beyond what the trial's noise leaves on the
+training population, the gain fitted per group on it with the skin sliding (``MISFIT_GAIN_PER_MM``). A hand
+whose markers stay put reads about 0 and keeps its SDs.
 """
 
 from __future__ import annotations
@@ -42,7 +52,7 @@ import numba
 import numpy as np
 
 from handtrack.model.layout import ARCH_STATE, DIGITS, N_STATES, STATE_INDEX, STATE_NAMES
-from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, RATE_REF_HZ
+from handtrack.model.params import NOISE_KEY, NOISE_REF_MM, RATE_REF_HZ, misfit_mm
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "finger MCP": tuple(f"{d}_MCP_flex" for d in "IMRL"),
@@ -111,6 +121,22 @@ RATE_EXPONENT: dict[str, dict[str, dict[str, float]]] = {
 }
 
 
+# The SD's widening per mm of misfit (``misfit_scale``), per scheme, pass and group: on the training population
+# (seeds 100-109, both hands) with its markers sliding on the skin (``core.simulate.population.soft_tissue_shift``
+# at 0, 0.5 and 1: misfit medians 0, 0.43, 0.87 mm), the smallest gain that covers 95 % at both sliding levels
+# (``benchmarks/fit_misfit_gain.py``; at 0 the gain hardly matters, the misfit reading 0-0.03 mm).
+MISFIT_GAIN_PER_MM: dict[str, dict[str, dict[str, float]]] = {
+    "full": {
+        "forward": {"finger MCP": 2.4, "finger PIP": 2.2, "finger DIP": 1.7, "thumb MCP": 2.6, "thumb IP": 1.1},
+        "smoothed": {"finger MCP": 2.7, "finger PIP": 3.1, "finger DIP": 2.7, "thumb MCP": 3.8, "thumb IP": 1.7},
+    },
+    "cascade": {
+        "forward": {"finger MCP": 1.2, "finger PIP": 1.9, "finger DIP": 1.7, "thumb MCP": 2.8, "thumb IP": 1.3},
+        "smoothed": {"finger MCP": 1.7, "finger PIP": 2.7, "finger DIP": 2.5, "thumb MCP": 3.9, "thumb IP": 1.9},
+    },
+}
+
+
 def rate_scale(rate_hz: float, *, scheme: str, smoothed: bool = False) -> np.ndarray:
     """(29,) per state: ``(RATE_REF_HZ / rate_hz) ** p`` of its group (``RATE_EXPONENT``) below the reference rate,
     1 at or above it and for the states outside the groups."""
@@ -125,8 +151,23 @@ def rate_scale(rate_hz: float, *, scheme: str, smoothed: bool = False) -> np.nda
 
 def sd_scale(model, rate_hz: float, *, scheme: str, smoothed: bool = False) -> np.ndarray:
     """(29,) what the calibrated SD is multiplied by for this model and capture rate: :func:`noise_scale` times
-    :func:`rate_scale` (the ``noise`` of :func:`factors` and :func:`calibrated_sd`)."""
-    return noise_scale(model) * rate_scale(rate_hz, scheme=scheme, smoothed=smoothed)
+    :func:`rate_scale` times :func:`misfit_scale` (the ``noise`` of :func:`factors` and :func:`calibrated_sd`)."""
+    return (
+        noise_scale(model)
+        * rate_scale(rate_hz, scheme=scheme, smoothed=smoothed)
+        * misfit_scale(model, scheme=scheme, smoothed=smoothed)
+    )
+
+
+def misfit_scale(model, *, scheme: str, smoothed: bool = False) -> np.ndarray:
+    """(29,) per state: ``1 + MISFIT_GAIN_PER_MM * misfit`` of its digit (:func:`misfit_mm`), per group, scheme
+    and pass; 1 for the states outside the groups."""
+    out = np.ones(N_STATES)
+    misfit = misfit_mm(model)
+    for g, gain in MISFIT_GAIN_PER_MM[scheme]["smoothed" if smoothed else "forward"].items():
+        for name in GROUPS[g]:
+            out[STATE_INDEX[name]] = 1.0 + gain * misfit[DIGITS.index(name[0])]
+    return out
 
 
 def noise_scale(model) -> float:

@@ -112,7 +112,7 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
     widening the same frames are covered 70.8-73.9 %, under 90 % in every group."""
     from handtrack.io.results import read_angles_csv
     from handtrack.model.layout import DIGITS, STATE_INDEX
-    from handtrack.model.params import NOISE_KEY
+    from handtrack.model.params import NOISE_KEY, misfit_mm
     from handtrack.tracking.uncertainty import GROUPS, calibrated_sd, noise_scale
 
     simulate_session(tmp_path, 2, hand="right", noise_mm=0.8, offset_mm=OFFSET_MM, population=True)
@@ -121,6 +121,9 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
     assert model.meta[NOISE_KEY] == pytest.approx(0.8, rel=0.05)
     assert noise_scale(model) == pytest.approx(2.0, rel=0.05)
     assert any("marker noise 0.8" in n for n in cal.report.notes)
+    # noise is not misfit: the residual it leaves grows with it (markers fixed on their segments: nothing misfits)
+    assert (misfit_mm(model) < 0.2).all(), misfit_mm(model)
+    assert not any(n.startswith("markers miss the calibrated model") for n in cal.report.notes)
     assert not any(n.startswith("captured at") for n in cal.report.notes)  # 120 Hz: no rate note
     data = read_trial(tmp_path / "pinch.c3d").select()
     truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[:, 2:-1]
@@ -173,3 +176,42 @@ def test_a_slower_camera_widens_the_reported_sd_so_that_it_still_covers_the_trut
     covered, covered_before = np.concatenate(inside).mean(), np.concatenate(inside_before).mean()
     assert covered >= 0.93, covered
     assert covered_before < covered - 0.02, (covered_before, covered)
+
+
+def test_a_hand_whose_skin_slides_widens_the_reported_sd_so_that_it_still_covers_the_truth(tmp_path):
+    """Population subject 2 with its markers sliding on the skin as much as the real hands' misfit says
+    (``simulate_session(soft_tissue=1)``; the SD factors were fitted on markers fixed on their segments):
+    calibration finds every digit's markers missing the model beyond their noise (0.7-1.0 mm; a hand without the
+    slide reads 0-0.03), says so, and the reported SDs widen by ``1 + gain x misfit`` per digit
+    (``uncertainty.misfit_scale``), so the true flexion of every joint group stays within +-1.96 SD on >= 90 % of
+    the pinch trial's frames, pooled >= 93 % (measured 96.3-100 %, pooled 99.6 %). Without the widening the same
+    frames are covered 33.5-80.2 % (pooled 68.3 %): asserted under 80 % pooled."""
+    from handtrack.io.results import read_angles_csv
+    from handtrack.model.layout import DIGITS, STATE_INDEX
+    from handtrack.model.params import misfit_mm
+    from handtrack.tracking.uncertainty import GROUPS, calibrated_sd, noise_scale
+
+    simulate_session(tmp_path, 2, hand="right", offset_mm=OFFSET_MM, population=True, soft_tissue=1.0)
+    cal = calibrate(Subject.load(tmp_path / "subject.json"), [read_trial(tmp_path / "calibration.c3d").select()])
+    model = cal.model
+    misfit = misfit_mm(model)
+    assert (misfit > 0.4).all() and (misfit < 2.0).all(), misfit
+    assert any(n.startswith("markers miss the calibrated model beyond their noise") for n in cal.report.notes)
+    data = read_trial(tmp_path / "pinch.c3d").select()
+    truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[:, 2:-1]
+    res = track(model, data)
+    raw = track(model, data, TrackerOptions(sd_calibration=False))
+    vis = data.visible()
+    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_scale(model))
+    inside, inside_before = [], []
+    for group, joints in GROUPS.items():
+        idx = [STATE_INDEX[j] for j in joints]
+        err = np.abs(np.degrees(res.states[:, idx]) - truth[:, idx])
+        ok = np.isfinite(err)
+        inside.append((err <= 1.96 * np.degrees(res.sd[:, idx]))[ok])
+        inside_before.append((err <= 1.96 * np.degrees(unwidened[:, idx]))[ok])
+        assert inside[-1].mean() >= 0.90, (group, inside[-1].mean())
+    covered, covered_before = np.concatenate(inside).mean(), np.concatenate(inside_before).mean()
+    assert covered >= 0.93, covered
+    assert covered_before < 0.80, covered_before

@@ -431,9 +431,18 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's and the pass's own (k, c), and k hidden
     in place of k on the frames the joint's digit has a marker hidden; --raw-sd (sd_calibration=False) gives the
-    filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``) and, for a camera
-    slower than the training population's 120 Hz (here every 2nd frame), (120 / rate) ** p of the group."""
-    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, RATE_EXPONENT, calibrated_sd, noise_scale, sd_scale
+    filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``), the misfit scale
+    of the joint's digit (``misfit_scale``) and, for a camera slower than the training population's 120 Hz (here
+    every 2nd frame), (120 / rate) ** p of the group."""
+    from handtrack.tracking.uncertainty import (
+        CALIBRATION,
+        GROUPS,
+        RATE_EXPONENT,
+        calibrated_sd,
+        misfit_scale,
+        noise_scale,
+        sd_scale,
+    )
 
     out, model = session
     data = read_trial(out / "pinch.c3d").select().decimated(step)
@@ -448,9 +457,10 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     passed = "smoothed" if smooth else "forward"
     for group, digit in (("finger PIP", "I"), ("thumb IP", "T")):
         k, c, kh = CALIBRATION[scheme][passed][group]
-        s = noise_scale(model) * step ** RATE_EXPONENT[scheme][passed][group]
-        assert (s > noise_scale(model)) == (step > 1)
         i = STATE_INDEX[GROUPS[group][0]]
+        base = noise_scale(model) * misfit_scale(model, scheme=scheme, smoothed=smooth)[i]
+        s = base * step ** RATE_EXPONENT[scheme][passed][group]
+        assert (s > base) == (step > 1)
         h = hidden[:, DIGITS.index(digit)]
         assert 0 < h.sum() < len(h)  # both kinds of frame are checked
         expected = s * np.sqrt((np.where(h, kh, k) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
