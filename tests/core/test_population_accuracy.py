@@ -150,8 +150,7 @@ def test_a_slower_camera_widens_the_reported_sd_so_that_it_still_covers_the_trut
     Without the widening the same frames are covered 91.7 % (groups 89.4-92.8 %): asserted 2 points lower at least.
     The calibration report says the trial was captured below the 120 Hz."""
     from handtrack.io.results import read_angles_csv
-    from handtrack.model.layout import DIGITS, STATE_INDEX
-    from handtrack.tracking.uncertainty import GROUPS, calibrated_sd, noise_scale
+    from handtrack.tracking.uncertainty import noise_scale
 
     simulate_session(tmp_path, 2, hand="right", offset_mm=OFFSET_MM, population=True)
     cal_data = read_trial(tmp_path / "calibration.c3d").select().decimated(2)
@@ -161,19 +160,8 @@ def test_a_slower_camera_widens_the_reported_sd_so_that_it_still_covers_the_trut
     data = read_trial(tmp_path / "pinch.c3d").select().decimated(2)
     truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[::2, 2:-1]
     res = track(model, data)
-    raw = track(model, data, TrackerOptions(sd_calibration=False))
-    vis = data.visible()
-    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
-    unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_scale(model))
-    inside, inside_before = [], []
-    for group, joints in GROUPS.items():
-        idx = [STATE_INDEX[j] for j in joints]
-        err = np.abs(np.degrees(res.states[:, idx]) - truth[:, idx])
-        ok = np.isfinite(err)
-        inside.append((err <= 1.96 * np.degrees(res.sd[:, idx]))[ok])
-        inside_before.append((err <= 1.96 * np.degrees(unwidened[:, idx]))[ok])
-        assert inside[-1].mean() >= 0.90, (group, inside[-1].mean())
-    covered, covered_before = np.concatenate(inside).mean(), np.concatenate(inside_before).mean()
+    groups, covered, covered_before = _coverage(model, data, truth, res, noise_scale(model))
+    assert min(groups.values()) >= 0.90, groups
     assert covered >= 0.93, covered
     assert covered_before < covered - 0.02, (covered_before, covered)
 
@@ -187,9 +175,8 @@ def test_a_hand_whose_skin_slides_widens_the_reported_sd_so_that_it_still_covers
     the pinch trial's frames, pooled >= 93 % (measured 96.3-100 %, pooled 99.6 %). Without the widening the same
     frames are covered 33.5-80.2 % (pooled 68.3 %): asserted under 80 % pooled."""
     from handtrack.io.results import read_angles_csv
-    from handtrack.model.layout import DIGITS, STATE_INDEX
     from handtrack.model.params import misfit_mm
-    from handtrack.tracking.uncertainty import GROUPS, calibrated_sd, noise_scale
+    from handtrack.tracking.uncertainty import noise_scale
 
     simulate_session(tmp_path, 2, hand="right", offset_mm=OFFSET_MM, population=True, soft_tissue=1.0)
     cal = calibrate(Subject.load(tmp_path / "subject.json"), [read_trial(tmp_path / "calibration.c3d").select()])
@@ -200,18 +187,32 @@ def test_a_hand_whose_skin_slides_widens_the_reported_sd_so_that_it_still_covers
     data = read_trial(tmp_path / "pinch.c3d").select()
     truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[:, 2:-1]
     res = track(model, data)
+    groups, covered, covered_before = _coverage(model, data, truth, res, noise_scale(model))
+    assert min(groups.values()) >= 0.90, groups
+    assert covered >= 0.93, covered
+    assert covered_before < 0.80, covered_before
+
+
+def _coverage(model, data, truth, res, noise_before) -> tuple[dict[str, float], float, float]:
+    """The share of frames whose true flexion lies within +-1.96 reported SD of ``res``, per joint group and pooled,
+    and pooled within +-1.96 of the SD calibrated with only ``noise_before`` as its scale (the same frames)."""
+    from handtrack.model.layout import DIGITS, STATE_INDEX
+    from handtrack.tracking.uncertainty import GROUPS, calibrated_sd
+
     raw = track(model, data, TrackerOptions(sd_calibration=False))
     vis = data.visible()
     hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
-    unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_scale(model))
-    inside, inside_before = [], []
+    before = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_before)
+    inside, inside_before = {}, {}
     for group, joints in GROUPS.items():
         idx = [STATE_INDEX[j] for j in joints]
         err = np.abs(np.degrees(res.states[:, idx]) - truth[:, idx])
         ok = np.isfinite(err)
-        inside.append((err <= 1.96 * np.degrees(res.sd[:, idx]))[ok])
-        inside_before.append((err <= 1.96 * np.degrees(unwidened[:, idx]))[ok])
-        assert inside[-1].mean() >= 0.90, (group, inside[-1].mean())
-    covered, covered_before = np.concatenate(inside).mean(), np.concatenate(inside_before).mean()
-    assert covered >= 0.93, covered
-    assert covered_before < 0.80, covered_before
+        inside[group] = (err <= 1.96 * np.degrees(res.sd[:, idx]))[ok]
+        inside_before[group] = (err <= 1.96 * np.degrees(before[:, idx]))[ok]
+    pooled = np.concatenate(list(inside.values())).mean()
+    return (
+        {g: float(v.mean()) for g, v in inside.items()},
+        float(pooled),
+        float(np.concatenate(list(inside_before.values())).mean()),
+    )
