@@ -2,7 +2,8 @@
 markers slide on the skin.
 
 Run: .venv/bin/python benchmarks/fit_misfit_gain.py [N] [--first-seed 100] [--scheme full|cascade]
-         [--levels 0,0.5,1] [--cache FILE]                 (default 10 subjects from seed 100, both hands)
+         [--levels 0,0.5,1] [--cache FILE]                 (default 10 subjects from seed 100, both hands;
+         the full filter's table: 20)
 Each subject-hand is simulated by the population simulator at each skin-slide level (``simulate_session``'s
 ``soft_tissue``: 0, 0.5 and 1 times ``core.simulate.population.STA_MM_PER_RAD``), calibrated from its own trial,
 and its pinch and grasp tracked forward and smoothed with the reported SDs *before* the misfit scale (the gains are

@@ -38,8 +38,8 @@ NOISE_REF_MM = 0.4
 # SDs widen (core.tracking.uncertainty.rate_scale)
 RATE_REF_HZ = 120.0
 # ... and the calibration residual per mm of that noise (RMS over a digit's markers, in the model's meta): what
-# noise alone leaves on the training population (seeds 100-109, both hands, markers fixed on their segments): its
-# 95th percentile over subject-hands is 1.59-1.66 per digit (median 1.50-1.58); a digit over it misfits (misfit_mm)
+# noise alone leaves on the training population (seeds 100-119, both hands, markers fixed on their segments): its
+# 95th percentile over subject-hands is 1.59-1.65 per digit (median 1.49-1.58); a digit over it misfits (misfit_mm)
 RESIDUAL_PER_NOISE = 1.6
 
 

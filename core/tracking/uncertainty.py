@@ -122,13 +122,14 @@ RATE_EXPONENT: dict[str, dict[str, dict[str, float]]] = {
 
 
 # The SD's widening per mm of misfit (``misfit_scale``), per scheme, pass and group: on the training population
-# (seeds 100-109, both hands) with its markers sliding on the skin (``core.simulate.population.soft_tissue_shift``
-# at 0, 0.5 and 1: misfit medians 0, 0.43, 0.87 mm), the smallest gain that covers 95 % at both sliding levels
-# (``benchmarks/fit_misfit_gain.py``; at 0 the gain hardly matters, the misfit reading 0-0.03 mm).
+# (both hands) with its markers sliding on the skin (``core.simulate.population.soft_tissue_shift`` at 0, 0.5 and
+# 1: misfit medians 0, 0.44, 0.91 mm), the smallest gain that covers 95 % at both sliding levels
+# (``benchmarks/fit_misfit_gain.py 20``, seeds 100-119; the cascade's ``10``, seeds 100-109; at 0 the gain hardly
+# matters, the misfit reading 0-0.07 mm).
 MISFIT_GAIN_PER_MM: dict[str, dict[str, dict[str, float]]] = {
     "full": {
-        "forward": {"finger MCP": 2.4, "finger PIP": 2.2, "finger DIP": 1.7, "thumb MCP": 2.6, "thumb IP": 1.1},
-        "smoothed": {"finger MCP": 2.7, "finger PIP": 3.1, "finger DIP": 2.7, "thumb MCP": 3.8, "thumb IP": 1.7},
+        "forward": {"finger MCP": 2.6, "finger PIP": 2.3, "finger DIP": 1.6, "thumb MCP": 2.3, "thumb IP": 1.2},
+        "smoothed": {"finger MCP": 2.8, "finger PIP": 3.2, "finger DIP": 2.5, "thumb MCP": 3.6, "thumb IP": 1.8},
     },
     "cascade": {
         "forward": {"finger MCP": 1.2, "finger PIP": 1.9, "finger DIP": 1.7, "thumb MCP": 2.8, "thumb IP": 1.3},

@@ -172,7 +172,7 @@ def test_a_hand_whose_skin_slides_widens_the_reported_sd_so_that_it_still_covers
     calibration finds every digit's markers missing the model beyond their noise (0.7-1.0 mm; a hand without the
     slide reads 0-0.03), says so, and the reported SDs widen by ``1 + gain x misfit`` per digit
     (``uncertainty.misfit_scale``), so the true flexion of every joint group stays within +-1.96 SD on >= 90 % of
-    the pinch trial's frames, pooled >= 93 % (measured 96.3-100 %, pooled 99.6 %). Without the widening the same
+    the pinch trial's frames, pooled >= 93 % (measured 97.5-100 %, pooled 99.6 %). Without the widening the same
     frames are covered 33.5-80.2 % (pooled 68.3 %): asserted under 80 % pooled."""
     from handtrack.io.results import read_angles_csv
     from handtrack.model.params import misfit_mm
