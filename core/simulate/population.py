@@ -175,7 +175,8 @@ def soft_tissue_shift(kin: HandKinematics, q: np.ndarray, truth: np.ndarray, rng
     """(T, M, 3) where the skin carries each digit marker off its place on the segment, in the lab.
 
     Each digit marker slides in its skin frame (across, along, dorsal) linearly with the flexions that pull
-    its skin: the joint it rides (weight 1), the digit's neighbouring joints (0.5); a knuckle (a finger's MCP
+    its skin: the joint it rides (a marker rigid on a segment, the nail: that segment's proximal joint; weight 1),
+    the digit's neighbouring joints (0.5); a knuckle (a finger's MCP
     marker, the thumb's TM marker) also with the other fingers' MCP flexion and the wrist (0.5 each): the dorsal
     skin of the hand is one sheet. Coefficients ~ N(0, ``STA_MM_PER_RAD`` x weight x ``scale``), fixed per
     subject (``rng``), the same on every trial.
@@ -186,12 +187,12 @@ def soft_tissue_shift(kin: HandKinematics, q: np.ndarray, truth: np.ndarray, rng
     for d in "TIMRL":
         joints = ["TM_flex", "MCP_flex", "IP_flex"] if d == "T" else ["MCP_flex", "PIP_flex", "DIP_flex"]
         for m, r in zip(ms.digit_markers(d), ms.digit_rows(d)):
-            own = m.joint if m.joint >= 0 else 2
+            own = m.joint if m.joint >= 0 else m.segment  # a rigid marker: its segment's proximal joint
             drivers = {f"{d}_{joints[own]}": 1.0}
             for j in (own - 1, own + 1):
                 if 0 <= j < 3:
                     drivers[f"{d}_{joints[j]}"] = 0.5
-            if own == 0 and m.joint == 0:  # a knuckle
+            if m.joint == 0:  # a knuckle
                 drivers |= {f"{f}_MCP_flex": 0.5 for f in "IMRL" if f != d}
                 drivers |= {"wrist_flex": 0.5, "wrist_dev": 0.5}
             names = sorted(drivers)
