@@ -6,11 +6,11 @@ Run: .venv/bin/python benchmarks/fit_misfit_gain.py [N] [--first-seed 100] [--sc
          the full filter's table: 20)
 Each subject-hand is simulated by the population simulator at each skin-slide level (``simulate_session``'s
 ``soft_tissue``: 0, 0.5 and 1 times ``core.simulate.population.STA_MM_PER_RAD``), calibrated from its own trial,
-and its pinch and grasp tracked forward and smoothed with the reported SDs *before* the misfit scale (the gains are
-zeroed while collecting). Per pass and joint group it prints the gain ``g`` of ``sd x (1 + g x misfit)``, the
-digit's misfit read by calibration (``handtrack.model.params.misfit_mm``), that is the smallest on a grid for which
-the true angle lies within +-1.96 SD on 95 % of the frames at every level above 0 (at 0 the misfit reads 0-0.03 mm
-and the gain hardly matters); then the coverage at each level before and after, and the misfit read per level.
+and its pinch and grasp tracked forward and smoothed with the reported SDs *before* the misfit scale (the
+reported ones divided by the table's ``misfit_scale``). Per pass and joint group it prints the gain ``g`` of
+``sd x (1 + g x misfit)``, the digit's misfit read by calibration (``handtrack.model.params.misfit_mm``), that is
+the smallest on a grid for which the true angle lies within +-1.96 SD on 95 % of the frames at every level above 0
+(at 0 the misfit reads 0-0.07 mm and the gain hardly matters); then the coverage at each level before and after, and the misfit read per level.
 Also printed: the training population's calibration residual per mm of noise at level 0 (``RESIDUAL_PER_NOISE``).
 The acceptance figures are measured on other seeds: ``benchmarks/eval_population.py 8 --first-seed 20
 --soft-tissue S``.
@@ -50,9 +50,6 @@ def collect(seed: int, hand: str, level: float, scheme: str) -> dict:
     from handtrack.tracking.api import track
     from handtrack.tracking.options import TrackerOptions
 
-    for passes in uncertainty.MISFIT_GAIN_PER_MM.values():  # this process: the SDs before the misfit scale
-        for gains in passes.values():
-            gains.update(dict.fromkeys(gains, 0.0))
     out: dict = {"level": level, "rows": {}}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -71,13 +68,14 @@ def collect(seed: int, hand: str, level: float, scheme: str) -> dict:
             truth = read_angles_csv(folder / "truth" / f"{trial}_angles.csv")[:, 2:-1]
             for name, smooth in (("forward", False), ("smoothed", True)):
                 res = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
+                unscaled = res.sd / uncertainty.misfit_scale(model, scheme=scheme, smoothed=smooth)  # before it
                 for group, joints in uncertainty.GROUPS.items():
                     for j in joints:
                         i = STATE_INDEX[j]
                         ok = np.isfinite(res.states[:, i]) & np.isfinite(res.sd[:, i])
                         err = np.abs(np.degrees(res.states[:, i]) - truth[:, i])[ok]
                         rows = out["rows"].setdefault((name, group), [])
-                        rows.append((DIGITS.index(j[0]), err, np.degrees(res.sd[:, i])[ok]))
+                        rows.append((DIGITS.index(j[0]), err, np.degrees(unscaled[:, i])[ok]))
     return out
 
 

@@ -30,8 +30,8 @@ stored in the model) over the training population's, never below 1: ``k``, ``k h
 
 The training population is captured at 120 Hz (``RATE_REF_HZ``). A slower camera sees each motion in fewer,
 farther-apart samples: at 60 Hz the angle errors grew 1.2-1.35x and the reported SDs only 1.05-1.2x (much of
-them is the constant ``c``), so the same factors covered 85.7-93.1 % of the frames. Below the reference rate the whole SD is also multiplied by :func:`rate_scale`,
-``(RATE_REF_HZ / rate) ** p`` per group, ``p`` fitted on the training population tracked at half its rate
+them is the constant ``c``), so the same factors covered 85.7-93.1 % of the frames. Below the reference rate the
+whole SD is also multiplied by :func:`rate_scale`, ``(RATE_REF_HZ / rate) ** p`` per group, ``p`` fitted on the training population tracked at half its rate
 (``benchmarks/fit_uncertainty.py 20 --rate-step 2``); at or above the reference it is 1 (never narrowed: the
 real Qualisys trials, at 150 Hz, are no quieter for it).
 
@@ -141,12 +141,18 @@ MISFIT_GAIN_PER_MM: dict[str, dict[str, dict[str, float]]] = {
 def rate_scale(rate_hz: float, *, scheme: str, smoothed: bool = False) -> np.ndarray:
     """(29,) per state: ``(RATE_REF_HZ / rate_hz) ** p`` of its group (``RATE_EXPONENT``) below the reference rate,
     1 at or above it and for the states outside the groups."""
-    out = np.ones(N_STATES)
     if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz >= RATE_REF_HZ:
-        return out
-    for g, p in RATE_EXPONENT[scheme]["smoothed" if smoothed else "forward"].items():
+        return np.ones(N_STATES)
+    return (RATE_REF_HZ / rate_hz) ** per_state(RATE_EXPONENT[scheme]["smoothed" if smoothed else "forward"])
+
+
+def per_state(values: dict[str, float], outside: float = 0.0) -> np.ndarray:
+    """(29,) each state's value of its joint group (``values``: group name -> value), ``outside`` for the states
+    outside the groups."""
+    out = np.full(N_STATES, outside)
+    for g, v in values.items():
         for name in GROUPS[g]:
-            out[STATE_INDEX[name]] = (RATE_REF_HZ / rate_hz) ** p
+            out[STATE_INDEX[name]] = v
     return out
 
 
@@ -163,12 +169,8 @@ def sd_scale(model, rate_hz: float, *, scheme: str, smoothed: bool = False) -> n
 def misfit_scale(model, *, scheme: str, smoothed: bool = False) -> np.ndarray:
     """(29,) per state: ``1 + MISFIT_GAIN_PER_MM * misfit`` of its digit (:func:`misfit_mm`), per group, scheme
     and pass; 1 for the states outside the groups."""
-    out = np.ones(N_STATES)
-    misfit = misfit_mm(model)
-    for g, gain in MISFIT_GAIN_PER_MM[scheme]["smoothed" if smoothed else "forward"].items():
-        for name in GROUPS[g]:
-            out[STATE_INDEX[name]] = 1.0 + gain * misfit[DIGITS.index(name[0])]
-    return out
+    gain = per_state(MISFIT_GAIN_PER_MM[scheme]["smoothed" if smoothed else "forward"])  # 0 outside the groups
+    return 1.0 + gain * misfit_mm(model)[np.maximum(STATE_DIGIT, 0)]
 
 
 def noise_scale(model) -> float:
