@@ -14,9 +14,14 @@ import numpy as np
 
 from handtrack.model.layout import FINGERS, N_STATES, STATE_INDEX
 
+# A finger's MCP hyperextends up to about 45 deg in healthy adults (the AAOS norms' MCP extension, 45 deg), more in
+# loose-jointed hands. A 30 deg bound was too tight for the real Qualisys subject: the study's own marker lines put
+# the little finger's MCP at -32 deg in Pinky_flexion_trial1, past it.
+MCP_HYPEREXTENSION_DEG = 45
+
 LIMITS_DEG: dict[str, tuple[float, float]] = {
     "wrist_flex": (-80, 85), "wrist_dev": (-40, 30),
-    **{f"{d}_MCP_flex": (-30, 100) for d in FINGERS}, **{f"{d}_MCP_abd": (-30, 30) for d in FINGERS},
+    **{f"{d}_MCP_flex": (-MCP_HYPEREXTENSION_DEG, 100) for d in FINGERS}, **{f"{d}_MCP_abd": (-30, 30) for d in FINGERS},
     **{f"{d}_PIP_flex": (-10, 115) for d in FINGERS}, **{f"{d}_DIP_flex": (-20, 90) for d in FINGERS},
     "T_TM_flex": (-60, 80), "T_TM_abd": (-60, 80), "T_TM_rot": (-60, 60),
     "T_MCP_flex": (-30, 90), "T_IP_flex": (-30, 100),
