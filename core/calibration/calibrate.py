@@ -202,6 +202,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
     ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
+    ba, packing = _misfit_held(packing, ba, obs, ms, _trial_noise(trials), notes)
     ba = _palm_arch(packing, ba, obs, ms, notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += offset_checks(ba.model)
@@ -228,12 +229,17 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles, subject)
 
 
-def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
-    """The trials' marker noise (median of ``MarkerData.noise_sd_mm``, NaN if unreadable), with a note."""
+def _trial_noise(trials: list[MarkerData]) -> float:
+    """The trials' marker noise: the median of ``MarkerData.noise_sd_mm``, NaN if unreadable."""
     per = np.array([tr.noise_sd_mm() for tr in trials])
-    if not np.isfinite(per).any():
-        return float("nan")
-    noise = float(np.nanmedian(per))
+    return float(np.nanmedian(per)) if np.isfinite(per).any() else float("nan")
+
+
+def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
+    """The trials' marker noise (``_trial_noise``), with a note."""
+    noise = _trial_noise(trials)
+    if not np.isfinite(noise):
+        return noise
     notes.append(
         f"marker noise {noise:.2f} mm SD per axis (read from the trial's frame-to-frame jitter)"
         + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
@@ -421,6 +427,38 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
     return ba, frames, keep, packing, obs[keep]
 
 
+# A digit whose markers miss the model beyond their noise (params.digit_misfit_mm, m mm) carries a residual that
+# follows the posture, common to many frames (the skin sliding over its joints), not the independent noise against
+# which the placement prior's weight was set: hundreds of frames then outweigh the prior and the markers' offsets
+# across the digit take up the slide (on population hands at the real hands' slide, up to the 4 mm wall), and with
+# them the digit's abduction and its tip. Such a digit's offsets are refitted held 1 + (m / MISFIT_NOTE_MM)^2 times
+# harder: a digit within its noise as before, one at the real hands' misfit (0.5-1 mm) 7-26 times.
+def placement_weights(misfit: np.ndarray, ms: MarkerSet) -> tuple[float, ...]:
+    """Per digit marker (observed order) the placement prior's weight multiplier for the digits' ``misfit`` (5,)."""
+    weight = 1.0 + (np.asarray(misfit, dtype=float) / MISFIT_NOTE_MM) ** 2
+    return tuple(float(weight[k]) for k, d in enumerate(DIGITS) for _ in ms.digit_markers(d))
+
+
+def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: MarkerSet, noise: float,
+                 notes: list[str]) -> tuple[fit.BundleResult, fit.Packing]:  # fmt: skip
+    """The fit ``ba``, or, where some digit misfits (``MISFIT_NOTE_MM``), its refit with that digit's placement
+    offsets held harder (``placement_weights``), and the packing it used."""
+    if not np.isfinite(noise):
+        return ba, packing
+    residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(ms.digit_labels)}
+    misfit = digit_misfit_mm(residual, noise, ms)
+    if (misfit < MISFIT_NOTE_MM).all():
+        return ba, packing
+    packing = replace(_repack(packing, ba), placement_weight=placement_weights(misfit, ms))
+    refit = fit.bundle_adjust(packing, obs, ba.angles, iterations=10, moves=ba.moves)
+    over = [f"{d} {w:.0f}x" for d, w in zip(DIGITS, 1.0 + (misfit / MISFIT_NOTE_MM) ** 2) if w >= 2.0]
+    notes.append(
+        "markers' offsets across the digit held to their prior harder where the markers misfit (the skin's slide "
+        "would otherwise move them): " + ", ".join(over)
+    )
+    return refit, packing
+
+
 # A finger counts as still (its geometry then held: fit.STILL_FINGER_SD) when its MCP flexion spans less than this
 # in the frame-wise angles the model fit starts from (2nd-98th percentile): the range-of-motion check's fail level.
 STILL_MCP_DEG = 20.0
@@ -524,4 +562,6 @@ def _repack(packing: fit.Packing, ba: fit.BundleResult, arch: bool | None = None
     rot_t = Rotation.from_rotvec(model.digits["T"].base_rotvec).as_matrix()
     # the abduction axes keep their reference (the palm's normal: their prior is about it)
     arch = packing.arch if arch is None else arch
-    return fit.Packing(model, packing.abd_axis0, rot_t, arch, packing.centre_prior_mm, packing.held)
+    return fit.Packing(
+        model, packing.abd_axis0, rot_t, arch, packing.centre_prior_mm, packing.held, packing.placement_weight
+    )

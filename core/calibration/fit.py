@@ -122,6 +122,9 @@ class Packing:
     centre_prior_mm: tuple[float, float, float] | None = None
     # parameters held at a value, as (index in the vector, value, SD): a still finger's (STILL_FINGER_SD)
     held: tuple[tuple[int, float, float], ...] = ()
+    # per digit marker (observed order), how many times the placement prior's weight it is held with (empty: once
+    # each); calibrate.placement_weights sets it for a digit whose markers misfit
+    placement_weight: tuple[float, ...] = ()
 
     def still_finger(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
         """The entries of ``held`` for finger ``d``, at the vector ``x0``'s values."""
@@ -384,7 +387,7 @@ def bundle_adjust(
     na = ang.shape[1]
     lo, hi = _LO[:na], _HI[:na]
     prior = np.zeros(n_p)  # quadratic prior weights (about zero), in the residuals' mm^2
-    prior[lat] = (MARKER_NOISE_MM / PLACEMENT_SD_MM) ** 2
+    prior[lat] = (MARKER_NOISE_MM / PLACEMENT_SD_MM) ** 2 * np.asarray(packing.placement_weight or 1.0)
     dep = packing.depth
     prior[dep] = (MARKER_NOISE_MM / DEPTH_SD_MM) ** 2
     walls = _walls(packing, n_p)

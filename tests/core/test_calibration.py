@@ -409,3 +409,17 @@ def test_limits_learned_from_the_calibration_never_clip_what_it_showed(seed):
         est = track(m, data).states[:, pip]
         err[name] = np.degrees(np.sqrt(np.mean((est[beyond] - q[beyond, pip]) ** 2)))
     assert err["learned"] < 3.0 and err["fixed"] > 5.0, err
+
+
+def test_a_misfitting_digit_has_its_marker_offsets_held_harder_and_only_that_digit():
+    """``placement_weights``: a digit within its noise keeps the placement prior's weight (x1), one misfitting by
+    MISFIT_NOTE_MM doubles it, by 1 mm 26x; each digit marker takes its own digit's weight."""
+    from handtrack.calibration.calibrate import MISFIT_NOTE_MM, placement_weights
+    from handtrack.model.layout import MARKER_LABELS, MarkerSet
+
+    ms = MarkerSet.from_labels(MARKER_LABELS)
+    misfit = np.array([0.0, MISFIT_NOTE_MM, 1.0, 0.0, 0.0])  # T I M R L
+    w = dict(zip(ms.digit_labels, placement_weights(misfit, ms)))
+    assert len(w) == len(ms.digit_labels) == 20
+    for lab, weight in w.items():
+        assert weight == pytest.approx({"I": 2.0, "M": 26.0}.get(lab[0], 1.0)), lab

@@ -172,8 +172,12 @@ def test_a_hand_whose_skin_slides_widens_the_reported_sd_so_that_it_still_covers
     calibration finds every digit's markers missing the model beyond their noise (0.7-1.0 mm; a hand without the
     slide reads 0-0.03), says so, and the reported SDs widen by ``1 + gain x misfit`` per digit
     (``uncertainty.misfit_scale``), so the true flexion of every joint group stays within +-1.96 SD on >= 90 % of
-    the pinch trial's frames, pooled >= 93 % (measured 97.5-100 %, pooled 99.6 %). Without the widening the same
-    frames are covered 33.5-80.2 % (pooled 68.3 %): asserted under 80 % pooled."""
+    the pinch trial's frames, pooled >= 93 % (measured 97.4-100 %, pooled 99.6 %). Without the widening the same
+    frames are covered 33.5-80.2 % (pooled 68.3 %): asserted under 80 % pooled.
+
+    Calibration also holds those digits' marker offsets across the digit to their prior harder (the slide would
+    otherwise move them, and with them the tips): every fingertip within 3 mm RMS of the truth (measured 0.59-1.55
+    mm; without the harder prior this subject's thumb tip was 5.04 mm off)."""
     from handtrack.io.results import read_angles_csv
     from handtrack.model.params import misfit_mm
     from handtrack.tracking.uncertainty import noise_scale
@@ -187,6 +191,10 @@ def test_a_hand_whose_skin_slides_widens_the_reported_sd_so_that_it_still_covers
     data = read_trial(tmp_path / "pinch.c3d").select()
     truth = read_angles_csv(tmp_path / "truth" / "pinch_angles.csv")[:, 2:-1]
     res = track(model, data)
+    assert any(n.startswith("markers' offsets across the digit held") for n in cal.report.notes)
+    pos = read_positions_csv(tmp_path / "truth" / "pinch_positions.csv")
+    tip = np.sqrt(np.nanmean(np.linalg.norm(res.positions(model)[:, TIPS] - pos[:, TIPS], axis=2) ** 2, axis=0))
+    assert (tip <= 3.0).all(), tip
     groups, covered, covered_before = _coverage(model, data, truth, res, noise_scale(model))
     assert min(groups.values()) >= 0.90, groups
     assert covered >= 0.93, covered
