@@ -128,12 +128,12 @@ RATE_EXPONENT: dict[str, dict[str, dict[str, float]]] = {
 # matters, the misfit reading 0-0.07 mm).
 MISFIT_GAIN_PER_MM: dict[str, dict[str, dict[str, float]]] = {
     "full": {
-        "forward": {"finger MCP": 2.6, "finger PIP": 2.3, "finger DIP": 1.6, "thumb MCP": 2.3, "thumb IP": 1.2},
-        "smoothed": {"finger MCP": 2.8, "finger PIP": 3.2, "finger DIP": 2.5, "thumb MCP": 3.6, "thumb IP": 1.8},
+        "forward": {"finger MCP": 2.6, "finger PIP": 2.2, "finger DIP": 1.6, "thumb MCP": 2.4, "thumb IP": 1.2},
+        "smoothed": {"finger MCP": 2.8, "finger PIP": 3.1, "finger DIP": 2.5, "thumb MCP": 3.5, "thumb IP": 1.8},
     },
     "cascade": {
         "forward": {"finger MCP": 1.2, "finger PIP": 1.9, "finger DIP": 1.7, "thumb MCP": 2.8, "thumb IP": 1.3},
-        "smoothed": {"finger MCP": 1.7, "finger PIP": 2.7, "finger DIP": 2.5, "thumb MCP": 3.9, "thumb IP": 1.9},
+        "smoothed": {"finger MCP": 1.6, "finger PIP": 2.7, "finger DIP": 2.5, "thumb MCP": 3.8, "thumb IP": 1.9},
     },
 }
 
