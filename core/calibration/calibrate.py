@@ -202,8 +202,8 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
     ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
-    ba, packing = _misfit_held(packing, ba, obs, ms, _trial_noise(trials), notes)
     ba = _palm_arch(packing, ba, obs, ms, notes)
+    ba, packing = _misfit_held(packing, ba, obs, ms, _trial_noise(trials), notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += offset_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
@@ -449,8 +449,14 @@ def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms
     misfit = digit_misfit_mm(residual, noise, ms)
     if (misfit < MISFIT_NOTE_MM).all():
         return ba, packing
-    packing = replace(_repack(packing, ba), placement_weight=placement_weights(misfit, ms))
-    refit = fit.bundle_adjust(packing, obs, ba.angles, iterations=10, moves=ba.moves)
+    arch = ba.model.arch
+    packing = replace(_repack(packing, ba, arch=arch is not None), placement_weight=placement_weights(misfit, ms))
+    angles0 = ba.angles.copy()
+    if arch is not None:  # the packing's arch counts from its own zero (fit.arch_of): the fit's angles from it too
+        angles0[:, -1] += arch.offset_rad
+    refit = fit.bundle_adjust(packing, obs, angles0, iterations=10, moves=ba.moves)
+    if arch is not None:
+        refit = _arch_zeroed(refit)
     over = [f"{d} {w:.0f}x" for d, w in zip(DIGITS, 1.0 + (misfit / MISFIT_NOTE_MM) ** 2) if w >= 2.0]
     notes.append(
         "markers' offsets across the digit held to their prior harder where the markers misfit (the skin's slide "
@@ -508,12 +514,9 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
         angles0[half] = trial.angles  # the decision's frames start where it left them; the others rigid, arch flat
         arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12, moves=trial.moves)
         lo, hi, before, after = figures(arched, ba.residual_mm)
-        # the zero to the flattest palm of the trial: the same hand, its angle counted from there
         zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))
-        a = replace(arched.model.arch, offset_rad=zero)
-        angles = arched.angles.copy()
-        angles[:, -1] -= zero
-        arched = replace(arched, model=replace(arched.model, arch=a), angles=angles)
+        arched = _arch_zeroed(arched)
+        a = arched.model.arch
         lo, hi = lo - np.degrees(zero), hi - np.degrees(zero)
         notes.append(
             f"palm arch fitted: the 5th carpometacarpal joint moved {lo:.0f} to {hi:.0f} deg (the 4th "
@@ -527,6 +530,16 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
         f"{before:.2f} -> {after:.2f} mm RMS (needs {ARCH_MIN_RANGE_DEG:g} deg and {100 * ARCH_MIN_GAIN:.0f} % better)"
     )
     return ba
+
+
+def _arch_zeroed(arched: fit.BundleResult) -> fit.BundleResult:
+    """The arched fit with the arch's zero moved to the flattest palm of the trial (its ARCH_ZERO_PERCENTILE): the
+    same hand, its angle counted from there."""
+    zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))
+    angles = arched.angles.copy()
+    angles[:, -1] -= zero
+    arch = replace(arched.model.arch, offset_rad=arched.model.arch.offset_rad + zero)
+    return replace(arched, model=replace(arched.model, arch=arch), angles=angles)
 
 
 def _palm_positions(

@@ -97,6 +97,9 @@ def test_calibration_fits_the_arch_a_trial_shows_and_tracking_follows_it(arched,
     model = cal.model
     assert model.arch is not None
     assert any(n.startswith("palm arch fitted") for n in cal.report.notes)
+    # the rigid palm's fit misfits the ring and little markers by 0.7-2 mm; the arch explains them, so no digit's
+    # marker offsets are held harder (read before the arch, this hand's ring and little were held 14x and 97x)
+    assert not any(n.startswith("markers' offsets across the digit held") for n in cal.report.notes)
     res = track(model, read_trial(out / "pinch.c3d").select(), TrackerOptions())
     truth = read_arch_angles(out / "truth" / "pinch_angles.csv")
     assert truth is not None and truth[:, 1].max() > 8.0  # the simulated palm really cups
