@@ -433,9 +433,14 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
 # across the digit take up the slide (on population hands at the real hands' slide, up to the 4 mm wall), and with
 # them the digit's abduction and its tip. Such a digit's offsets are refitted held 1 + (m / MISFIT_NOTE_MM)^2 times
 # harder: a digit within its noise as before, one at the real hands' misfit (0.5-1 mm) 7-26 times.
+def misfit_weight(misfit: np.ndarray) -> np.ndarray:
+    """Per digit, the placement prior's weight multiplier for the digits' ``misfit`` (5,), mm."""
+    return 1.0 + (np.asarray(misfit, dtype=float) / MISFIT_NOTE_MM) ** 2
+
+
 def placement_weights(misfit: np.ndarray, ms: MarkerSet) -> tuple[float, ...]:
-    """Per digit marker (observed order) the placement prior's weight multiplier for the digits' ``misfit`` (5,)."""
-    weight = 1.0 + (np.asarray(misfit, dtype=float) / MISFIT_NOTE_MM) ** 2
+    """Per digit marker (observed order) its digit's ``misfit_weight``."""
+    weight = misfit_weight(misfit)
     return tuple(float(weight[k]) for k, d in enumerate(DIGITS) for _ in ms.digit_markers(d))
 
 
@@ -457,10 +462,13 @@ def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms
     refit = fit.bundle_adjust(packing, obs, angles0, iterations=10, moves=ba.moves)
     if arch is not None:
         refit = _arch_zeroed(refit)
-    over = [f"{d} {w:.0f}x" for d, w in zip(DIGITS, 1.0 + (misfit / MISFIT_NOTE_MM) ** 2) if w >= 2.0]
+    weight = misfit_weight(misfit)
+    over = [f"{d} {fit.PLACEMENT_SD_MM / np.sqrt(w):.2f} mm" for d, w in zip(DIGITS, weight) if w >= 2.0]
     notes.append(
         "markers' offsets across the digit held to their prior harder where the markers misfit (the skin's slide "
-        "would otherwise move them): " + ", ".join(over)
+        f"would otherwise move them): the prior's SD of {fit.PLACEMENT_SD_MM:g} mm narrowed to "
+        + ", ".join(over)
+        + ", so more of each offset comes from the prior than from the trial"
     )
     return refit, packing
 
