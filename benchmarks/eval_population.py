@@ -232,9 +232,12 @@ def main(
             sd_seen = np.concatenate([q[2] for q in parts])
             sd_hidden = np.concatenate([q[3] for q in parts])
             per_subject = [q[0].mean() for q in parts]
+            worst = int(np.argmin(per_subject))
+            who = rows[worst // 2]
             print(
                 f"  {label:8s} {group:10s} {100 * inside.mean():5.1f} % / {100 * hidden.mean():5.1f} % "
-                f"(worst subject-trial {100 * min(per_subject):5.1f} %); SD {sd_seen.mean():4.2f} / {sd_hidden.mean():4.2f} deg"
+                f"(worst subject-trial {100 * per_subject[worst]:5.1f} %, seed {who['seed']} {who['hand']} "
+                f"{('pinch', 'grasp')[worst % 2]}); SD {sd_seen.mean():4.2f} / {sd_hidden.mean():4.2f} deg"
             )
     print(f"pinch contact |De - Da| mean mm, worst finger {spread([r['contact'].max() for r in rows], rows)}")
     print(
