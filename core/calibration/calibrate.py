@@ -447,7 +447,8 @@ def placement_weights(misfit: np.ndarray, ms: MarkerSet) -> tuple[float, ...]:
 def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: MarkerSet, noise: float,
                  notes: list[str]) -> tuple[fit.BundleResult, fit.Packing]:  # fmt: skip
     """The fit ``ba``, or, where some digit misfits (``MISFIT_NOTE_MM``), its refit with that digit's placement
-    offsets held harder (``placement_weights``), and the packing it used."""
+    offsets held harder (``placement_weights``), and the packing it used. Called after the palm-arch decision: an
+    arching palm's rigid fit misfits the ring and little markers by what the arch then explains."""
     if not np.isfinite(noise):
         return ba, packing
     residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(ms.digit_labels)}
