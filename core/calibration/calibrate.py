@@ -203,7 +203,8 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
     ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
     ba = _palm_arch(packing, ba, obs, ms, notes)
-    ba, packing = _misfit_held(packing, ba, obs, ms, _trial_noise(trials), notes)
+    noise = _trial_noise(trials)
+    ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += offset_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
@@ -213,10 +214,9 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
-    noise = _noise_mm(trials, notes)
+    _noise_notes(noise, trials, notes)
     # per-marker fit residual (RMS distance over the frames used), for the tracker's measurement noise
-    fit_labels = ms.labels[ms.digit_slice] + ms.palm
-    residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(fit_labels)}
+    residual = _marker_rms(ba, ms.labels[ms.digit_slice] + ms.palm)
     residual |= {lab: float(np.nanmedian(root_rms)) for lab in ms.root}
     if np.isfinite(noise):
         notes += _misfit_notes(digit_misfit_mm(residual, noise, ms))
@@ -235,11 +235,15 @@ def _trial_noise(trials: list[MarkerData]) -> float:
     return float(np.nanmedian(per)) if np.isfinite(per).any() else float("nan")
 
 
-def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
-    """The trials' marker noise (``_trial_noise``), with a note."""
-    noise = _trial_noise(trials)
+def _marker_rms(ba: fit.BundleResult, labels: tuple[str, ...]) -> dict[str, float]:
+    """Per fitted marker (``labels``, the residual's column order): its RMS residual over the frames used (mm)."""
+    return {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(labels)}
+
+
+def _noise_notes(noise: float, trials: list[MarkerData], notes: list[str]) -> None:
+    """Notes on the trials' marker noise (``_trial_noise``) and, if slower than the reference, their rate."""
     if not np.isfinite(noise):
-        return noise
+        return
     notes.append(
         f"marker noise {noise:.2f} mm SD per axis (read from the trial's frame-to-frame jitter)"
         + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
@@ -251,7 +255,6 @@ def _noise_mm(trials: list[MarkerData], notes: list[str]) -> float:
             f"captured at {rate:g} Hz, below the {RATE_REF_HZ:g} Hz the tracker's reported SDs were calibrated at: "
             "the tracker widens them for it, by (rate ratio)^p per joint group"
         )
-    return noise
 
 
 def _misfit_notes(misfit: np.ndarray) -> list[str]:
@@ -451,8 +454,7 @@ def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms
     arching palm's rigid fit misfits the ring and little markers by what the arch then explains."""
     if not np.isfinite(noise):
         return ba, packing
-    residual = {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(ms.digit_labels)}
-    misfit = digit_misfit_mm(residual, noise, ms)
+    misfit = digit_misfit_mm(_marker_rms(ba, ms.digit_labels), noise, ms)
     if (misfit < MISFIT_NOTE_MM).all():
         return ba, packing
     arch = ba.model.arch
@@ -523,10 +525,9 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
         angles0[half] = trial.angles  # the decision's frames start where it left them; the others rigid, arch flat
         arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12, moves=trial.moves)
         lo, hi, before, after = figures(arched, ba.residual_mm)
-        zero = float(np.percentile(arched.angles[:, -1], ARCH_ZERO_PERCENTILE))
         arched = _arch_zeroed(arched)
-        a = arched.model.arch
-        lo, hi = lo - np.degrees(zero), hi - np.degrees(zero)
+        a = arched.model.arch  # its zero: the offset _arch_zeroed set (fit.arch_of starts it at 0)
+        lo, hi = lo - np.degrees(a.offset_rad), hi - np.degrees(a.offset_rad)
         notes.append(
             f"palm arch fitted: the 5th carpometacarpal joint moved {lo:.0f} to {hi:.0f} deg (the 4th "
             f"{a.ratio:.2f} times that, axis {np.degrees(fit.arch_obliquity(a)):.0f} deg oblique), and the ring and "
