@@ -20,6 +20,7 @@ from handtrack.geometry.rigid import rigid_fit
 from handtrack.model.fk import new_scratch
 from handtrack.model.kinematics import HandKinematics
 from handtrack.model.layout import (
+    ARCH,
     DIGITS,
     MIN_ROOT_MARKERS,
     N_STATES,
@@ -97,9 +98,19 @@ class Tracker:
             forget, 0.5 * self.rate_hz, opts.coupling_min_sd_deg * DEG,
         )  # fmt: skip
         self.book = self._new_book()
-        # a digit's states, re-solved when it comes back or misfits; the arch is none of them (it moves two
-        # digits): ring-little's filter re-solves it when that whole filter returns
+        # a digit's states, re-solved when it comes back or misfits
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
+        # ... and what that re-solve fits, states and the markers it fits them to: the digit's own, and for the ring
+        # or little finger of a model with the palm's arch the arch too, on both fingers' markers (the arch moves
+        # both; held where it is, a little finger whose arch had gone wrong was re-solved onto the same misfit)
+        self._resolve = [
+            (st, np.asarray(ms.digit_rows(d), dtype=np.int64)) for d, st in zip(DIGITS, self._digit_states)
+        ]
+        if model.arch is not None:
+            both = np.asarray(ms.digit_rows("R", "L"), dtype=np.int64)
+            for d in ("R", "L"):
+                k = DIGITS.index(d)
+                self._resolve[k] = (np.r_[self._digit_states[k], ARCH], both)
         # what step() logged
         self.last_log = new_log(1, self.n_markers, self.bank.sizes, len(self.coupling.filt), history=False)
         self._entry = None  # the compiled frame loop's entry point for this tracker's argument types
@@ -109,6 +120,8 @@ class Tracker:
         self.rejected_total = 0
         self.last_rejected = 0
         self.reinit_count = 0
+        self._resolved = np.full(len(DIGITS), -2, dtype=np.int64)  # per digit, the last frame it was re-solved
+        self._plan_frame = -1
         self.events: list[str] = []  # what was unusual in the last frame ("reinit:T"), for the flags column
         self.frame_events: dict[int, list[str]] = {}  # the same per frame of the last run
 
@@ -160,6 +173,7 @@ class Tracker:
                 continue
             t_next = self._kernel(points, held, t, stop, False, log)
             if t_next < stop:  # this frame needs a plan: Python decides, the same step runs it
+                self._plan_frame = self.frame + 1 + t_next - start  # its index since the tracker's first frame
                 self._plan(t_next, held[t_next] if len(held) else None, log)
                 self._kernel(points, held, t_next, t_next + 1, True, log)
                 t_next += 1
@@ -239,7 +253,12 @@ class Tracker:
                 and b.digit_missing[d] >= cfg.reinit_frames
                 and not held_mask[self._digit_states[d]].all()
             ):
-                self._reinit_states(self._digit_states[d], rows, zc, valid, log, t)
+                states, fit_rows = self._resolve[d]
+                if self._resolved[d] == self._plan_frame - 1:  # its own re-solve last frame left it off its markers
+                    self._reinit_states(states, self.solver.all_rows, zc, valid, log, t, self.solver.all_states)
+                else:
+                    self._reinit_states(states, fit_rows, zc, valid, log, t)
+                self._resolved[d] = self._plan_frame
                 events.append(f"reinit:{DIGITS[d]}")
         for k, f in enumerate(self.filters):
             if b.mode[k] == HOLD:
@@ -258,13 +277,16 @@ class Tracker:
         if events:
             self.frame_events[t] = events
 
-    def _reinit_states(self, states, rows, zc, valid, log: FrameLog, t: int) -> None:
-        """Frame-wise least squares for ``states`` on ``rows``; their rates and covariances restart."""
+    def _reinit_states(self, states, rows, zc, valid, log: FrameLog, t: int, solve=None) -> None:
+        """Frame-wise least squares for ``states`` on ``rows``; their rates and covariances restart. With ``solve``
+        (more states, e.g. all of them) those are solved together and all take the solution, but only ``states``
+        restart (a digit held in a wrong valley by the rest of the hand: the whole hand moves a little to free it)."""
         b = self.book
-        q, _ = self.solver.solve(b.x, zc, valid, states=states, rows=np.asarray(rows, dtype=np.int64), iterations=30)
-        b.x[states] = q[states]
+        fit = states if solve is None else solve
+        q, _ = self.solver.solve(b.x, zc, valid, states=fit, rows=np.asarray(rows, dtype=np.int64), iterations=30)
+        b.x[fit] = q[fit]
         b.v[states] = 0.0
-        b.prev[0][states] = q[states]  # no rate across the jump: extrapolation restarts at rest
+        b.prev[0][fit] = q[fit]  # no rate across the jump: extrapolation restarts at rest
         for k, f in enumerate(self.filters):
             local = np.flatnonzero(np.isin(f.idx, states))
             if not len(local):

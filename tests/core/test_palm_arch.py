@@ -179,3 +179,34 @@ def test_the_real_little_finger_fits_with_the_arch():
     lo, hi = LIMITS_DEG["L_MCP_flex"]
     mcp = np.degrees(free.states[:, STATE_INDEX["L_MCP_flex"]])
     assert lo <= mcp.min() and mcp.max() <= hi, (mcp.min(), mcp.max())
+
+
+def test_a_little_finger_thrown_off_with_its_arch_is_re_solved_with_the_arch(arched):
+    """The little finger and the palm's arch thrown off together (arch +25 deg, little MCP +40 deg), the filter sure
+    of it: the little finger's markers fail the gate, it is lost and re-solved, and that re-solve frees the arch too
+    (the arch moves the ring and little fingers, so both fingers' markers fit it). Within 10 frames the little tip is
+    within 2 mm of the truth and the arch within 2 deg of it."""
+    from handtrack.tracking.tracker import Tracker
+
+    out, cal = arched
+    model = cal.model
+    data = read_trial(out / "pinch.c3d").select()
+    pos = read_positions_csv(out / "truth" / "pinch_positions.csv")
+    arch_true = read_arch_angles(out / "truth" / "pinch_angles.csv")[:, 1]  # CMC5, the arch state's own angle
+    tracker, kin = Tracker(model, data.rate_hz, TrackerOptions()), HandKinematics(model)
+    tip = kin.n_markers + TIPS[4]
+    at, err, arch_err, events = 600, [], [], []
+    for t in range(at + 12):
+        x = tracker.step(data.points[t])
+        if t == at:
+            tracker.x[ARCH] += np.radians(25.0)
+            tracker.x[STATE_INDEX["L_MCP_flex"]] += np.radians(40.0)
+            tracker.bank.p3[:] *= 1e-4
+        if t > at:
+            err.append(np.linalg.norm(kin.points(x)[tip] - pos[t, TIPS[4]]))
+            arch_err.append(abs(np.degrees(x[ARCH]) - arch_true[t]))
+            events.append(tracker.events)
+    err, arch_err = np.array(err), np.array(arch_err)
+    assert err[0] > 20, err.round(1)  # it really was off
+    assert any("reinit:L" in e for e in events[:10]), events
+    assert err[9] < 2.0 and arch_err[9] < 2.0, (err.round(1), arch_err.round(1))
