@@ -1,6 +1,7 @@
 """Calibrate and track the real Qualisys recordings of ``tests/data/realdata`` and print the figures.
 
-    .venv/bin/python benchmarks/eval_realdata.py [--together] [--all [--only NAME]] [--scheme S] [--smooth] [--set N=V]
+    .venv/bin/python benchmarks/eval_realdata.py [--together] [--all [--only NAME] [--placements]] [--scheme S] [--smooth]
+        [--set N=V]
 
 The six single-digit trials carry our 20 digit markers, an anatomical forearm (RS, US, EM, EL:
 the root frame, geometry learned) and two palm markers (CMC2, CMC5); the label map is
@@ -23,6 +24,10 @@ trial the little MCP's range tracked without limits next to its marker-line rang
 median difference (the lines join skin markers, which sit dorsal of the joint centres, so their zero is not the
 model's). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does; ``--set NAME=VALUE`` sets
 a tracker option (a ``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``.
+
+``--all`` calibrates each of the 18 trials on itself; with ``--placements`` the 18 are grouped by marker placement
+(the forearm markers' spacing, as above; the digit markers' spacing in the groups agrees within 0.5 mm, so they are
+placements shared by several tasks: 9 of them) and each placement is calibrated once, on all of its trials.
 """
 
 from __future__ import annotations
@@ -180,21 +185,57 @@ def calibrate_group(trials: list, group: list[int], hand: str = "right"):
 MORE = ROOT.parent / "shared" / "realdata" / "qualisys-hand-flexion-more"
 
 
-def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool = False) -> int:
-    """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each
-    calibrated on itself with estimated thicknesses, against the generalisation issue's real-data criteria."""
+def read_placements(files: list[Path], grouped: bool = True) -> tuple[dict, list[list[Path]], list[str]]:
+    """Each file's MarkerData (those that read), the files grouped by marker placement (``placement_groups`` on the
+    forearm markers all of them carry; ``grouped`` False: each file alone), and the refusals."""
     mapping = load_label_map(LABEL_MAP)
-    files = [f for f in sorted(DATA.glob("*_trial0.csv")) + sorted(MORE.glob("*.csv")) if only in f.name]
-    refused, lost, over_3mm = [], 0, []
-    weak_corr, corr_n, rest_bad, rest_n = {"": [], "3d_": []}, {"": 0, "3d_": 0}, {"": [], "3d_": []}, {"": 0, "3d_": 0}
+    datas, refused = {}, []
     for f in files:
-        task = f.stem.rsplit("_trial", 1)[0]
         try:
-            data = read_trial(f).select(label_map=mapping)
-            model = calibrate_group([data], [0], hand).model
+            datas[f] = read_trial(f).select(label_map=mapping)
         except ValueError as exc:
             refused.append(f"{f.name}: {exc}")
+    read = list(datas)
+    if not grouped:
+        return datas, [[f] for f in read], refused
+    roots = [datas[f].labels[: len(datas[f].labels) - 20 - 2] for f in read]  # less the digit and palm markers
+    common = [lab for lab in roots[0] if all(lab in r for r in roots)]
+    groups = placement_groups([datas[f].points[:, [datas[f].labels.index(lab) for lab in common]] for f in read])
+    return datas, [[read[i] for i in g] for g in groups], refused
+
+
+def placement_models(files: list[Path], hand: str, grouped: bool = False) -> tuple[dict, list[str]]:
+    """Per file (those read and calibrated) its MarkerData, its model and the trials that model was calibrated on;
+    and the refusals. Each trial is calibrated on itself, or (``grouped``) each marker placement once, on all of its
+    trials together, as a lab calibrates once per placement (:func:`read_placements`)."""
+    datas, groups, refused = read_placements(files, grouped)
+    out = {}
+    for g in groups:
+        try:
+            model = calibrate_group([datas[f] for f in g], list(range(len(g))), hand).model
+        except ValueError as exc:
+            refused += [f"{f.name}: {exc}" for f in g]
             continue
+        out.update({f: (datas[f], model, "+".join(h.stem for h in g)) for f in g})
+    return out, refused
+
+
+def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool = False, grouped: bool = False) -> int:
+    """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each calibrated
+    on itself (``grouped``: per marker placement) with estimated thicknesses, against the generalisation issue's
+    real-data criteria."""
+    files = [f for f in sorted(DATA.glob("*_trial0.csv")) + sorted(MORE.glob("*.csv")) if only in f.name]
+    lost, over_3mm = 0, []
+    weak_corr, corr_n, rest_bad, rest_n = {"": [], "3d_": []}, {"": 0, "3d_": 0}, {"": [], "3d_": []}, {"": 0, "3d_": 0}
+    models, refused = placement_models(files, hand, grouped)
+    if grouped:
+        groups = sorted({g for _, _, g in models.values()}, key=lambda g: -g.count("+"))
+        print(f"{len(groups)} placements, each calibrated on its trials: " + "; ".join(groups), flush=True)
+    for f in files:
+        if f not in models:
+            continue
+        task = f.stem.rsplit("_trial", 1)[0]
+        data, model, group = models[f]
         r = evaluate(model, data, task, hand, scheme, smooth)
         lost += r["frames"] - r["tracked"]
         over_3mm += [f"{f.stem} {d} {v:.1f}" for d, v in r["rms"].items() if v > 3.0]
@@ -225,6 +266,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--together", action="store_true", help="one model from all six trials")
     ap.add_argument("--all", action="store_true", help="all 18 trials, each calibrated on itself: the summary")
+    ap.add_argument("--placements", action="store_true", help="with --all: calibrated per marker placement")
     ap.add_argument("--hand", default="right")
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES, help="the tracker's filter layout")
@@ -233,7 +275,7 @@ def main() -> int:
     args = ap.parse_args()
     OVERRIDES.update(option_overrides(args.set))
     if args.all:
-        return summary_of_all(args.hand, args.only, args.scheme, args.smooth)
+        return summary_of_all(args.hand, args.only, args.scheme, args.smooth, args.placements)
     files, trials = load_trials()
     groups = placement_groups_of(trials, args.together)
     print(f"{len(groups)} calibration group(s): " + "; ".join("+".join(files[i].stem for i in g) for g in groups))

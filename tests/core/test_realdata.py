@@ -111,6 +111,27 @@ def test_the_six_trials_are_four_marker_placements():
     )
 
 
+def test_trials_of_one_placement_share_their_digit_markers_too():
+    """The placement groups come from the forearm markers alone; the digit markers say the same. Within the group of
+    three, the spacing of each digit's distal markers and of the palm markers to the knuckles (10th percentile over
+    the trial: the straightest pose) agrees within 1 mm (measured 0.09-0.84); against each other group some pair
+    differs by over 2 mm (measured 7.6-12.2): the digit markers were placed anew with the forearm's."""
+    pairs = [(f"{d}_{a}", f"{d}_{b}") for d in "IMRL" for a, b in (("PIP", "DIP"), ("DIP", "TIP"))]
+    pairs += [("T_IP", "T_TIP"), ("CMC2", "I_MCP"), ("CMC5", "L_MCP")]
+
+    def spacing(name):
+        t = _mapped(name)
+        at = {lab: i for i, lab in enumerate(t.labels)}
+        return np.array(
+            [np.nanpercentile(np.linalg.norm(t.points[:, at[a]] - t.points[:, at[b]], axis=1), 10) for a, b in pairs]
+        )
+
+    group = [spacing(n) for n in ("Index_flexion", "Pinky_flexion", "Ring_flexion")]
+    assert np.ptp(group, axis=0).max() < 1.0, np.ptp(group, axis=0).round(2)
+    for other in ("Middle_flexion", "Thumb_abduction", "Thumb_flexion"):
+        assert np.abs(spacing(other) - group[0]).max() > 2.0, other
+
+
 @functools.cache
 def _calibrated(name: str):
     """The trial calibrated on itself with estimated thicknesses (once per name: two tests use Middle_flexion)."""
