@@ -212,7 +212,11 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     checks += rom_checks(np.degrees(ba.angles))
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])
     notes += widened
-    notes += provenance_notes(estimated, _depths(packing, ba), pivoted)
+    held = {i for i, _, _ in packing.held}  # a still digit's depth is among the held parameters
+    still = tuple(d for k, d in enumerate(DIGITS) if packing.depth.start + k in held)
+    depths = _depths(packing, ba)
+    depths.update({d: (depths[d][0], False) for d in still if d in depths})  # held, not decided by the trial
+    notes += provenance_notes(estimated, depths, pivoted, still)
     used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
@@ -414,14 +418,21 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         packing = replace(packing, template=model0)
         obs = np.concatenate([obs, palm_obs[frames]], axis=1)
         angles0, _ = fit.solve_angles(model0, obs, angles0[0])
-    still = still_fingers(angles0)
-    if still:  # the trial cannot place these fingers' geometry: the geometric method's and the priors' hold it
+    still = still_digits(angles0)
+    if still:  # the trial cannot place these digits' geometry: the geometric method's and the priors' hold it
         x0 = packing.initial()
-        packing = replace(packing, held=sum((packing.still_finger(d, x0) for d in still), ()))
-        notes.append(
-            f"{', '.join(DIGIT_NAMES[d] for d in still)}: the trial barely moves the MCP, so the base joint, abduction "
-            f"axis, marker depth and offsets across the finger stay at the geometric estimate and the priors"
-        )
+        packing = replace(packing, held=sum((packing.still_digit(d, x0) for d in still), ()))
+        fingers = [DIGIT_NAMES[d] for d in still if d != "T"]
+        if fingers:
+            notes.append(
+                f"{', '.join(fingers)}: the trial barely moves the MCP, so the base joint, abduction axis, marker "
+                f"depth and offsets across the finger stay at the geometric estimate and the priors"
+            )
+        if "T" in still:
+            notes.append(
+                "thumb: the trial barely moves the TM, so its centre, the thumb's rest frame, marker depth and offsets "
+                "across the thumb stay at the geometric estimate and the priors"
+            )
     ba = fit.bundle_adjust(packing, obs, angles0)
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
@@ -480,14 +491,21 @@ def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms
 
 # A finger counts as still (its geometry then held: fit.STILL_FINGER_SD) when its MCP flexion spans less than this
 # in the frame-wise angles the model fit starts from (2nd-98th percentile): the range-of-motion check's fail level.
+# The thumb, when its TM's flexion and abduction both do: a TM that barely turns does not show where its centre is
+# (on the real single-finger trials a resting thumb's fitted TM centre wandered 11-15 mm between two trials of one
+# marker placement, benchmarks/placement_repeatability.py).
 STILL_MCP_DEG = 20.0
 
 
-def still_fingers(angles0: np.ndarray) -> list[str]:
-    """Fingers whose MCP barely moved in the frame-wise angles (T, 23 or 24; rad), in FINGERS order."""
+def still_digits(angles0: np.ndarray) -> list[str]:
+    """Digits whose base joint barely moved in the frame-wise angles (T, 23 or 24; rad): fingers whose MCP did, in
+    FINGERS order, then the thumb if its TM did."""
     names = STATE_NAMES[6 : 6 + angles0.shape[1]]
     span = dict(zip(names, np.ptp(np.percentile(np.degrees(angles0), [2, 98], axis=0), axis=0)))
-    return [d for d in FINGERS if span[f"{d}_MCP_flex"] < STILL_MCP_DEG]
+    still = [d for d in FINGERS if span[f"{d}_MCP_flex"] < STILL_MCP_DEG]
+    if span["T_TM_flex"] < STILL_MCP_DEG and span["T_TM_abd"] < STILL_MCP_DEG:
+        still.append("T")
+    return still
 
 
 # The palm arch is fitted when the trial shows it: over the frames used it moves at least ARCH_MIN_RANGE_DEG (2nd

@@ -272,13 +272,17 @@ def offset_checks(model) -> list[Check]:
 
 
 def provenance_notes(
-    estimated: list[str], depths: dict[str, tuple[float, bool]] | None = None, wrist_from_trial: bool = True
+    estimated: list[str],
+    depths: dict[str, tuple[float, bool]] | None = None,
+    wrist_from_trial: bool = True,
+    still: tuple[str, ...] = (),
 ) -> list[str]:
     """Which of the model's parameters the trial determined and which came from a prior or the subject file.
 
     ``depths``: per digit, the fitted correction of its markers' depth (mm) and whether the trial decided it
     (its SD after the fit under half the prior's) or the prior held it. ``wrist_from_trial``: whether the pivot
-    fit found the wrist centre (else its estimate from the forearm markers or bracelet held it).
+    fit found the wrist centre (else its estimate from the forearm markers or bracelet held it). ``still``: the
+    digits whose base joint barely moved, so that their base joint and axes were held at the geometric estimate.
     """
     depth = "the caliper thicknesses in the subject file" + (
         f" ({len(estimated)} of them estimated from hand size)" if estimated else ""
@@ -286,12 +290,18 @@ def provenance_notes(
     depths = depths or {}
     seen = [f"{d} {round(v, 1) + 0.0:+.1f} mm" for d, (v, data) in depths.items() if data]  # no "-0.0"
     held = [d for d, (_, data) in depths.items() if not data]
-    trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame), "
+    names = [DIGIT_NAMES[d] for d in still]
+    which = ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1] if names else ""
+    but = f" but the {which} base joints and axes" if still else ""
+    trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame)" + but + ", "
              + ("the wrist centre, " if wrist_from_trial else "")
              + "and where each marker sits across its digit relative to the digit's other markers")  # fmt: skip
     if seen:
         trial += f"; how much deeper the joint centres lie than {depth} and the marker height say: " + ", ".join(seen)
     priors = [] if wrist_from_trial else ["the wrist centre (the trial never turns the wrist with the fingers still)"]
+    if still:
+        priors.append(f"the {which} base joint centres and axes, from the markers' geometry (the trial barely "
+                      "moves them)")  # fmt: skip
     if held or not depths:
         which = f" of {', '.join(held)} (their joints moved too little to tell)" if seen else ""
         priors.append(f"how deep the joint centres{which} lie below the markers ({depth}, plus the marker height)")

@@ -126,15 +126,20 @@ class Packing:
     # each); calibrate.placement_weights sets it for a digit whose markers misfit
     placement_weight: tuple[float, ...] = ()
 
-    def still_finger(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
-        """The entries of ``held`` for finger ``d``, at the vector ``x0``'s values."""
-        k = FINGERS.index(d)
+    def still_digit(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
+        """The entries of ``held`` for digit ``d``, at the vector ``x0``'s values: its base joint's centre, the
+        orientation of its joint axes (a finger's abduction axis; the thumb's rest frame), its marker depth and its
+        markers' offsets across it."""
         if d == "M":
             base = [3]  # the middle finger's base: its distance along y alone (the palm frame's gauge)
         else:
             start = 4 + 3 * ("T", "I", "R", "L").index(d)  # after the wrist centre and the middle finger's y
             base = [start, start + 1, start + 2]
-        kinds = [(i, "base") for i in base] + [(TILTS.start + 2 * k + j, "tilt") for j in (0, 1)]
+        if d == "T":  # the thumb's rest frame: a rotation vector after the fingers' tilts, held as tightly
+            axes = [TILTS.stop + j for j in range(3)]
+        else:
+            axes = [TILTS.start + 2 * FINGERS.index(d) + j for j in (0, 1)]
+        kinds = [(i, "base") for i in base] + [(i, "tilt") for i in axes]
         kinds += [(self.depth.start + DIGITS.index(d), "depth")]
         kinds += [(self.lateral.start + j, "lateral") for j, lab in enumerate(self.digit_labels) if lab[0] == d]
         return tuple((i, float(x0[i]), STILL_FINGER_SD[kind]) for i, kind in kinds)

@@ -344,6 +344,37 @@ def test_fingers_the_trial_holds_still_keep_their_geometric_estimate(seed):
             assert abs(apart(res.model, a, b) - apart(truth, a, b)) < 1.5, (a, b)
 
 
+@pytest.mark.parametrize("hand", ["right", "left"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_thumb_the_trial_holds_still_keeps_its_geometric_estimate(seed, hand):
+    """The thumb held still through the calibration trial (as in the real single-finger trials): a TM that barely
+    turns does not show where its centre is, so it and the thumb's rest frame stay where the geometric method put
+    them, and the report says so. The TM centre's distances from the index and little MCP centres are then within
+    3 mm of the truth's (seeds 0-3, both hands: 0.35-2.8 mm); left free, the fit took the TM 4.6-6.4 mm nearer both,
+    on every one of those eight hands."""
+    from handtrack.simulate.population import population_subject
+    from handtrack.simulate.session import subject_of
+    from handtrack.simulate.trials import RATE_HZ, calibration_trajectory, observe
+
+    truth, _ = population_subject(seed, hand)
+    kin = HandKinematics(truth)
+    rng = np.random.default_rng(seed + 950)
+    q = calibration_trajectory(rng)
+    for state, deg in (("T_TM_flex", 10), ("T_TM_abd", 10), ("T_TM_rot", 0), ("T_MCP_flex", 10), ("T_IP_flex", 10)):
+        q[:, STATE_INDEX[state]] = np.radians(deg)
+    obs, _ = observe(kin, q, rng)
+    res = calibrate(subject_of(truth), [MarkerData(kin.marker_labels, RATE_HZ, obs, "still-thumb")])
+    assert any(n.startswith("thumb: the trial barely moves the TM") for n in res.report.notes)
+    priors = next(n for n in res.report.notes if n.startswith("from priors:"))
+    assert "the thumb base joint centres and axes" in priors and "centres of T " in priors, priors
+
+    def apart(model, a, b):  # a distance between base joint centres: the same in any palm frame
+        return np.linalg.norm(np.subtract(model.digits[a].base_mm, model.digits[b].base_mm))
+
+    for other in "IL":
+        assert abs(apart(res.model, "T", other) - apart(truth, "T", other)) < 3.0, other
+
+
 def test_several_trials_report_which_trial_covered_which_joint():
     from handtrack.io.markerdata import MarkerData
     from handtrack.model.layout import finger_state_slice
