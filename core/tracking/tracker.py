@@ -100,17 +100,13 @@ class Tracker:
         self.book = self._new_book()
         # a digit's states, re-solved when it comes back or misfits
         self._digit_states = [np.arange(N_STATES)[finger_state_slice(d)] for d in DIGITS]
-        # ... and what that re-solve fits, states and the markers it fits them to: the digit's own, and for the ring
-        # or little finger of a model with the palm's arch the arch too, on both fingers' markers (the arch moves
-        # both; held where it is, a little finger whose arch had gone wrong was re-solved onto the same misfit)
-        self._resolve = [
-            (st, np.asarray(ms.digit_rows(d), dtype=np.int64)) for d, st in zip(DIGITS, self._digit_states)
-        ]
+        # ... and which states restart when a digit is re-solved: its own, and for the ring or little finger of a model
+        # with the palm's arch the arch too (it moves both; a little finger thrown off with its arch, the arch left
+        # with its covariance, crawled back over 10 frames while the finger's MCP carried its error)
+        self._restart = list(self._digit_states)
         if model.arch is not None:
-            both = np.asarray(ms.digit_rows("R", "L"), dtype=np.int64)
             for d in ("R", "L"):
-                k = DIGITS.index(d)
-                self._resolve[k] = (np.r_[self._digit_states[k], ARCH], both)
+                self._restart[DIGITS.index(d)] = np.r_[self._digit_states[DIGITS.index(d)], ARCH]
         # what step() logged
         self.last_log = new_log(1, self.n_markers, self.bank.sizes, len(self.coupling.filt), history=False)
         self._entry = None  # the compiled frame loop's entry point for this tracker's argument types
@@ -120,8 +116,6 @@ class Tracker:
         self.rejected_total = 0
         self.last_rejected = 0
         self.reinit_count = 0
-        self._resolved = np.full(len(DIGITS), -2, dtype=np.int64)  # per digit, the last frame it was re-solved
-        self._plan_frame = -1
         self.events: list[str] = []  # what was unusual in the last frame ("reinit:T"), for the flags column
         self.frame_events: dict[int, list[str]] = {}  # the same per frame of the last run
 
@@ -173,7 +167,6 @@ class Tracker:
                 continue
             t_next = self._kernel(points, held, t, stop, False, log)
             if t_next < stop:  # this frame needs a plan: Python decides, the same step runs it
-                self._plan_frame = self.frame + 1 + t_next - start  # its index since the tracker's first frame
                 self._plan(t_next, held[t_next] if len(held) else None, log)
                 self._kernel(points, held, t_next, t_next + 1, True, log)
                 t_next += 1
@@ -253,12 +246,11 @@ class Tracker:
                 and b.digit_missing[d] >= cfg.reinit_frames
                 and not held_mask[self._digit_states[d]].all()
             ):
-                states, fit_rows = self._resolve[d]
-                if self._resolved[d] == self._plan_frame - 1:  # its own re-solve last frame left it off its markers
-                    self._reinit_states(states, self.solver.all_rows, zc, valid, log, t, self.solver.all_states)
-                else:
-                    self._reinit_states(states, fit_rows, zc, valid, log, t)
-                self._resolved[d] = self._plan_frame
+                # solved with the whole hand free, only its own states restarting: held by the rest of the hand, a
+                # digit can be re-solved into the same wrong valley it was in (Pinky_flexion_trial0's little finger,
+                # held 17 mm off its tip marker by the palm and its arch for 50 frames)
+                free = self.solver.all_states[~held_mask[self.solver.all_states]]  # what the caller holds stays
+                self._reinit_states(self._restart[d], self.solver.all_rows, zc, valid, log, t, free)
                 events.append(f"reinit:{DIGITS[d]}")
         for k, f in enumerate(self.filters):
             if b.mode[k] == HOLD:

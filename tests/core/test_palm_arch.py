@@ -183,9 +183,10 @@ def test_the_real_little_finger_fits_with_the_arch():
 
 def test_a_little_finger_thrown_off_with_its_arch_is_re_solved_with_the_arch(arched):
     """The little finger and the palm's arch thrown off together (arch +25 deg, little MCP +40 deg), the filter sure
-    of it: the little finger's markers fail the gate, it is lost and re-solved, and that re-solve frees the arch too
-    (the arch moves the ring and little fingers, so both fingers' markers fit it). Within 10 frames the little tip is
-    within 2 mm of the truth and the arch within 2 deg of it."""
+    of it: the little finger's markers fail the gate, it is lost and re-solved, and the arch restarts with it (it
+    moves the ring and little fingers; left with its covariance, it was still 5.6 deg off 10 frames later, the
+    little MCP carrying its error). Within 10 frames the little tip is within 2 mm of the truth and the arch within
+    2 deg of it (measured 1.2 mm and 1.2 deg)."""
     from handtrack.tracking.tracker import Tracker
 
     out, cal = arched
