@@ -278,7 +278,7 @@ class Tracker:
         q, _ = self.solver.solve(b.x, zc, valid, states=fit, rows=np.asarray(rows, dtype=np.int64), iterations=30)
         b.x[fit] = q[fit]
         b.v[states] = 0.0
-        b.prev[0][fit] = q[fit]  # no rate across the jump: extrapolation restarts at rest
+        b.prev[0][states] = q[states]  # no rate across the jump for these: extrapolation restarts them at rest
         for k, f in enumerate(self.filters):
             local = np.flatnonzero(np.isin(f.idx, states))
             if not len(local):
