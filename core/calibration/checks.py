@@ -292,7 +292,8 @@ def provenance_notes(
     held = [d for d, (_, data) in depths.items() if not data]
     names = [DIGIT_NAMES[d] for d in still]
     which = ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1] if names else ""
-    but = f" but the {which} base joints and axes" if still else ""
+    joints = "base joints" if len(names) > 1 else "base joint"
+    but = f" but the {joints} and axes of the {which}" if still else ""
     trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame)" + but + ", "
              + ("the wrist centre, " if wrist_from_trial else "")
              + "and where each marker sits across its digit relative to the digit's other markers")  # fmt: skip
@@ -300,7 +301,7 @@ def provenance_notes(
         trial += f"; how much deeper the joint centres lie than {depth} and the marker height say: " + ", ".join(seen)
     priors = [] if wrist_from_trial else ["the wrist centre (the trial never turns the wrist with the fingers still)"]
     if still:
-        priors.append(f"the {which} base joint centres and axes, from the markers' geometry (the trial barely "
+        priors.append(f"the {joints} and axes of the {which}, from the markers' geometry (the trial barely "
                       "moves them)")  # fmt: skip
     if held or not depths:
         which = f" of {', '.join(held)} (their joints moved too little to tell)" if seen else ""

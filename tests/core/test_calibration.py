@@ -366,7 +366,8 @@ def test_a_thumb_the_trial_holds_still_keeps_its_geometric_estimate(seed, hand):
     res = calibrate(subject_of(truth), [MarkerData(kin.marker_labels, RATE_HZ, obs, "still-thumb")])
     assert any(n.startswith("thumb: the trial barely moves the TM") for n in res.report.notes)
     priors = next(n for n in res.report.notes if n.startswith("from priors:"))
-    assert "the thumb base joint centres and axes" in priors and "centres of T " in priors, priors
+    assert "the base joint and axes of the thumb, from the markers' geometry" in priors, priors
+    assert "centres of T " in priors, priors  # its depth too
 
     def apart(model, a, b):  # a distance between base joint centres: the same in any palm frame
         return np.linalg.norm(np.subtract(model.digits[a].base_mm, model.digits[b].base_mm))
