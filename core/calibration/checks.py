@@ -205,7 +205,8 @@ def model_checks(residual_mm: np.ndarray, palm: tuple[str, ...], geo, model) -> 
 # of 2 mm SD moved a real thumb's 30.5 mm metacarpal by 0.1 mm). Segment lengths follow hand size to a few per
 # cent (Buchholz, Armstrong & Goldstein 1992, Ergonomics 35:261: hand length explains 49-99 % of each segment's
 # variance). The population simulator's calibrations come out at 0.88-1.12 of the nominal (seeds 0-9, both hands);
-# one real subject's 18 trials, four marker placements, at 0.79-1.22 but for one thumb metacarpal at 0.73. Beyond
+# the 18 real Qualisys trials (9 marker placements), each calibrated on itself, at 0.79-1.22 but for one thumb
+# metacarpal at 0.73. Beyond
 # a quarter short or a third long (our judgement) the length is flagged. The distal link ends at the nail marker,
 # which labs place anywhere on the nail (the real thumbs' came out 0.71-0.90 of the nominal's, but one at 0.55),
 # so only a gross misplacement is flagged there.
@@ -291,9 +292,9 @@ def provenance_notes(
     seen = [f"{d} {round(v, 1) + 0.0:+.1f} mm" for d, (v, data) in depths.items() if data]  # no "-0.0"
     held = [d for d, (_, data) in depths.items() if not data]
     names = [DIGIT_NAMES[d] for d in still]
-    which = ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1] if names else ""
+    still_names = ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1] if names else ""
     joints = "base joints" if len(names) > 1 else "base joint"
-    but = f" but the {joints} and axes of the {which}" if still else ""
+    but = f" but the {joints} and axes of the {still_names}" if still else ""
     trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame)" + but + ", "
              + ("the wrist centre, " if wrist_from_trial else "")
              + "and where each marker sits across its digit relative to the digit's other markers")  # fmt: skip
@@ -301,7 +302,7 @@ def provenance_notes(
         trial += f"; how much deeper the joint centres lie than {depth} and the marker height say: " + ", ".join(seen)
     priors = [] if wrist_from_trial else ["the wrist centre (the trial never turns the wrist with the fingers still)"]
     if still:
-        priors.append(f"the {joints} and axes of the {which}, from the markers' geometry (the trial barely "
+        priors.append(f"the {joints} and axes of the {still_names}, from the markers' geometry (the trial barely "
                       "moves them)")  # fmt: skip
     if held or not depths:
         which = f" of {', '.join(held)} (their joints moved too little to tell)" if seen else ""

@@ -45,9 +45,10 @@ GLOVE_LABELS = (
 )  # fmt: skip
 
 
-def _dist(data, a, b):
+def _dist(data, a, b, percentile: float = 50.0):
+    """The distance between two markers over the trial: its median, or another percentile of it."""
     pa, pb = data.points[:, data.labels.index(a)], data.points[:, data.labels.index(b)]
-    return float(np.nanmedian(np.linalg.norm(pa - pb, axis=1)))
+    return float(np.nanpercentile(np.linalg.norm(pa - pb, axis=1), percentile))
 
 
 def test_the_copies_are_the_shared_files():
@@ -121,10 +122,7 @@ def test_trials_of_one_placement_share_their_digit_markers_too():
 
     def spacing(name):
         t = _mapped(name)
-        at = {lab: i for i, lab in enumerate(t.labels)}
-        return np.array(
-            [np.nanpercentile(np.linalg.norm(t.points[:, at[a]] - t.points[:, at[b]], axis=1), 10) for a, b in pairs]
-        )
+        return np.array([_dist(t, a, b, 10.0) for a, b in pairs])
 
     group = [spacing(n) for n in ("Index_flexion", "Pinky_flexion", "Ring_flexion")]
     assert np.ptp(group, axis=0).max() < 1.0, np.ptp(group, axis=0).round(2)
