@@ -186,7 +186,8 @@ def test_a_little_finger_thrown_off_with_its_arch_is_re_solved_with_the_arch(arc
     of it: the little finger's markers fail the gate, it is lost and re-solved, and the arch restarts with it (it
     moves the ring and little fingers; left with its covariance, it was still 5.6 deg off 10 frames later, the
     little MCP carrying its error). Within 10 frames the little tip is within 2 mm of the truth and the arch within
-    2 deg of it (measured 1.2 mm and 1.2 deg)."""
+    2 deg of it (measured here 1.1 mm and 1.1 deg; on arched population subjects 0-3, both hands, the arch 0.46-1.34
+    deg off at frame 10, against 0.50-5.65 before the arch restarted with the finger)."""
     from handtrack.tracking.tracker import Tracker
 
     out, cal = arched
