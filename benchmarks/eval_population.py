@@ -2,7 +2,7 @@
 and the spread, never one seed.
 
 Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--tips-first]
-[--noise MM] [--rate-step K] [--soft-tissue S] [--along-mm A] [--first-seed S] [--workers K] (default 20 subjects, seeds 0-19,
+[--noise MM] [--rate-step K] [--soft-tissue S] [--along-mm A] [--first-seed S] [--workers K] [--set NAME=VALUE ...] (default 20 subjects, seeds 0-19,
 markers with 0.4 mm of noise; ``--rate-step K``: every Kth frame of every trial, the calibration's too, as a camera at 120 / K Hz;
 ``--scheme cascade``: the paper's four filters instead of the default one; ``--tips-first``: occlusions as a
 real grasping recording loses markers, mostly fingertips in longer gaps, instead of evenly over the digit markers;
@@ -11,6 +11,7 @@ real grasping recording loses markers, mostly fingertips in longer gaps, instead
 ``--along-mm A``: the joint markers placed off their joints along the digit, A mm SD,
 ``core.simulate.population.along_offsets``, which the model cannot represent).
 ``--arch``: subjects whose palm arches (issue 15); without it, how many rigid palms calibration gave an arch.
+``--set NAME=VALUE``: a tracker option other than its default (a ``TrackerOptions`` field, as ``eval_realdata.py``'s).
 Each subject (seeds S..S+N-1, right and left) is calibrated by the library from its own 30 s trial, then its
 pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
 hand), then min / median / 90th percentile / max over subjects:
@@ -20,7 +21,9 @@ hand), then min / median / 90th percentile / max over subjects:
 - pinch contact error |De - Da|, mean per finger, worst finger;
 - fingertip RMSE while some marker of that digit is hidden, worst digit; smoothed / forward of the same: per
   subject-digit (with its floor, seen-frame over hidden-frame tip error), of the worst subject's per digit, pooled;
-- frames with a NaN state after tracking started.
+- frames with a NaN state after tracking started;
+- +-1.96 SD coverage of the true angle per joint group: on all frames, on those its digit has a marker hidden, and
+  on those it has two or more hidden.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ def evaluate(
     step: int = 1,
     soft_tissue: float = 0.0,
     along_mm: float = 0.0,
+    overrides: tuple = (),
 ) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
@@ -81,7 +85,7 @@ def evaluate(
         cal = calibrate(
             Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select().decimated(step)]
         )
-        model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme)
+        model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme, **dict(overrides))
         out_row["verdict"] = cal.report.verdict
         out_row["arch_fitted"] = model.arch is not None
         out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
@@ -118,15 +122,17 @@ def evaluate(
                 out_row[f"{trial}_{name}_seen"] = np.array(seen)  # the same digit's tip with every marker seen
                 out_row[f"{trial}_{name}_hidden_sse"] = (np.array(sse), np.array(n_hidden))
                 for group, joints in COVERAGE_GROUPS.items():  # how honest the SD is: truth within +-1.96 SD
-                    inside, inside_hidden, sd_seen, sd_hidden = [], [], [], []
+                    inside, inside_hidden, sd_seen, sd_hidden, inside_many = [], [], [], [], []
                     for j in joints:
                         i, d = STATE_INDEX[j], j[0]
-                        miss = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1)
+                        n_miss = (~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1)
+                        miss = n_miss > 0
                         ok = np.isfinite(res.states[:, i]) & np.isfinite(res.sd[:, i])
                         err = np.abs(np.degrees(res.states[:, i]) - ang[:, i])
                         sd = np.degrees(res.sd[:, i])
                         inside.append((err <= 1.96 * sd)[ok])
                         inside_hidden.append((err <= 1.96 * sd)[ok & miss])
+                        inside_many.append((err <= 1.96 * sd)[ok & (n_miss >= 2)])
                         sd_seen.append(sd[ok & ~miss])
                         sd_hidden.append(sd[ok & miss])
                     out_row[f"{trial}_{name}_cov_{group}"] = (
@@ -134,6 +140,7 @@ def evaluate(
                         np.concatenate(inside_hidden),
                         np.concatenate(sd_seen),
                         np.concatenate(sd_hidden),
+                        np.concatenate(inside_many),
                     )
                 if trial == "pinch" and name == "fwd":
                     contact = []
@@ -171,10 +178,11 @@ def main(
     step: int = 1,
     soft_tissue: float = 0.0,
     along_mm: float = 0.0,
+    overrides: tuple = (),
 ) -> None:
     seeds = range(first_seed, first_seed + n)
     jobs = [
-        (s, h, limits, arch, scheme, tips_first, noise_mm, step, soft_tissue, along_mm)
+        (s, h, limits, arch, scheme, tips_first, noise_mm, step, soft_tissue, along_mm, overrides)
         for s in seeds
         for h in ("right", "left")
     ]
@@ -183,7 +191,8 @@ def main(
     print(f"{len(rows)} subject-hands (seeds {seeds[0]}-{seeds[-1]}, right and left), joint limits "
           f"{'on' if limits else 'off'}, palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
           f"occlusions {'tips first' if tips_first else 'even'}, marker noise {noise_mm:g} mm, "
-          f"capture {120 / step:g} Hz, soft tissue {soft_tissue:g}, joint markers off their joints {along_mm:g} mm SD")  # fmt: skip
+          f"capture {120 / step:g} Hz, soft tissue {soft_tissue:g}, joint markers off their joints {along_mm:g} mm SD"
+          + "".join(f", {k}={v}" for k, v in overrides))  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
     fitted = [r for r in rows if r["arch_fitted"]]
@@ -228,7 +237,8 @@ def main(
         print("  all subjects' hidden frames pooled T I M R L, smoothed / forward: "
               + " ".join(f"{v:4.2f}" for v in pooled["sm"] / pooled["fwd"]))  # fmt: skip
     print(
-        "+-1.96 SD coverage of the true angle (all frames / frames the digit has a marker hidden); mean SD seen / hidden:"
+        "+-1.96 SD coverage of the true angle (all frames / frames the digit has a marker hidden / two or more, of so "
+        "many frames); mean SD seen / hidden:"
     )
     for name, label in (("fwd", "forward"), ("sm", "smoothed")):
         for group in COVERAGE_GROUPS:
@@ -237,11 +247,13 @@ def main(
             hidden = np.concatenate([q[1] for q in parts])
             sd_seen = np.concatenate([q[2] for q in parts])
             sd_hidden = np.concatenate([q[3] for q in parts])
+            many = np.concatenate([q[4] for q in parts])
             per_subject = [q[0].mean() for q in parts]
             worst = int(np.argmin(per_subject))
             who = rows[worst // 2]
             print(
-                f"  {label:8s} {group:10s} {100 * inside.mean():5.1f} % / {100 * hidden.mean():5.1f} % "
+                f"  {label:8s} {group:10s} {100 * inside.mean():5.1f} % / {100 * hidden.mean():5.1f} % / "
+                f"{100 * many.mean():5.1f} % of {len(many):5d} "
                 f"(worst subject-trial {100 * per_subject[worst]:5.1f} %, seed {who['seed']} {who['hand']} "
                 f"{('pinch', 'grasp')[worst % 2]}); SD {sd_seen.mean():4.2f} / {sd_hidden.mean():4.2f} deg"
             )
@@ -279,7 +291,16 @@ if __name__ == "__main__":
         default=0.0,
         help="joint markers placed off their joints along the digit, SD (mm); the model has no such offset",
     )
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="tracker options other than the defaults (TrackerOptions fields), as eval_realdata.py's",
+    )
     a = ap.parse_args()
+    from eval_realdata import option_overrides
+
     main(
         a.n_subjects,
         not a.no_limits,
@@ -292,4 +313,5 @@ if __name__ == "__main__":
         a.rate_step,
         a.soft_tissue,
         a.along_mm,
+        tuple(option_overrides(a.set).items()),
     )

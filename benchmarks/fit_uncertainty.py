@@ -32,7 +32,8 @@ TARGET = 0.95
 
 
 def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False, step: int = 1) -> dict:
-    """{(pass, group): (abs error deg, raw SD deg, hidden)} over pinch and grasp of one subject-hand, its
+    """{(pass, group): (abs error deg, raw SD deg, markers of the digit hidden)} over pinch and grasp of one
+    subject-hand, its
     occlusions spread evenly over the digit markers or lost tips first (``simulate_session``'s ``tips_first``);
     every ``step``-th frame of its trials (the capture rate divided by ``step``), the calibration's too."""
     from handtrack.calibration.calibrate import calibrate
@@ -62,7 +63,7 @@ def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False
                 for group, joints in GROUPS.items():
                     for j in joints:
                         i = STATE_INDEX[j]
-                        hidden = ~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(j[0])]].all(axis=1)
+                        hidden = (~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(j[0])]]).sum(axis=1)
                         ok = np.isfinite(res.states[:, i]) & np.isfinite(res.sd[:, i])
                         err = np.abs(np.degrees(res.states[:, i]) - truth[:, i])[ok]
                         parts = out.setdefault((name, group), ([], [], []))
@@ -72,11 +73,13 @@ def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False
     return {key: tuple(np.concatenate(v) for v in parts) for key, parts in out.items()}
 
 
-def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, float, float, float, float]:
-    """(k, c, k hidden, coverage seen, coverage hidden). (k, c) on the frames the digit is seen whole: of the
-    grid points whose coverage is within half a percent of TARGET, the one with the smallest mean SD (the
-    sharpest honest SD), else the closest. c stands for the calibration's bias, the same whether a marker is
-    hidden or not, so on the hidden frames only k is refitted, the same way."""
+def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, ...]:
+    """(k, c, k hidden, k many, coverage seen, coverage hidden, coverage many); ``hidden`` counts the digit's
+    markers hidden on each frame. (k, c) on the frames the digit is seen whole: of the grid points whose coverage
+    is within half a percent of TARGET, the one with the smallest mean SD (the sharpest honest SD), else the
+    closest. c stands for the calibration's bias, the same whether a marker is hidden or not, so on the hidden
+    frames only k is refitted, the same way: k hidden on every frame with a marker hidden, k many on those with two
+    or more (a few percent of them, where one k hidden covered 72-92 % for some groups)."""
 
     def best(e, s_, ks, cs):
         rows = []
@@ -89,12 +92,21 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, flo
         return k, c
 
     ks = np.arange(0.2, 3.01, 0.05)
-    seen = ~hidden
+    seen, many = hidden == 0, hidden >= 2
+    hidden = hidden >= 1
     k, c = best(err[seen], sd[seen], ks, np.arange(0.0, 6.01, 0.1))
     kh, _ = best(err[hidden], sd[hidden], ks, [c])
+    km, _ = best(err[many], sd[many], ks, [c]) if many.any() else (kh, c)
     cov = (err[seen] <= 1.96 * np.sqrt((k * sd[seen]) ** 2 + c**2)).mean()
-    cov_h = (err[hidden] <= 1.96 * np.sqrt((kh * sd[hidden]) ** 2 + c**2)).mean()
-    return k, c, kh, float(cov), float(cov_h)
+    cov_h = (err[hidden] <= 1.96 * np.sqrt((np.where(many[hidden], km, kh) * sd[hidden]) ** 2 + c**2)).mean()
+    cov_m = (err[many] <= 1.96 * np.sqrt((km * sd[many]) ** 2 + c**2)).mean() if many.any() else np.nan
+    return k, c, kh, km, float(cov), float(cov_h), float(cov_m)
+
+
+def k_of(hidden: np.ndarray, kchm: tuple) -> np.ndarray:
+    """Per frame the table's factor (``kchm`` = (k, c, k hidden, k many)) for its count of hidden markers."""
+    k, _, kh, km = kchm
+    return np.where(hidden >= 2, km, np.where(hidden >= 1, kh, k))
 
 
 OCCLUSIONS = {"even": (False,), "tips": (True,), "both": (False, True)}
@@ -104,10 +116,9 @@ def rate_exponent(
     err: np.ndarray, sd: np.ndarray, hidden: np.ndarray, kch: tuple, step: int
 ) -> tuple[float, float, float]:
     """(p, coverage with p = 0, coverage with p): the exponent of ``uncertainty.rate_scale`` that brings the
-    table's SD (``kch`` = (k, c, k hidden), fitted at the simulator's rate) back to TARGET coverage over all frames
+    table's SD (``kch`` = (k, c, k hidden, k many), fitted at the simulator's rate) back to TARGET coverage over all frames
     ``step`` times slower, on a grid of 0.01; never below 0 (a slower camera does not make the angles surer)."""
-    k, c, kh = kch
-    width = np.sqrt((np.where(hidden, kh, k) * sd) ** 2 + c**2)
+    width = np.sqrt((k_of(hidden, kch) * sd) ** 2 + kch[1] ** 2)
     ps = np.arange(0.0, 1.51, 0.01)
     cov = np.array([(err <= 1.96 * step**p * width).mean() for p in ps])
     i = int(np.argmax(cov >= TARGET)) if (cov >= TARGET).any() else len(ps) - 1
@@ -148,14 +159,15 @@ def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cac
             exps.setdefault(key[0], {})[key[1]] = round(p, 2)
         print(f"RATE_EXPONENT[{scheme!r}] = " + repr(exps))
         return
-    table: dict[str, dict[str, tuple[float, float, float]]] = {}
+    table: dict[str, dict[str, tuple[float, float, float, float]]] = {}
     for key in rows[0]:
         err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
-        k, c, kh, cov, cov_h = fit(err, sd, hidden)
+        k, c, kh, km, cov, cov_h, cov_m = fit(err, sd, hidden)
         raw = (err <= 1.96 * sd).mean()
         print(f"  {key[0]:8s} {key[1]:10s} raw {100 * raw:5.1f} % -> k {k:.2f}, c {c:.1f} deg: {100 * cov:5.1f} % seen; "
-              f"k hidden {kh:.2f}: {100 * cov_h:5.1f} % of {100 * hidden.mean():4.1f} % frames hidden")  # fmt: skip
-        table.setdefault(key[0], {})[key[1]] = (round(k, 2), round(c, 1), round(kh, 2))
+              f"k hidden {kh:.2f}: {100 * cov_h:5.1f} % of {100 * (hidden >= 1).mean():4.1f} % frames hidden; "
+              f"k many {km:.2f}: {100 * cov_m:5.1f} % of {100 * (hidden >= 2).mean():4.2f} % with 2+")  # fmt: skip
+        table.setdefault(key[0], {})[key[1]] = (round(k, 2), round(c, 1), round(kh, 2), round(km, 2))
     print(f"CALIBRATION[{scheme!r}] = " + repr(table))
 
 

@@ -153,7 +153,9 @@ def track(
         states, sd, _ = smooth_trial(lambda: Tracker(model, data.rate_hz, options), pts, forward=(tracker, log))
         if tracker.options.sd_calibration:
             ms = model.marker_set
-            hidden = np.stack([~np.isfinite(pts[:, ms.digit_rows(d)]).all(axis=(1, 2)) for d in DIGITS], axis=1)
+            hidden = np.stack(
+                [(~np.isfinite(pts[:, ms.digit_rows(d)]).all(axis=2)).sum(axis=1) for d in DIGITS], axis=1
+            )
             scheme = tracker.options.scheme
             scale = sd_scale(model, data.rate_hz, scheme=scheme, smoothed=True)
             sd = calibrated_sd(sd, smoothed=True, scheme=scheme, hidden=hidden, noise=scale)

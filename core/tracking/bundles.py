@@ -48,6 +48,7 @@ class FilterBank(NamedTuple):
     sd_k: np.ndarray  # (29,) calibrated SD factor
     sd_c: np.ndarray  # (29,) calibrated SD floor (mm, rad)
     sd_kh: np.ndarray  # (29,) the factor on a frame the state's digit has a marker hidden (same floor)
+    sd_km: np.ndarray  # (29,) the factor on a frame it has two or more hidden (same floor)
     sd_digit: np.ndarray  # (29,) int64 each state's digit (index in DIGITS; -1: root, wrist, arch)
 
 

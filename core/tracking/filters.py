@@ -136,7 +136,7 @@ def build_bank(
         sd_filter[s.idx] = k
         sd_row[s.idx] = np.arange(len(s.idx))
     scale = sd_scale(model, 1.0 / dt, scheme=opts.scheme)
-    k_sd, c_sd, kh_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme, noise=scale)
+    k_sd, c_sd, kh_sd, km_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme, noise=scale)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):
@@ -162,5 +162,6 @@ def build_bank(
         sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),
         sd_c=np.ascontiguousarray(c_sd, dtype=np.float64),
         sd_kh=np.ascontiguousarray(kh_sd, dtype=np.float64),
+        sd_km=np.ascontiguousarray(km_sd, dtype=np.float64),
         sd_digit=STATE_DIGIT.astype(np.int64),
     )

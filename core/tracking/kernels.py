@@ -247,8 +247,8 @@ def pack_covariances(p3, sizes, out) -> None:
 @numba.njit(cache=True, nogil=True, inline="always")
 def log_sd(bank, book, degrees_from, out) -> None:
     """``out`` (29,): the calibrated SD of every state after this frame (``uncertainty.sd_from_covariance``)."""
-    sd_from_covariance(bank.p3, bank.sd_filter, bank.sd_row, bank.sd_k, bank.sd_c, bank.sd_kh, bank.sd_digit,
-                       book.digit_rows, book.valid, degrees_from, out)  # fmt: skip
+    sd_from_covariance(bank.p3, bank.sd_filter, bank.sd_row, bank.sd_k, bank.sd_c, bank.sd_kh, bank.sd_km,
+                       bank.sd_digit, book.digit_rows, book.valid, degrees_from, out)  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

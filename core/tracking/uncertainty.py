@@ -13,7 +13,13 @@ filter's own part. A frame on which the joint's digit has a marker hidden gets a
 (the same ``c_g``: the calibration's bias does not change with the gap): while a fingertip is lost
 the joint runs on the coupling and its error grows faster than the filter's covariance, more so in
 the long gaps of real grasping (the thumb tip lost for 20-70 frames), and one ``k`` cannot cover both
-(fitted for both the thumb IP covered 97.9 % of all frames and 92.2 % of its hidden ones). They are
+(fitted for both the thumb IP covered 97.9 % of all frames and 92.2 % of its hidden ones). A frame on which two
+or more of the digit's markers are hidden gets a third, ``k_g''``: with only its knuckle marker seen a finger
+coasts on the random walk through whatever it does meanwhile, and one ``k_g'`` fitted on all hidden frames (most
+of them one marker short) covered 86-93 % of these for the PIP and the thumb IP on the evaluation population
+(seeds 0-9), down to 71 % with three hidden. It covers these frames as a group, not every gap: a ring finger
+whose PIP, DIP and tip markers were hidden for 17 frames of a 160 deg/s flexion (seed 28 right, pinch) still read
+about 2 deg of SD on an MCP 12 deg off (the filter's own SD, 4.8 deg, was closer). They are
 fitted, forward and smoothed apart, on a
 *training* population of simulated subjects (``benchmarks/fit_uncertainty.py``: seeds 100-119,
 both hands, each with evenly spread and with tips-first occlusions) so that the true angle lies
@@ -62,45 +68,49 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "thumb IP": ("T_IP_flex",),
 }
 
-# (k, c_deg, k_hidden) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --occlusions both
+# (k, c_deg, k_hidden, k_many) per scheme, pass and group: printed by benchmarks/fit_uncertainty.py 20 --occlusions both
 # [--scheme cascade], fitted on seeds 100-119, both hands, each with even and with tips-first occlusions (80 simulated
 # sessions), pinch and grasp, with the fingers' skin slide off (TrackerOptions). The cascade's were refitted with the
 # knuckle marker's own noise (knuckle_sd_mm 1.8), which left the full filter's within target (92.0-97.7 %) but took
 # the cascade's finger MCP to 84 %: its errors grew there, its SDs did not (the cascade fixes the wrist from the palm,
 # index and middle markers alone, which may be why; not measured). The two filters' raw SDs differ: the full
 # filter's cover 99.6-100 % in every group; the cascade's 90-93 % for MCP (whose error there is mostly a per-trial
-# bias), so each scheme has its own factors.
-CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float]]]] = {
+# bias), so each scheme has its own factors. Both refitted with k_many (two or more of the digit's markers hidden:
+# 0.4 % of the finger frames, 0.7 % of the thumb's): the cascade's (k, c, k_hidden) came out as they were; the full
+# filter's, last fitted before the knuckle marker's own noise, moved (forward finger MCP k_hidden 0.4 -> 0.35, PIP
+# (0.45, 0.5) -> (0.5, 0.3), thumb MCP c 0.1 -> 0; smoothed finger MCP (0.55, 0.0, 0.55) -> (0.3, 0.3, 0.35), PIP
+# (0.35, 0.5, 0.4) -> (0.4, 0.4, 0.45)). RATE_EXPONENT and MISFIT_GAIN_PER_MM below were fitted with the earlier table.
+CALIBRATION: dict[str, dict[str, dict[str, tuple[float, float, float, float]]]] = {
     "full": {
         "forward": {
-            "finger MCP": (0.3, 0.4, 0.4),
-            "finger PIP": (0.45, 0.5, 0.5),
-            "finger DIP": (0.5, 0.4, 0.65),
-            "thumb MCP": (0.55, 0.1, 0.55),
-            "thumb IP": (0.35, 0.8, 0.7),
+            "finger MCP": (0.3, 0.4, 0.35, 0.45),
+            "finger PIP": (0.5, 0.3, 0.5, 0.7),
+            "finger DIP": (0.5, 0.4, 0.65, 0.95),
+            "thumb MCP": (0.55, 0.0, 0.55, 0.7),
+            "thumb IP": (0.35, 0.8, 0.7, 0.85),
         },
         "smoothed": {
-            "finger MCP": (0.55, 0.0, 0.55),
-            "finger PIP": (0.35, 0.5, 0.4),
-            "finger DIP": (0.35, 0.6, 0.5),
-            "thumb MCP": (0.2, 0.6, 0.3),
-            "thumb IP": (0.5, 0.0, 0.65),
+            "finger MCP": (0.3, 0.3, 0.35, 0.4),
+            "finger PIP": (0.4, 0.4, 0.45, 0.55),
+            "finger DIP": (0.35, 0.6, 0.5, 0.75),
+            "thumb MCP": (0.2, 0.6, 0.3, 0.5),
+            "thumb IP": (0.5, 0.0, 0.65, 0.85),
         },
     },
     "cascade": {
         "forward": {
-            "finger MCP": (0.45, 0.8, 0.45),
-            "finger PIP": (0.5, 0.6, 0.55),
-            "finger DIP": (0.4, 0.8, 0.6),
-            "thumb MCP": (0.25, 0.8, 0.4),
-            "thumb IP": (0.3, 0.9, 0.7),
+            "finger MCP": (0.45, 0.8, 0.45, 0.5),
+            "finger PIP": (0.5, 0.6, 0.55, 0.85),
+            "finger DIP": (0.4, 0.8, 0.6, 0.95),
+            "thumb MCP": (0.25, 0.8, 0.4, 0.65),
+            "thumb IP": (0.3, 0.9, 0.7, 0.95),
         },
         "smoothed": {
-            "finger MCP": (0.5, 0.6, 0.45),
-            "finger PIP": (0.25, 0.7, 0.4),
-            "finger DIP": (0.5, 0.1, 0.65),
-            "thumb MCP": (0.45, 0.4, 0.5),
-            "thumb IP": (0.5, 0.2, 0.7),
+            "finger MCP": (0.5, 0.6, 0.45, 0.45),
+            "finger PIP": (0.25, 0.7, 0.4, 0.55),
+            "finger DIP": (0.5, 0.1, 0.65, 0.95),
+            "thumb MCP": (0.45, 0.4, 0.5, 0.65),
+            "thumb IP": (0.5, 0.2, 0.7, 0.9),
         },
     },
 }
@@ -185,14 +195,14 @@ def noise_scale(model) -> float:
     return max(1.0, float(noise) / NOISE_REF_MM)
 
 
-def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(k, c, k hidden) per state, internal units."""
-    k, c, kh = np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
-    for g, (kg, cg, khg) in CALIBRATION[scheme]["smoothed" if smoothed else "forward"].items():
+def _factors(scheme: str, smoothed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(k, c, k hidden, k many) per state, internal units."""
+    k, c, kh, km = np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES), np.ones(N_STATES)
+    for g, (kg, cg, khg, kmg) in CALIBRATION[scheme]["smoothed" if smoothed else "forward"].items():
         for name in GROUPS[g]:
             i = STATE_INDEX[name]
-            k[i], c[i], kh[i] = kg, np.radians(cg), khg
-    return k, c, kh
+            k[i], c[i], kh[i], km[i] = kg, np.radians(cg), khg, kmg
+    return k, c, kh, km
 
 
 _FACTORS = {(scheme, smoothed): _factors(scheme, smoothed) for scheme in CALIBRATION for smoothed in (False, True)}
@@ -213,40 +223,44 @@ def calibrated_sd(
 ) -> np.ndarray:
     """The reported SD (same shape, mm and rad) from the filter's or the smoother's (``sd_rad``: (..., 29)) of a
     ``scheme`` (TrackerOptions.scheme, whose default is stated there only). ``hidden`` (..., 5), per digit of
-    DIGITS: the digit has a marker hidden on that frame (None: every digit seen). ``noise``: :func:`sd_scale` (or
-    :func:`noise_scale`), a scalar or per state."""
-    k, c, kh = (noise * f for f in _FACTORS[scheme, smoothed])
+    DIGITS: how many of its markers are hidden on that frame (True counts as one; None: every digit seen).
+    ``noise``: :func:`sd_scale` (or :func:`noise_scale`), a scalar or per state."""
+    k, c, kh, km = (noise * f for f in _FACTORS[scheme, smoothed])
     if hidden is not None:
-        on = np.take(np.asarray(hidden, bool), np.maximum(STATE_DIGIT, 0), axis=-1) & (STATE_DIGIT >= 0)
-        k = np.where(on, kh, k)
+        n = np.take(np.asarray(hidden, np.int64), np.maximum(STATE_DIGIT, 0), axis=-1) * (STATE_DIGIT >= 0)
+        k = np.where(n >= 2, km, np.where(n >= 1, kh, k))
     return np.sqrt((k * sd_rad) ** 2 + c**2)
 
 
 def factors(
     *, scheme: str, smoothed: bool = False, calibrated: bool = True, noise: float | np.ndarray = 1.0
 ) -> tuple[np.ndarray, ...]:
-    """(k, c in internal units, k hidden) per state for a ``scheme``, each times ``noise`` (:func:`sd_scale`, a
-    scalar or per state); the identity when not ``calibrated``."""
+    """(k, c in internal units, k hidden, k many) per state for a ``scheme``, each times ``noise`` (:func:`sd_scale`,
+    a scalar or per state); the identity when not ``calibrated``."""
     if not calibrated:
-        return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES)
+        return np.ones(N_STATES), np.zeros(N_STATES), np.ones(N_STATES), np.ones(N_STATES)
     return tuple(noise * f for f in _FACTORS[scheme, smoothed])
 
 
 @numba.njit(cache=True, nogil=True)
-def sd_from_covariance(p3, sd_filter, sd_row, k, c, kh, state_digit, digit_rows, valid, degrees_from, out) -> None:
+def sd_from_covariance(p3, sd_filter, sd_row, k, c, kh, km, state_digit, digit_rows, valid, degrees_from, out) -> None:
     """``out`` (29,) = sqrt((k sqrt(P_ii))^2 + c^2) per state from the filters' covariances, with ``kh`` for ``k``
     where the state's digit (``state_digit``; rows ``digit_rows`` (D, K), -1 padded) has a marker not ``valid``
-    this frame; states from ``degrees_from`` on are converted to degrees (the CSVs' units; a value past the end
-    converts none)."""
+    this frame, ``km`` where it has two or more; states from ``degrees_from`` on are converted to degrees (the
+    CSVs' units; a value past the end converts none)."""
     for s in range(out.shape[0]):
         v = p3[sd_filter[s], sd_row[s], sd_row[s]]
         ks = k[s]
         d = state_digit[s]
         if d >= 0:
+            n = 0
             for j in range(digit_rows.shape[1]):
                 r = digit_rows[d, j]
                 if r >= 0 and not valid[r]:
-                    ks = kh[s]
-                    break
+                    n += 1
+            if n >= 2:
+                ks = km[s]
+            elif n == 1:
+                ks = kh[s]
         x = np.sqrt(ks * ks * v + c[s] * c[s])
         out[s] = x * 57.29577951308232 if s >= degrees_from else x

@@ -130,7 +130,7 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
     res = track(model, data)
     raw = track(model, data, TrackerOptions(sd_calibration=False))
     vis = data.visible()
-    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
     unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=1.0)
     for group, joints in GROUPS.items():
         idx = [STATE_INDEX[j] for j in joints]
@@ -209,7 +209,7 @@ def _coverage(model, data, truth, res, noise_before) -> tuple[dict[str, float], 
 
     raw = track(model, data, TrackerOptions(sd_calibration=False))
     vis = data.visible()
-    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
     before = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_before)
     inside, inside_before = {}, {}
     for group, joints in GROUPS.items():

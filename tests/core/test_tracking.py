@@ -430,7 +430,7 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 @pytest.mark.parametrize("step", [1, 2], ids=["120Hz", "60Hz"])
 def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's and the pass's own (k, c), and k hidden
-    in place of k on the frames the joint's digit has a marker hidden; --raw-sd (sd_calibration=False) gives the
+    in place of k on the frames the joint's digit has a marker hidden (k many where two or more); --raw-sd (sd_calibration=False) gives the
     filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``), the misfit scale
     of the joint's digit (``misfit_scale``) and, for a camera slower than the training population's 120 Hz (here
     every 2nd frame), (120 / rate) ** p of the group."""
@@ -450,20 +450,20 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
     cal = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
     vis = data.visible()
-    hidden = np.stack([~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]].all(axis=1) for d in DIGITS], 1)
+    hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
     scale = sd_scale(model, data.rate_hz, scheme=scheme, smoothed=smooth)
     expected = calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden, noise=scale)
     np.testing.assert_allclose(cal.sd, expected, rtol=1e-12)
     passed = "smoothed" if smooth else "forward"
     for group, digit in (("finger PIP", "I"), ("thumb IP", "T")):
-        k, c, kh = CALIBRATION[scheme][passed][group]
+        k, c, kh, km = CALIBRATION[scheme][passed][group]
         i = STATE_INDEX[GROUPS[group][0]]
         base = noise_scale(model) * misfit_scale(model, scheme=scheme, smoothed=smooth)[i]
         s = base * step ** RATE_EXPONENT[scheme][passed][group]
         assert (s > base) == (step > 1)
         h = hidden[:, DIGITS.index(digit)]
-        assert 0 < h.sum() < len(h)  # both kinds of frame are checked
-        expected = s * np.sqrt((np.where(h, kh, k) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
+        assert 0 < (h > 0).sum() < len(h)  # both kinds of frame are checked
+        expected = s * np.sqrt((np.where(h >= 2, km, np.where(h >= 1, kh, k)) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
         np.testing.assert_allclose(cal.sd[:, i], expected, rtol=1e-12)
     j = STATE_INDEX["wrist_flex"]  # outside the calibrated groups: the filter's own
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
