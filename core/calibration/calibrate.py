@@ -172,6 +172,11 @@ def _central_frame(g, fallback: int) -> int:
 # Over the 40 population subject-hands (eval_population.py 20) the worst fingertip went 1.39 / 1.42 -> 1.28 / 1.30 mm
 # with even occlusions and 1.76 / 1.76 -> 1.43 / 1.43 mm with tips-first ones, for 4.1 -> 5.8 s on the sample trial
 # (4.1 s again once the finite differences were grouped, fit.marker_dependence).
+# Picking half of them by posture instead (farthest-point in the digit markers' canonical coordinates), so that
+# long rests count less, was tried: the real placements' little PIPs in the Pinky trials went 0.72 / 0.82 -> 0.92 /
+# 0.92 against their marker lines, but a middle DIP fell 0.93 -> 0.90 and a thumb to 3.2 mm RMS, and the population's
+# worst tip went 1.24 -> 1.38 mm (seeds 0-19; with a quarter picked so, 1.60: one ring finger's offsets across the
+# digit moved with which frames were picked). Not kept.
 CALIBRATION_FRAMES = 480
 
 
