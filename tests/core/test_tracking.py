@@ -469,6 +469,40 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     np.testing.assert_array_equal(cal.sd[:, j], raw.sd[:, j])
 
 
+@pytest.mark.parametrize("smooth", [False, True])
+def test_a_digit_with_two_or_more_markers_hidden_reports_the_k_many_sd(session, smooth):
+    """Where two or more of a digit's markers are hidden the reported SD takes ``k many`` (wider than ``k hidden`` in
+    every calibrated group of the full filter), where one is, ``k hidden``: the compiled frame loop (forward) and the
+    smoother's path agree with ``calibrated_sd`` given each digit's count of hidden markers. The index's PIP, DIP and
+    nail markers are hidden for 30 frames, its nail alone for 30 more."""
+    from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd, sd_scale
+
+    passed = "smoothed" if smooth else "forward"
+    for group, (_, _, kh, km) in CALIBRATION["full"][passed].items():
+        assert km > kh, group
+    out, model = session
+    data = read_trial(out / "pinch.c3d").select()
+    pts = data.points.copy()
+    rows = [MARKER_INDEX[lab] for lab in digit_marker_labels("I")]
+    pts[300:330, rows[1:]] = np.nan
+    pts[400:430, rows[3]] = np.nan
+    data = replace(data, points=pts)
+    raw = track(model, data, TrackerOptions(sd_calibration=False), smooth=smooth)
+    cal = track(model, data, TrackerOptions(), smooth=smooth)
+    vis = data.visible()
+    hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
+    scale = sd_scale(model, data.rate_hz, scheme="full", smoothed=smooth)
+    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, scheme="full", smoothed=smooth, hidden=hidden,
+                                                     noise=scale), rtol=1e-12)  # fmt: skip
+    i = STATE_INDEX["I_PIP_flex"]
+    k, c, kh, km = CALIBRATION["full"][passed][next(g for g in GROUPS if "I_PIP_flex" in GROUPS[g])]
+    n = hidden[:, DIGITS.index("I")]
+    for frames, factor in ((np.flatnonzero(n >= 2), km), (np.flatnonzero(n == 1), kh), (np.flatnonzero(n == 0), k)):
+        assert len(frames) >= 25, factor  # each kind of frame is there (the 30-frame gaps, and the rest)
+        expected = scale[i] * np.sqrt((factor * raw.sd[frames, i]) ** 2 + np.radians(c) ** 2)
+        np.testing.assert_allclose(cal.sd[frames, i], expected, rtol=1e-12)
+
+
 def test_the_rate_scale_widens_below_the_training_rate_only():
     """1 at and above the training population's 120 Hz (a faster camera is not taken to make the angles surer),
     (120 / rate) ** p of the group below it (p >= 0), growing as the camera slows where p > 0; 1 outside the
