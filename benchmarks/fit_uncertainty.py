@@ -6,8 +6,9 @@ The table in uncertainty.py comes from the defaults: each subject (both hands) i
 population simulator with its occlusions spread evenly and again lost tips first, calibrated from its own trial,
 and its pinch and grasp tracked forward and smoothed with the filter's raw SDs (``--raw-sd``). Per joint group
 and pass, ``(k, c)`` of ``sd = sqrt((k sd_filter)^2 + c^2)`` are chosen on a grid on the frames the digit is
-seen whole, and ``k hidden`` (the same ``c``) on those it has a marker hidden, each so that the true angle lies
-within +-1.96 SD on 95 % of them with the smallest SD that does (``fit``). Prints the CALIBRATION table to
+seen whole, ``k hidden`` (the same ``c``) on those it has a marker hidden and ``k many`` on those it has two or
+more hidden, each so that the true angle lies within +-1.96 SD on 95 % of them with the smallest SD that does
+(``fit``). Prints the CALIBRATION table to
 paste; the acceptance figures are then measured on other seeds by benchmarks/eval_population.py.
 """
 
