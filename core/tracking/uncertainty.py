@@ -32,7 +32,7 @@ gets errors that grow with it while the filter's covariance barely moves (its me
 ``marker_sd_mm``, 0.6 mm): at 0.6 mm the same factors covered 80-82 % of the frames. The calibration's error
 grows with it too (one subject's middle fingertip, 1.0 mm off on average at 0.4 mm of noise, 1.6 mm at 0.6). So
 the whole SD is multiplied by :func:`noise_scale`, the calibration trial's own noise (``MarkerData.noise_sd_mm``,
-stored in the model) over the training population's, never below 1: ``k``, ``k hidden`` and ``c`` alike.
+stored in the model) over the training population's, never below 1: ``k``, ``k hidden``, ``k many`` and ``c`` alike.
 
 The training population is captured at 120 Hz (``RATE_REF_HZ``). A slower camera sees each motion in fewer,
 farther-apart samples: at 60 Hz the angle errors grew 1.2-1.35x and the reported SDs only 1.05-1.2x (much of
