@@ -17,7 +17,7 @@ the long gaps of real grasping (the thumb tip lost for 20-70 frames), and one ``
 or more of the digit's markers are hidden gets a third, ``k_g''``: with only its knuckle marker seen a finger
 coasts on the random walk through whatever it does meanwhile, and one ``k_g'`` fitted on all hidden frames (most
 of them one marker short) covered 86-93 % of these for the PIP and the thumb IP on the evaluation population
-(seeds 0-9), down to 71 % with three hidden. It covers these frames as a group, not every gap: a ring finger
+(seeds 0-9, even and tips-first occlusions), the thumb IP 71 % with three hidden (42 frames). It covers these frames as a group, not every gap: a ring finger
 whose PIP, DIP and tip markers were hidden for 17 frames of a 160 deg/s flexion (seed 28 right, pinch) still read
 about 2 deg of SD on an MCP 12 deg off (the filter's own SD, 4.8 deg, was closer). They are
 fitted, forward and smoothed apart, on a
