@@ -85,7 +85,7 @@ def evaluate(
         cal = calibrate(
             Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select().decimated(step)]
         )
-        model, opts = cal.model, TrackerOptions(joint_limits=limits, scheme=scheme, **dict(overrides))
+        model, opts = cal.model, TrackerOptions(**{"joint_limits": limits, "scheme": scheme, **dict(overrides)})
         out_row["verdict"] = cal.report.verdict
         out_row["arch_fitted"] = model.arch is not None
         out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
