@@ -80,7 +80,8 @@ def fit(err: np.ndarray, sd: np.ndarray, hidden: np.ndarray) -> tuple[float, ...
     is within half a percent of TARGET, the one with the smallest mean SD (the sharpest honest SD), else the
     closest. c stands for the calibration's bias, the same whether a marker is hidden or not, so on the hidden
     frames only k is refitted, the same way: k hidden on every frame with a marker hidden, k many on those with two
-    or more (a few percent of them, where one k hidden covered 72-92 % for some groups)."""
+    or more (a few percent of them, where one k hidden covered 85-98 % on the evaluation seeds, the thumb IP 71 %
+    with three hidden)."""
 
     def best(e, s_, ks, cs):
         rows = []
