@@ -293,7 +293,8 @@ if __name__ == "__main__":
     )
     ap.add_argument(
         "--set",
-        nargs="*",
+        action="extend",
+        nargs="+",
         default=[],
         metavar="NAME=VALUE",
         help="tracker options other than the defaults (TrackerOptions fields), as eval_realdata.py's",

@@ -26,8 +26,10 @@ model's). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth``
 a tracker option (a ``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``.
 
 ``--all`` calibrates each of the 18 trials on itself; with ``--placements`` the 18 are grouped by marker placement
-(the forearm markers' spacing, as above; the digit markers' spacing in the groups agrees within 0.5 mm, so they are
-placements shared by several tasks: 9 of them) and each placement is calibrated once, on all of its trials.
+(the forearm markers' spacing, as above: 9 placements, several shared by more than one task; the digit markers'
+spacing mostly agrees within a group, within 0.85 mm in the group of five and 1-2.3 mm in three others, but the thumb
+IP-tip spacing of Middle_flexion_trial2 and Pinky_flexion_trial1 differs by 4.5 mm, so that pair may be two placements)
+and each placement is calibrated once, on all of its trials.
 """
 
 from __future__ import annotations
@@ -271,7 +273,14 @@ def main() -> int:
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES, help="the tracker's filter layout")
     ap.add_argument("--smooth", action="store_true", help="track with the smoother (track --smooth)")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a tracker option (repeatable)")
+    ap.add_argument(
+        "--set",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="NAME=VALUE",
+        help="tracker options (several after one --set, or --set repeated)",
+    )
     args = ap.parse_args()
     OVERRIDES.update(option_overrides(args.set))
     if args.all:
