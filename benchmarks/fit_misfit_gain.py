@@ -2,7 +2,7 @@
 markers slide on the skin.
 
 Run: .venv/bin/python benchmarks/fit_misfit_gain.py [N] [--first-seed 100] [--scheme full|cascade]
-         [--levels 0,0.5,1] [--cache FILE]                 (default 10 subjects from seed 100, both hands;
+         [--process constant_velocity|random_walk] [--levels 0,0.5,1] [--cache FILE]                 (default 10 subjects from seed 100, both hands;
          the full filter's table: 20)
 Each subject-hand is simulated by the population simulator at each skin-slide level (``simulate_session``'s
 ``soft_tissue``: 0, 0.5 and 1 times ``core.simulate.population.STA_MM_PER_RAD``), calibrated from its own trial,
@@ -35,7 +35,7 @@ TARGET = 0.95
 GAINS = np.round(np.arange(0.0, 12.01, 0.1), 1)
 
 
-def collect(seed: int, hand: str, level: float, scheme: str) -> dict:
+def collect(seed: int, hand: str, level: float, scheme: str, process: str) -> dict:
     """One subject-hand at one skin-slide level: its digits' residual and noise, and per (pass, group) the
     (digit, |error| deg, SD deg without the misfit scale) of every tracked frame."""
     from handtrack.calibration.calibrate import calibrate
@@ -67,8 +67,9 @@ def collect(seed: int, hand: str, level: float, scheme: str) -> dict:
             data = read_trial(folder / f"{trial}.c3d").select()
             truth = read_angles_csv(folder / "truth" / f"{trial}_angles.csv")[:, 2:-1]
             for name, smooth in (("forward", False), ("smoothed", True)):
-                res = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
-                unscaled = res.sd / uncertainty.misfit_scale(model, scheme=scheme, smoothed=smooth)  # before it
+                res = track(model, data, TrackerOptions(scheme=scheme, process=process), smooth=smooth)
+                before = uncertainty.misfit_scale(model, scheme=scheme, process=process, smoothed=smooth)
+                unscaled = res.sd / before  # before it
                 for group, joints in uncertainty.GROUPS.items():
                     for j in joints:
                         i = STATE_INDEX[j]
@@ -98,16 +99,20 @@ def fit(runs: list[dict], key: tuple[str, str]) -> tuple[float, dict[float, tupl
     return float(GAINS[gi]), {lv: (float(cov[lv][0]), float(cov[lv][gi])) for lv in levels}
 
 
-def main(n: int, first: int, scheme: str, levels: list[float], cache: str) -> None:
+def main(n: int, first: int, scheme: str, process: str, levels: list[float], cache: str) -> None:
     if cache and Path(cache).exists():
         runs = pickle.loads(Path(cache).read_bytes())
     else:
-        jobs = [(s, h, lv, scheme) for lv in levels for s in range(first, first + n) for h in ("right", "left")]
+        jobs = [
+            (s, h, lv, scheme, process) for lv in levels for s in range(first, first + n) for h in ("right", "left")
+        ]
         with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
             runs = list(pool.map(collect, *zip(*jobs)))
         if cache:
             Path(cache).write_bytes(pickle.dumps(runs))
-    print(f"{len(runs)} runs (seeds {first}-{first + n - 1}, both hands, skin-slide levels {levels}), scheme {scheme}")
+    print(
+        f"{len(runs)} runs (seeds {first}-{first + n - 1}, both hands, skin-slide levels {levels}), {scheme}, {process}"
+    )
     base = np.array([np.array(r["resid"]) / r["noise"] for r in runs if r["level"] == 0])
     if len(base):
         print("calibration residual per mm of noise, no slide, per digit T I M R L: median "
@@ -123,17 +128,20 @@ def main(n: int, first: int, scheme: str, levels: list[float], cache: str) -> No
         table.setdefault(key[0], {})[key[1]] = gain
         print(f"{key[0]:8s} {key[1]:10s} gain {gain:4.1f} per mm | "
               + " | ".join(f"level {lv:g}: {100 * b:.1f} -> {100 * a:.1f} %" for lv, (b, a) in cov.items()))  # fmt: skip
-    print(f'"{scheme}": {table}')
+    print(f'MISFIT_GAIN_PER_MM["{scheme}"]["{process}"] = {table}')
 
 
 if __name__ == "__main__":
     import argparse
 
+    from handtrack.tracking.options import PROCESS_MODELS, TrackerOptions
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("n_subjects", nargs="?", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--scheme", default="full", choices=("full", "cascade"))
+    ap.add_argument("--process", default=TrackerOptions().process, choices=PROCESS_MODELS)
     ap.add_argument("--levels", default="0,0.5,1", help="skin-slide levels, comma-separated")
     ap.add_argument("--cache", default="", help="pickle of the collected runs: read if present, else written")
     a = ap.parse_args()
-    main(a.n_subjects, a.first_seed, a.scheme, [float(v) for v in a.levels.split(",")], a.cache)
+    main(a.n_subjects, a.first_seed, a.scheme, a.process, [float(v) for v in a.levels.split(",")], a.cache)

@@ -1,7 +1,8 @@
 """Fit the per-group SD calibration of core/tracking/uncertainty.py on a training population.
 
 Run: .venv/bin/python benchmarks/fit_uncertainty.py [N] [--first-seed 100] [--scheme full|cascade]
-         [--occlusions even|tips|both] [--cache FILE]          (default 20 subjects from seed 100, both)
+         [--process constant_velocity|random_walk] [--occlusions even|tips|both] [--cache FILE]
+         (default 20 subjects from seed 100, both occlusions, the default scheme and motion model)
 The table in uncertainty.py comes from the defaults: each subject (both hands) is simulated by the
 population simulator with its occlusions spread evenly and again lost tips first, calibrated from its own trial,
 and its pinch and grasp tracked forward and smoothed with the filter's raw SDs (``--raw-sd``). Per joint group
@@ -32,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 TARGET = 0.95
 
 
-def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False, step: int = 1) -> dict:
+def collect(seed: int, hand: str, scheme: str, process: str, tips_first: bool = False, step: int = 1) -> dict:
     """{(pass, group): (abs error deg, raw SD deg, markers of the digit hidden)} over pinch and grasp of one
     subject-hand, its
     occlusions spread evenly over the digit markers or lost tips first (``simulate_session``'s ``tips_first``);
@@ -60,7 +61,8 @@ def collect(seed: int, hand: str, scheme: str = "full", tips_first: bool = False
             truth = read_angles_csv(folder / "truth" / f"{trial}_angles.csv")[::step, 2:-1]
             vis = data.visible()
             for name, smooth in (("forward", False), ("smoothed", True)):
-                res = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
+                opts = TrackerOptions(sd_calibration=False, scheme=scheme, process=process)
+                res = track(model, data, opts, smooth=smooth)
                 for group, joints in GROUPS.items():
                     for j in joints:
                         i = STATE_INDEX[j]
@@ -127,9 +129,9 @@ def rate_exponent(
     return float(ps[i]), float(cov[0]), float(cov[i])
 
 
-def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cache: str = "", step: int = 1) -> None:
+def main(n: int, first: int, scheme: str, process: str, occlusions: str = "both", cache: str = "", step: int = 1):
     jobs = [
-        (s, h, scheme, t, step)
+        (s, h, scheme, process, t, step)
         for s in range(first, first + n)
         for h in ("right", "left")
         for t in OCCLUSIONS[occlusions]
@@ -138,28 +140,28 @@ def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cac
         with open(cache, "rb") as f:
             cached_jobs, rows = pickle.load(f)
         if cached_jobs != jobs:
-            raise SystemExit(f"{cache} holds other subjects, scheme or occlusions than asked for: remove it")
+            raise SystemExit(f"{cache} holds other subjects, scheme, motion model or occlusions than asked: remove it")
     else:
         with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
             rows = list(pool.map(collect, *zip(*jobs)))
         if cache:
             with open(cache, "wb") as f:
                 pickle.dump((jobs, rows), f)
-    print(f"{scheme} filter, fitted on seeds {first}-{first + n - 1}, both hands, occlusions {occlusions} "
+    print(f"{scheme} filter, {process}, fitted on seeds {first}-{first + n - 1}, both hands, occlusions {occlusions} "
           f"({len(rows)} simulated sessions), pinch and grasp")  # fmt: skip
     if step > 1:  # the rate exponents of the table fitted at the simulator's rate
         from handtrack.tracking.uncertainty import CALIBRATION
 
-        print(f"  every {step}th frame (the simulator's rate / {step}), with CALIBRATION[{scheme!r}]:")
+        print(f"  every {step}th frame (the simulator's rate / {step}), with CALIBRATION[{scheme!r}][{process!r}]:")
         exps: dict[str, dict[str, float]] = {}
         for key in rows[0]:
             err, sd, hidden = (np.concatenate([r[key][i] for r in rows]) for i in range(3))
-            p, before, cov = rate_exponent(err, sd, hidden, CALIBRATION[scheme][key[0]][key[1]], step)
+            p, before, cov = rate_exponent(err, sd, hidden, CALIBRATION[scheme][process][key[0]][key[1]], step)
             print(
                 f"  {key[0]:8s} {key[1]:10s} {100 * before:5.1f} % -> p {p:.2f} (x {step**p:.2f}): {100 * cov:5.1f} %"
             )
             exps.setdefault(key[0], {})[key[1]] = round(p, 2)
-        print(f"RATE_EXPONENT[{scheme!r}] = " + repr(exps))
+        print(f"RATE_EXPONENT[{scheme!r}][{process!r}] = " + repr(exps))
         return
     table: dict[str, dict[str, tuple[float, float, float, float]]] = {}
     for key in rows[0]:
@@ -170,18 +172,19 @@ def main(n: int, first: int, scheme: str = "full", occlusions: str = "both", cac
               f"k hidden {kh:.2f}: {100 * cov_h:5.1f} % of {100 * (hidden >= 1).mean():4.1f} % frames hidden; "
               f"k many {km:.2f}: {100 * cov_m:5.1f} % of {100 * (hidden >= 2).mean():4.2f} % with 2+")  # fmt: skip
         table.setdefault(key[0], {})[key[1]] = (round(k, 2), round(c, 1), round(kh, 2), round(km, 2))
-    print(f"CALIBRATION[{scheme!r}] = " + repr(table))
+    print(f"CALIBRATION[{scheme!r}][{process!r}] = " + repr(table))
 
 
 if __name__ == "__main__":
     import argparse
 
-    from handtrack.tracking.options import SCHEMES, TrackerOptions
+    from handtrack.tracking.options import PROCESS_MODELS, SCHEMES, TrackerOptions
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("n_subjects", nargs="?", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES)
+    ap.add_argument("--process", default=TrackerOptions().process, choices=PROCESS_MODELS)
     ap.add_argument(
         "--occlusions", default="both", choices=list(OCCLUSIONS), help="spread evenly, tips first, or each subject both"
     )
@@ -190,4 +193,4 @@ if __name__ == "__main__":
         "--rate-step", type=int, default=1, help="track every Nth frame and fit the rate exponents (RATE_EXPONENT)"
     )
     a = ap.parse_args()
-    main(a.n_subjects, a.first_seed, a.scheme, a.occlusions, a.cache, a.rate_step)
+    main(a.n_subjects, a.first_seed, a.scheme, a.process, a.occlusions, a.cache, a.rate_step)

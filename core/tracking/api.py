@@ -156,9 +156,9 @@ def track(
             hidden = np.stack(
                 [(~np.isfinite(pts[:, ms.digit_rows(d)]).all(axis=2)).sum(axis=1) for d in DIGITS], axis=1
             )
-            scheme = tracker.options.scheme
-            scale = sd_scale(model, data.rate_hz, scheme=scheme, smoothed=True)
-            sd = calibrated_sd(sd, smoothed=True, scheme=scheme, hidden=hidden, noise=scale)
+            which = {"scheme": tracker.options.scheme, "process": tracker.options.process}
+            scale = sd_scale(model, data.rate_hz, smoothed=True, **which)
+            sd = calibrated_sd(sd, smoothed=True, hidden=hidden, noise=scale, **which)
         if on_frame is not None:
             for t in range(n):
                 on_frame(t, states[t] if np.isfinite(states[t]).all() else None)

@@ -135,8 +135,10 @@ def build_bank(
         qd[k, : len(s.idx)] = q
         sd_filter[s.idx] = k
         sd_row[s.idx] = np.arange(len(s.idx))
-    scale = sd_scale(model, 1.0 / dt, scheme=opts.scheme)
-    k_sd, c_sd, kh_sd, km_sd = factors(calibrated=opts.sd_calibration, scheme=opts.scheme, noise=scale)
+    scale = sd_scale(model, 1.0 / dt, scheme=opts.scheme, process=opts.process)
+    k_sd, c_sd, kh_sd, km_sd = factors(
+        calibrated=opts.sd_calibration, scheme=opts.scheme, process=opts.process, noise=scale
+    )
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):

@@ -11,8 +11,19 @@ scheme : ``full`` (one 29-state filter, the default) or ``cascade`` (the paper: 
     trials resting digits moving more than twice their marker lines went 23 -> 15 of 72, on the
     population simulator the worst PIP/DIP/IP RMSE 1.62/1.89 -> 1.50/1.84 deg; it costs about
     twice the cascade's time per frame (44 vs 20 us, ``benchmarks/bench_tracking.py``).
-process : ``random_walk`` (the paper's static model; ``*_velocity_sd`` are the paper's sigma_R)
-    or ``constant_velocity`` (states and rates; ``*_accel_sd`` drive it).
+process : ``random_walk`` (the paper's static model; ``*_velocity_sd`` are the paper's sigma_R), the default, or
+    ``constant_velocity`` (states and rates, white-noise acceleration; ``*_accel_sd`` drive it). A random walk holds
+    a digit where it was while its markers are hidden: a ring finger whose PIP, DIP and nail markers were hidden
+    through 17 frames of a 160 deg/s flexion fell 12 deg behind at the MCP and 25 mm at the tip (population seed 28
+    right, pinch); keeping its rate, its tip RMSE was 1.34 mm. The fingers' and the thumb's accelerations were
+    measured on the evaluation population (``benchmarks/eval_population.py 20 --set process=constant_velocity
+    finger_accel_sd=A thumb_accel_sd=A``, seeds 0-19): worst PIP/DIP/IP 4.05 / 13.4 deg at 20000 deg/s^2,
+    3.87 / 5.99 at 6000, 3.27 / 2.51 at 2000, 1.95 / 1.92 at 600 (the random walk's 1.42 / 1.59); 600 is the
+    option's default. The forearm's and the wrist's were not tuned. It is not the default: real fingertips hidden
+    on purpose do not prefer it (``benchmarks/eval_real_occlusion.py``: forward better in 14 of 36 cases, smoothed
+    in 26, means within 0.2 mm either way) and its rates double the state: 124 against 35 us per frame for the full
+    filter, 32 against 16 for the cascade (``benchmarks/bench_tracking.py``).
+    Each motion model has its own SD calibration (``core.tracking.uncertainty``).
 missing : ``drop`` (missing markers contribute no rows) or ``extrapolate`` (the paper: a
     sub-filter with a missing marker continues its last change, x_k = 2 x_{k-1} - x_{k-2}).
 marker_sd_mm : measurement noise per axis (marker noise, placement error).
@@ -107,8 +118,8 @@ class TrackerOptions:
     root_translation_accel_sd: float = _opt(3000.0, "Forearm acceleration", "constant velocity: forearm", "mm/s^2")
     root_rotation_accel_sd: float = _opt(1500.0, "Forearm angular acceleration", "constant velocity", "deg/s^2")
     wrist_accel_sd: float = _opt(2500.0, "Wrist acceleration", "constant velocity: wrist angles", "deg/s^2")
-    finger_accel_sd: float = _opt(6000.0, "Finger acceleration", "constant velocity: finger angles", "deg/s^2")
-    thumb_accel_sd: float = _opt(6000.0, "Thumb acceleration", "constant velocity: thumb angles", "deg/s^2")
+    finger_accel_sd: float = _opt(600.0, "Finger acceleration", "constant velocity: finger angles", "deg/s^2")
+    thumb_accel_sd: float = _opt(600.0, "Thumb acceleration", "constant velocity: thumb angles", "deg/s^2")
 
     def __post_init__(self) -> None:
         for name, allowed in (("scheme", SCHEMES), ("process", PROCESS_MODELS), ("missing", MISSING_MODES)):

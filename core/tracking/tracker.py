@@ -302,7 +302,7 @@ class Tracker:
         if not raw:
             kernels.log_sd(self.bank, self.book, degrees_from, out)
             return out
-        one, zero, _, _ = factors(scheme=self.options.scheme, calibrated=False)
+        one, zero, _, _ = factors(scheme=self.options.scheme, process=self.options.process, calibrated=False)
         bank, book = self.bank, self.book
         sd_from_covariance(bank.p3, bank.sd_filter, bank.sd_row, one, zero, one, one, bank.sd_digit, book.digit_rows,
                            book.valid, degrees_from, out)  # fmt: skip

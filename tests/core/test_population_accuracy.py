@@ -131,7 +131,9 @@ def test_noisier_markers_widen_the_reported_sd_so_that_it_still_covers_the_truth
     raw = track(model, data, TrackerOptions(sd_calibration=False))
     vis = data.visible()
     hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
-    unwidened = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=1.0)
+    unwidened = calibrated_sd(
+        raw.sd, scheme=TrackerOptions().scheme, process=TrackerOptions().process, hidden=hidden, noise=1.0
+    )
     for group, joints in GROUPS.items():
         idx = [STATE_INDEX[j] for j in joints]
         err = np.abs(np.degrees(res.states[:, idx]) - truth[:, idx])
@@ -210,7 +212,9 @@ def _coverage(model, data, truth, res, noise_before) -> tuple[dict[str, float], 
     raw = track(model, data, TrackerOptions(sd_calibration=False))
     vis = data.visible()
     hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
-    before = calibrated_sd(raw.sd, scheme=TrackerOptions().scheme, hidden=hidden, noise=noise_before)
+    before = calibrated_sd(
+        raw.sd, scheme=TrackerOptions().scheme, process=TrackerOptions().process, hidden=hidden, noise=noise_before
+    )
     inside, inside_before = {}, {}
     for group, joints in GROUPS.items():
         idx = [STATE_INDEX[j] for j in joints]

@@ -426,10 +426,12 @@ def test_sd_csv_has_the_angle_rows_and_widens_while_markers_are_hidden(session, 
 
 
 @pytest.mark.parametrize("scheme", ["full", "cascade"])
+@pytest.mark.parametrize("process", ["constant_velocity", "random_walk"])
 @pytest.mark.parametrize("smooth", [False, True])
 @pytest.mark.parametrize("step", [1, 2], ids=["120Hz", "60Hz"])
-def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
-    """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's and the pass's own (k, c), and k hidden
+def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, process, smooth, step):
+    """sd = sqrt((k sd_filter)^2 + c^2) per joint group, with the scheme's, the motion model's and the pass's own
+    (k, c), and k hidden
     in place of k on the frames the joint's digit has a marker hidden (k many where two or more); --raw-sd (sd_calibration=False) gives the
     filter's. All of it times the noise scale of the model's calibration trial (``noise_scale``), the misfit scale
     of the joint's digit (``misfit_scale``) and, for a camera slower than the training population's 120 Hz (here
@@ -447,20 +449,21 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, smooth, step):
     out, model = session
     data = read_trial(out / "pinch.c3d").select().decimated(step)
     assert data.rate_hz == 120.0 / step
-    raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme), smooth=smooth)
-    cal = track(model, data, TrackerOptions(scheme=scheme), smooth=smooth)
+    raw = track(model, data, TrackerOptions(sd_calibration=False, scheme=scheme, process=process), smooth=smooth)
+    cal = track(model, data, TrackerOptions(scheme=scheme, process=process), smooth=smooth)
     vis = data.visible()
     hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
-    scale = sd_scale(model, data.rate_hz, scheme=scheme, smoothed=smooth)
-    expected = calibrated_sd(raw.sd, scheme=scheme, smoothed=smooth, hidden=hidden, noise=scale)
+    scale = sd_scale(model, data.rate_hz, scheme=scheme, process=process, smoothed=smooth)
+    expected = calibrated_sd(raw.sd, scheme=scheme, process=process, smoothed=smooth, hidden=hidden, noise=scale)
     np.testing.assert_allclose(cal.sd, expected, rtol=1e-12)
     passed = "smoothed" if smooth else "forward"
     for group, digit in (("finger PIP", "I"), ("thumb IP", "T")):
-        k, c, kh, km = CALIBRATION[scheme][passed][group]
+        k, c, kh, km = CALIBRATION[scheme][process][passed][group]
         i = STATE_INDEX[GROUPS[group][0]]
-        base = noise_scale(model) * misfit_scale(model, scheme=scheme, smoothed=smooth)[i]
-        s = base * step ** RATE_EXPONENT[scheme][passed][group]
-        assert (s > base) == (step > 1)
+        base = noise_scale(model) * misfit_scale(model, scheme=scheme, process=process, smoothed=smooth)[i]
+        p = RATE_EXPONENT[scheme][process][passed][group]
+        s = base * step**p
+        assert (s > base) == (step > 1 and p > 0)  # p 0: 60 Hz covered already (the cascade's smoothed thumb IP)
         h = hidden[:, DIGITS.index(digit)]
         assert 0 < (h > 0).sum() < len(h)  # both kinds of frame are checked
         expected = s * np.sqrt((np.where(h >= 2, km, np.where(h >= 1, kh, k)) * raw.sd[:, i]) ** 2 + np.radians(c) ** 2)
@@ -478,7 +481,8 @@ def test_a_digit_with_two_or_more_markers_hidden_reports_the_k_many_sd(session, 
     from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd, sd_scale
 
     passed = "smoothed" if smooth else "forward"
-    for group, (_, _, kh, km) in CALIBRATION["full"][passed].items():
+    which = {"scheme": TrackerOptions().scheme, "process": TrackerOptions().process}
+    for group, (_, _, kh, km) in CALIBRATION[which["scheme"]][which["process"]][passed].items():
         assert km > kh, group
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
@@ -491,11 +495,13 @@ def test_a_digit_with_two_or_more_markers_hidden_reports_the_k_many_sd(session, 
     cal = track(model, data, TrackerOptions(), smooth=smooth)
     vis = data.visible()
     hidden = np.stack([(~vis[:, [MARKER_INDEX[lab] for lab in digit_marker_labels(d)]]).sum(axis=1) for d in DIGITS], 1)
-    scale = sd_scale(model, data.rate_hz, scheme="full", smoothed=smooth)
-    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, scheme="full", smoothed=smooth, hidden=hidden,
-                                                     noise=scale), rtol=1e-12)  # fmt: skip
+    scale = sd_scale(model, data.rate_hz, smoothed=smooth, **which)
+    np.testing.assert_allclose(cal.sd, calibrated_sd(raw.sd, smoothed=smooth, hidden=hidden, noise=scale, **which),
+                               rtol=1e-12)  # fmt: skip
     i = STATE_INDEX["I_PIP_flex"]
-    k, c, kh, km = CALIBRATION["full"][passed][next(g for g in GROUPS if "I_PIP_flex" in GROUPS[g])]
+    k, c, kh, km = CALIBRATION[which["scheme"]][which["process"]][passed][
+        next(g for g in GROUPS if "I_PIP_flex" in GROUPS[g])
+    ]
     n = hidden[:, DIGITS.index("I")]
     for frames, factor in ((np.flatnonzero(n >= 2), km), (np.flatnonzero(n == 1), kh), (np.flatnonzero(n == 0), k)):
         assert len(frames) >= 25, factor  # each kind of frame is there (the 30-frame gaps, and the rest)
@@ -511,11 +517,11 @@ def test_the_rate_scale_widens_below_the_training_rate_only():
 
     assert RATE_REF_HZ == 120.0
     for rate in (120.0, 150.0, 1000.0, float("nan")):
-        np.testing.assert_array_equal(rate_scale(rate, scheme="full"), 1.0)
-    for scheme in ("full", "cascade"):
+        np.testing.assert_array_equal(rate_scale(rate, scheme="full", process="constant_velocity"), 1.0)
+    for scheme, process in [(s, p) for s in RATE_EXPONENT for p in RATE_EXPONENT[s]]:
         for smoothed in (False, True):
-            at = {r: rate_scale(r, scheme=scheme, smoothed=smoothed) for r in (100.0, 60.0, 30.0)}
-            for g, p in RATE_EXPONENT[scheme]["smoothed" if smoothed else "forward"].items():
+            at = {r: rate_scale(r, scheme=scheme, process=process, smoothed=smoothed) for r in (100.0, 60.0, 30.0)}
+            for g, p in RATE_EXPONENT[scheme][process]["smoothed" if smoothed else "forward"].items():
                 i = STATE_INDEX[GROUPS[g][0]]
                 assert at[60.0][i] == pytest.approx(2.0**p) and p >= 0.0
                 assert 1.0 < at[100.0][i] < at[60.0][i] < at[30.0][i] if p > 0 else at[30.0][i] == 1.0
