@@ -2,7 +2,7 @@
 and the spread, never one seed.
 
 Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--tips-first]
-[--noise MM] [--rate-step K] [--soft-tissue S] [--along-mm A] [--first-seed S] [--workers K] [--set NAME=VALUE ...] (default 20 subjects, seeds 0-19,
+[--noise MM] [--rate-step K] [--soft-tissue S] [--along-mm A] [--first-seed S] [--workers K] [--set NAME=VALUE ...] [--trials T ...] (default 20 subjects, seeds 0-19,
 markers with 0.4 mm of noise; ``--rate-step K``: every Kth frame of every trial, the calibration's too, as a camera at 120 / K Hz;
 ``--scheme cascade``: the paper's four filters instead of the default one; ``--tips-first``: occlusions as a
 real grasping recording loses markers, mostly fingertips in longer gaps, instead of evenly over the digit markers;
@@ -12,6 +12,8 @@ real grasping recording loses markers, mostly fingertips in longer gaps, instead
 ``core.simulate.population.along_offsets``, which the model cannot represent).
 ``--arch``: subjects whose palm arches (issue 15); without it, how many rigid palms calibration gave an arch.
 ``--set NAME=VALUE``: a tracker option other than its default (a ``TrackerOptions`` field, as ``eval_realdata.py``'s).
+``--trials pinch grasp flexion``: which trials to track (default pinch and grasp); ``flexion`` is each finger flexed
+in turn at the speed of the real Qualisys flexion trials (``core.simulate.trials.flexion_trajectory``).
 Each subject (seeds S..S+N-1, right and left) is calibrated by the library from its own 30 s trial, then its
 pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
 hand), then min / median / 90th percentile / max over subjects:
@@ -65,6 +67,7 @@ def evaluate(
     soft_tissue: float = 0.0,
     along_mm: float = 0.0,
     overrides: tuple = (),
+    trials: tuple = ("pinch", "grasp"),
 ) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
@@ -81,7 +84,8 @@ def evaluate(
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first,
-                         noise_mm=noise_mm, soft_tissue=soft_tissue, along_mm=along_mm)  # fmt: skip
+                         noise_mm=noise_mm, soft_tissue=soft_tissue, along_mm=along_mm,
+                         flexion="flexion" in trials)  # fmt: skip
         cal = calibrate(
             Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select().decimated(step)]
         )
@@ -90,7 +94,7 @@ def evaluate(
         out_row["arch_fitted"] = model.arch is not None
         out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
             model.arch is not None) else 0.0  # fmt: skip
-        for trial in ("pinch", "grasp"):
+        for trial in trials:
             data = read_trial(out / f"{trial}.c3d").select().decimated(step)
             pos = read_positions_csv(out / "truth" / f"{trial}_positions.csv")[::step]
             ang = read_angles_csv(out / "truth" / f"{trial}_angles.csv")[::step, 2:-1]
@@ -179,10 +183,11 @@ def main(
     soft_tissue: float = 0.0,
     along_mm: float = 0.0,
     overrides: tuple = (),
+    trials: tuple = ("pinch", "grasp"),
 ) -> None:
     seeds = range(first_seed, first_seed + n)
     jobs = [
-        (s, h, limits, arch, scheme, tips_first, noise_mm, step, soft_tissue, along_mm, overrides)
+        (s, h, limits, arch, scheme, tips_first, noise_mm, step, soft_tissue, along_mm, overrides, trials)
         for s in seeds
         for h in ("right", "left")
     ]
@@ -205,13 +210,13 @@ def main(
         )
     )
     if arch:
-        for trial in ("pinch", "grasp"):
+        for trial in trials:
             for name in ("fwd", "sm"):
                 for k, j in enumerate(("CMC4", "CMC5")):
                     print(
                         f"{trial} {name} {j} flexion RMSE deg {spread([r[f'{trial}_{name}_arch'][k] for r in rows], rows)}"
                     )
-    for trial in ("pinch", "grasp"):
+    for trial in trials:
         for name, label in (("fwd", "forward"), ("sm", "smoothed")):
             print(f"{trial} {label}:")
             print(f"  fingertip RMSE mm, worst digit  {spread([r[f'{trial}_{name}_tip'].max() for r in rows], rows)}")
@@ -242,7 +247,7 @@ def main(
     )
     for name, label in (("fwd", "forward"), ("sm", "smoothed")):
         for group in COVERAGE_GROUPS:
-            parts = [r[f"{t}_{name}_cov_{group}"] for r in rows for t in ("pinch", "grasp")]
+            parts = [r[f"{t}_{name}_cov_{group}"] for r in rows for t in trials]
             inside = np.concatenate([q[0] for q in parts])
             hidden = np.concatenate([q[1] for q in parts])
             sd_seen = np.concatenate([q[2] for q in parts])
@@ -250,13 +255,15 @@ def main(
             many = np.concatenate([q[4] for q in parts])
             per_subject = [q[0].mean() for q in parts]
             worst = int(np.argmin(per_subject))
-            who = rows[worst // 2]
+            who = rows[worst // len(trials)]
             print(
                 f"  {label:8s} {group:10s} {100 * inside.mean():5.1f} % / {100 * hidden.mean():5.1f} % / "
                 f"{100 * many.mean():5.1f} % of {len(many):5d} "
                 f"(worst subject-trial {100 * per_subject[worst]:5.1f} %, seed {who['seed']} {who['hand']} "
-                f"{('pinch', 'grasp')[worst % 2]}); SD {sd_seen.mean():4.2f} / {sd_hidden.mean():4.2f} deg"
+                f"{trials[worst % len(trials)]}); SD {sd_seen.mean():4.2f} / {sd_hidden.mean():4.2f} deg"
             )
+    if "pinch" not in trials:
+        return
     print(f"pinch contact |De - Da| mean mm, worst finger {spread([r['contact'].max() for r in rows], rows)}")
     print(
         "  worst subject per finger I M R L: "
@@ -292,6 +299,13 @@ if __name__ == "__main__":
         help="joint markers placed off their joints along the digit, SD (mm); the model has no such offset",
     )
     ap.add_argument(
+        "--trials",
+        nargs="+",
+        default=["pinch", "grasp"],
+        choices=["pinch", "grasp", "flexion"],
+        help="which trials to track; flexion: each finger flexed in turn at the real flexion trials' speed",
+    )
+    ap.add_argument(
         "--set",
         action="extend",
         nargs="+",
@@ -315,4 +329,5 @@ if __name__ == "__main__":
         a.soft_tissue,
         a.along_mm,
         tuple(option_overrides(a.set).items()),
+        tuple(a.trials),
     )

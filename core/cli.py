@@ -31,6 +31,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         compact=args.compact,
         population=args.population or args.arch,
         arch=args.arch,
+        flexion=args.flexion,
     )
     print(
         f"simulated subject seed {args.seed} ({args.hand} hand) in {Path(args.outdir)}: "
@@ -58,6 +59,11 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
         "--arch",
         action="store_true",
         help="a population subject whose palm arches (4th/5th CMC flexion; implies --population)",
+    )
+    p.add_argument(
+        "--flexion",
+        action="store_true",
+        help="also flexion.c3d: each finger flexed and extended in turn, as fast as real flexion trials",
     )
     p.add_argument("--compact", action="store_true", help="gzip the angle truth and omit the positions truth")
     p.set_defaults(func=_cmd_simulate)

@@ -31,6 +31,7 @@ from handtrack.simulate.trials import (
     Contact,
     arch_motion,
     calibration_trajectory,
+    flexion_trajectory,
     grasp_trajectory,
     observe,
     pinch_trajectory,
@@ -89,6 +90,7 @@ def simulate_session(
     tips_first: bool = False,
     soft_tissue: float = 0.0,
     along_mm: float = 0.0,
+    flexion: bool = False,
 ) -> dict[str, Path]:
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
 
@@ -98,7 +100,9 @@ def simulate_session(
     instead of evenly over the digit markers. ``soft_tissue`` (population only): the skin slide of the digit
     markers (``population.soft_tissue_shift``) at that multiple of ``population.STA_MM_PER_RAD``; 0: none.
     ``along_mm`` (population only): the joint markers placed off their joints along the digit, that SD
-    (``population.along_offsets``); 0: none.
+    (``population.along_offsets``); 0: none. ``flexion``: also ``flexion.c3d``, each finger flexed and extended in
+    turn at the speed of the real Qualisys flexion trials (``trials.flexion_trajectory``; its own draws, so the
+    other trials stay as they are without it).
 
     ``truth/`` holds ``model.json`` (the true hand model) and, per trial, ``<trial>_angles.csv``,
     ``<trial>_positions.csv`` (interfaces.md columns) and ``<trial>_missing.csv``;
@@ -124,6 +128,8 @@ def simulate_session(
         "pinch": pinch,
         "grasp": grasp_trajectory(rng),
     }
+    if flexion:
+        trajectories["flexion"] = flexion_trajectory(np.random.default_rng(seed + 3000))
     written = {"subject": out / "subject.json"}
     if model.arch is not None:  # the palm cups with the ring and little fingers (its own draws)
         arng = arch_rng(seed)

@@ -254,6 +254,51 @@ def grasp_trajectory(rng: np.random.Generator, reps: int = 1, rate_hz: float = R
     return q
 
 
+def flexion_trajectory(rng: np.random.Generator, cycles: int = 5, rate_hz: float = RATE_HZ) -> np.ndarray:
+    """Each finger in turn flexed through much of its range and extended again, ``cycles`` times, as the real
+    Qualisys flexion trials do (``../shared/realdata/``; ``benchmarks/motion_predictability.py`` measures both).
+
+    The pinch and grasp move slowly and smoothly (the fingers' flexions at 36 deg/s RMS, 239 deg/s^2 RMS of
+    acceleration) and the real flexions do not (102 deg/s, about 8300 deg/s^2): this is the simulator's trial that
+    moves as they do. Each half-cycle is a minimum-jerk movement of 0.2-0.5 s to a depth drawn anew (MCP 55-85,
+    PIP 60-95, DIP 35-60 deg; back to -5..10, 0..10, 0..8), with holds of 0-0.3 s; the PIP and DIP start up to
+    60 ms after the MCP, and the neighbouring fingers follow a part of it (5-20 %, ring and little 20-35 % of each
+    other: the fingers' enslaving). The thumb rests; the forearm drifts slowly."""
+    depth = {"MCP_flex": (55, 85), "PIP_flex": (60, 95), "DIP_flex": (35, 60)}
+    back = {"MCP_flex": (-5, 10), "PIP_flex": (0, 10), "DIP_flex": (0, 8)}
+    pieces: list[np.ndarray] = [np.tile(REST, (int(0.5 * rate_hz), 1))]
+    for d in FINGERS:
+        follow = {e: rng.uniform(0.2, 0.35) if {d, e} == {"R", "L"} else rng.uniform(0.05, 0.2) for e in FINGERS}
+        joints = [f"{d}_{j}" for j in depth]
+        start = REST[[STATE_INDEX[j] for j in joints]]
+        for _ in range(cycles):
+            for targets in (depth, back):
+                goal = np.radians([rng.uniform(*targets[j.split("_", 1)[1]]) for j in joints])
+                n_move, n_hold = int(rng.uniform(0.2, 0.5) * rate_hz), int(rng.uniform(0.0, 0.3) * rate_hz)
+                lags = np.concatenate([[0.0], rng.uniform(0.0, 0.06, 2) * rate_hz])  # frames: PIP, DIP after MCP
+                t = np.arange(n_move + n_hold)[:, None]
+                s = min_jerk((t - lags[None, :]) / max(n_move - lags.max(), 1.0))
+                seg = np.tile(REST, (len(t), 1))
+                moved = start + s * (goal - start)  # (frames, 3)
+                for e in FINGERS:
+                    share = 1.0 if e == d else (follow[e] if abs(FINGERS.index(e) - FINGERS.index(d)) == 1 else 0.0)
+                    for k, j in enumerate(joints):
+                        i = STATE_INDEX[f"{e}_{j.split('_', 1)[1]}"]
+                        seg[:, i] = REST[i] + share * (moved[:, k] - REST[STATE_INDEX[j]])
+                pieces.append(seg)
+                start = goal
+        ease = min_jerk(np.arange(int(0.4 * rate_hz))[:, None] / (0.4 * rate_hz))
+        last = pieces[-1][-1]
+        pieces.append(last + ease * (REST - last))  # back to rest before the next finger
+    q = np.concatenate(pieces)
+    for n in [f"{e}_{j}" for e in FINGERS for j in depth]:
+        i = STATE_INDEX[n]
+        lo, hi = np.radians(LIMITS_DEG[n])
+        q[:, i] = np.clip(q[:, i], lo, hi)
+    q[:, :6] = root_motion(len(q), rng, rate_hz, amp_mm=10.0, amp_deg=6.0)
+    return q
+
+
 def placement_shift(
     kin: HandKinematics, q: np.ndarray, offsets: np.ndarray, base: np.ndarray | None = None
 ) -> np.ndarray:

@@ -67,3 +67,43 @@ def test_markers_are_model_plus_noise(sim_session):
     missing = 1 - seen[:, 4:].mean()
     assert 0.01 < missing < 0.06  # ~3 % occlusion on digit markers, in bursts
     assert (angles[:, -1] == (~seen).sum(axis=1)).all()  # n_missing column counts them
+
+
+def test_the_flexion_trial_moves_as_the_real_flexions_and_leaves_the_other_trials_as_they_were(tmp_path):
+    """``flexion=True`` adds ``flexion.c3d`` (each finger flexed and extended in turn) without changing a sample of
+    the other trials, and it moves as the 18 real Qualisys flexion trials' moving fingers do
+    (``benchmarks/motion_predictability.py``: 102 deg/s RMS, holding the angle 100 ms ahead 8.8 deg RMS wrong and
+    continuing its rate 0.80 x that). The pinch and grasp move at 36 deg/s and a held angle is 3.6 deg wrong
+    100 ms ahead; the bounds are the real figures' +-40 %."""
+    from handtrack.io import read_trial
+    from handtrack.model.layout import STATE_INDEX
+    from handtrack.simulate.population import OFFSET_MM
+    from handtrack.simulate.session import simulate_session
+
+    plain, flex = tmp_path / "plain", tmp_path / "flex"
+    simulate_session(plain, 7, hand="left", offset_mm=OFFSET_MM, population=True, calibration_s=8.0)
+    written = simulate_session(flex, 7, hand="left", offset_mm=OFFSET_MM, population=True, calibration_s=8.0,
+                               flexion=True)  # fmt: skip
+    assert set(written) == {"subject", "calibration", "pinch", "grasp", "flexion"}
+    assert not (plain / "flexion.c3d").exists()
+    for trial in ("calibration", "pinch", "grasp"):
+        np.testing.assert_array_equal(
+            read_trial(plain / f"{trial}.c3d").points, read_trial(flex / f"{trial}.c3d").points
+        )
+    truth = read_angles_csv(flex / "truth" / "flexion_angles.csv")[:, 2:-1]
+    assert len(truth) == read_trial(flex / "flexion.c3d").n_frames
+    k = round(0.1 * RATE_HZ)  # 100 ms
+    w = round(0.025 * RATE_HZ)
+    rates, hold, cv = [], [], []
+    for d in "IMRL":
+        for j in ("MCP", "PIP", "DIP"):
+            g = truth[:, STATE_INDEX[f"{d}_{j}_flex"]]
+            assert np.ptp(np.percentile(g, [2, 98])) >= 15.0, (d, j)  # every finger's joints move through the trial
+            t = np.arange(w, len(g) - k)
+            rates.append(np.diff(g) * RATE_HZ)
+            hold.append(g[t + k] - g[t])
+            cv.append(g[t + k] - g[t] - k * (g[t] - g[t - w]) / w)
+    rms = [float(np.sqrt(np.mean(np.concatenate(x) ** 2))) for x in (rates, hold, cv)]
+    assert 60.0 <= rms[0] <= 145.0, rms  # deg/s
+    assert 5.3 <= rms[1] <= 12.3, rms  # deg
+    assert 0.48 <= rms[2] / rms[1] <= 1.12, rms
