@@ -54,7 +54,11 @@ coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP
     DIP ~ 2/3 PIP worth half a second of frames; the line's scatter is its uncertainty.
 lost_after_frames : a digit with half or more of its present markers (2 or more) failing the gate
     this many frames in a row is re-initialised by frame-wise least squares (its prediction, not
-    its markers, is wrong: a ghost sample fails alone). 0 disables.
+    its markers, is wrong: a ghost sample fails alone). 0 disables. 1 (it was 3): on the simulated flexion
+    trial, as fast as the real flexions (``benchmarks/eval_population.py 20 --trials flexion``), a middle finger
+    whose DIP and nail markers were both gated at the start of a fast flexion lost them for good when the DIP
+    marker was then hidden, and settled 47 deg off at the DIP (PIP/DIP/IP worst 4.96 deg; with 1, 2.92); pinch,
+    grasp and the 18 real trials per placement came out the same.
 joint_limits : keep angles within the physiological ranges of ``core.model.limits``.
 reinit_after_s : a sub-chain whose markers were all missing this long is re-initialised by
     frame-wise least squares when they return.
@@ -100,7 +104,7 @@ class TrackerOptions:
     coupling_min_sd_deg: float = _opt(2.0, "Coupling floor", "the least uncertainty of the learned line", "deg")
     gate: float = _opt(21.1, "Outlier gate", "squared Mahalanobis distance over which a marker sample is rejected "
                        "(0: never)")  # fmt: skip
-    lost_after_frames: int = _opt(3, "Lost after", "a digit whose markers fail the gate this many frames running is "
+    lost_after_frames: int = _opt(1, "Lost after", "a digit whose markers fail the gate this many frames running is "
                                   "re-solved (0: never)", "frames")  # fmt: skip
     misfit_after_frames: int = _opt(5, "Misfit after", "a digit whose markers sit far from the model (3x its "
                                     "calibrated residual and 3 mm more) this many frames running is re-solved "
