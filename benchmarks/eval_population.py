@@ -15,7 +15,7 @@ real grasping recording loses markers, mostly fingertips in longer gaps, instead
 ``--trials pinch grasp flexion``: which trials to track (default pinch and grasp); ``flexion`` is each finger flexed
 in turn at the speed of the real Qualisys flexion trials (``core.simulate.trials.flexion_trajectory``).
 Each subject (seeds S..S+N-1, right and left) is calibrated by the library from its own 30 s trial, then its
-pinch and grasp trials are tracked forward and smoothed. Printed per figure: the worst subject (seed and
+trials (pinch and grasp, or ``--trials``) are tracked forward and smoothed. Printed per figure: the worst subject (seed and
 hand), then min / median / 90th percentile / max over subjects:
 
 - fingertip-centre RMSE per digit (the worst digit of each subject-trial), forward and smoothed;

@@ -92,7 +92,7 @@ def simulate_session(
     along_mm: float = 0.0,
     flexion: bool = False,
 ) -> dict[str, Path]:
-    """Simulate subject ``seed`` and write ``subject.json``, three C3D trials and ``truth/``.
+    """Simulate subject ``seed`` and write ``subject.json``, three C3D trials (four with ``flexion``) and ``truth/``.
 
     ``population``: a subject of ``core.simulate.population`` (pass ``offset_mm`` = its 1 mm) instead
     of the sample session's narrower simulator. ``tips_first``: occlusions as a real grasping recording

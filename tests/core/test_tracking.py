@@ -623,6 +623,18 @@ def test_a_digit_forced_off_its_markers_is_back_within_10_frames(session, gate):
         assert any("reinit:I" in e for e in events[:10])
 
 
+def test_a_digit_whose_markers_fail_the_gate_together_is_re_solved_on_that_frame(session):
+    """Two or more of a digit's markers gated out on one frame say its prediction is wrong (a ghost fails alone):
+    by default (``lost_after_frames`` 1) the thrown-off index, gated on the first frame after the throw, is
+    re-solved and flagged on the next and within 2 mm there; waiting 3 frames running, as before, it is still off
+    then. (On the fast simulated flexion trial the wait let a finger settle 47 deg off; README.)"""
+    assert TrackerOptions().lost_after_frames == 1
+    err, _, events = _thrown_off(session, TrackerOptions(), frames=12)
+    assert "reinit:I" in events[1] and err[1] < 2.0, (events[:3], err[:4].round(1))
+    late, _, late_events = _thrown_off(session, TrackerOptions(lost_after_frames=3), frames=12)
+    assert "reinit:I" not in late_events[1] and late[1] > 2.0, (late_events[:4], late[:4].round(1))
+
+
 def test_a_digit_stuck_off_its_markers_is_re_solved_when_it_misfits(session):
     """No gate, and a filter slow to let the fingers move (40 deg/s, the default 250): thrown 40-60 deg off
     with the filter sure of it, the index crawls back (still over 3 mm off 10 frames later without the misfit
