@@ -305,16 +305,10 @@ if __name__ == "__main__":
         choices=["pinch", "grasp", "flexion"],
         help="which trials to track; flexion: each finger flexed in turn at the real flexion trials' speed",
     )
-    ap.add_argument(
-        "--set",
-        action="extend",
-        nargs="+",
-        default=[],
-        metavar="NAME=VALUE",
-        help="tracker options other than the defaults (TrackerOptions fields), as eval_realdata.py's",
-    )
+    from eval_realdata import add_set_argument, option_overrides
+
+    add_set_argument(ap)
     a = ap.parse_args()
-    from eval_realdata import option_overrides
 
     main(
         a.n_subjects,

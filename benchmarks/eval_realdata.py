@@ -85,6 +85,19 @@ def wrist_point(points: np.ndarray, labels: tuple[str, ...]) -> np.ndarray | Non
 OVERRIDES: dict = {}  # --set NAME=VALUE: tracker options other than the defaults
 
 
+def add_set_argument(ap) -> None:
+    """``--set NAME=VALUE ...`` on an argparse parser: tracker options other than the defaults, several after one
+    ``--set`` or ``--set`` repeated (read them with :func:`option_overrides`)."""
+    ap.add_argument(
+        "--set",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="NAME=VALUE",
+        help="tracker options other than the defaults (TrackerOptions fields; several after one --set, or repeated)",
+    )
+
+
 def option_overrides(pairs: list[str]) -> dict:
     """``NAME=VALUE`` pairs of TrackerOptions fields as {name: value}, each value in its field's type (also
     ``eval_real_occlusion.py``'s ``OPTION=VALUE``)."""
@@ -273,14 +286,7 @@ def main() -> int:
     ap.add_argument("--only", default="", help="with --all: only the trials whose file name contains this")
     ap.add_argument("--scheme", default=TrackerOptions().scheme, choices=SCHEMES, help="the tracker's filter layout")
     ap.add_argument("--smooth", action="store_true", help="track with the smoother (track --smooth)")
-    ap.add_argument(
-        "--set",
-        action="extend",
-        nargs="+",
-        default=[],
-        metavar="NAME=VALUE",
-        help="tracker options (several after one --set, or --set repeated)",
-    )
+    add_set_argument(ap)
     args = ap.parse_args()
     OVERRIDES.update(option_overrides(args.set))
     if args.all:

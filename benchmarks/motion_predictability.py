@@ -75,9 +75,10 @@ def moving(series: list[tuple[np.ndarray, float]]) -> list[tuple[np.ndarray, flo
 def summary(name: str, series: list[tuple[np.ndarray, float]]) -> None:
     print(f"{name}: {len(series)} moving joints")
     for h in HORIZONS_S:
-        hold, cv = (np.concatenate(p) for p in zip(*(errors(g, r, h) for g, r in series)))
+        each = [errors(g, r, h) for g, r in series]
+        hold, cv = (np.concatenate(p) for p in zip(*each))
         rh, rc = np.sqrt(np.mean(hold**2)), np.sqrt(np.mean(cv**2))
-        per = [np.sqrt(np.mean(c**2)) / np.sqrt(np.mean(o**2)) for o, c in (errors(g, r, h) for g, r in series)]
+        per = [np.sqrt(np.mean(c**2)) / np.sqrt(np.mean(o**2)) for o, c in each]
         print(f"  {1000 * h:4.0f} ms ahead: hold {rh:6.2f} deg RMS, keep the rate {rc:6.2f} deg: ratio {rc / rh:.2f} "
               f"(per joint median {np.median(per):.2f}, 10-90th pct {np.percentile(per, 10):.2f}-"
               f"{np.percentile(per, 90):.2f})")  # fmt: skip

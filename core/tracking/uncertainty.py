@@ -19,8 +19,8 @@ coasts through whatever it does meanwhile, and one ``k_g'`` fitted on all hidden
 short) covered 86-93 % of these for the PIP and the thumb IP on the evaluation population (seeds 0-9, even and
 tips-first occlusions, random walk), the thumb IP 71 % with three hidden (42 frames). It covers these frames as a
 group, not every gap: with the random walk a ring finger whose PIP, DIP and tip markers were hidden for 17 frames
-of a 160 deg/s flexion (seed 28 right, pinch) read about 2 deg of SD on an MCP 12 deg off (the filter's own SD, 4.8 deg, was closer; the
-constant-velocity model, which keeps the finger's rate, follows it). The factors are fitted per scheme and motion
+of a 160 deg/s flexion (seed 28 right, pinch) read about 2 deg of SD on an MCP 12 deg off (the filter's own SD,
+4.8 deg, was closer; the constant-velocity model, which keeps the finger's rate, follows it). The factors are fitted per scheme and motion
 model, forward and smoothed apart, on a
 *training* population of simulated subjects (``benchmarks/fit_uncertainty.py``: seeds 100-119,
 both hands, each with evenly spread and with tips-first occlusions) so that the true angle lies
