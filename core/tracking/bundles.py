@@ -72,6 +72,9 @@ class FrameBook(NamedTuple):
     digit_misfit_mm: np.ndarray  # (D,) RMS distance of its markers from the model above which a digit misfits
     digit_over: np.ndarray  # (D,) frames running with the digit over that distance
     resid2: np.ndarray  # (M,) squared distance of each updated marker from the model after the update (NaN: none)
+    nis: np.ndarray  # (M,) each accepted marker's squared Mahalanobis innovation this frame (NaN: none)
+    digit_pace: np.ndarray  # (D, 2) running means (short, long) of the digit's innovations over their expectation
+    digit_adapts: np.ndarray  # (D,) bool: the digit's process noise follows its pace (adaptive noise)
     target: np.ndarray  # (29,) states set by the plan after prediction (NaN: free)
     prev: np.ndarray  # (2, 29) the last two posteriors (the paper's extrapolation)
     prior_x: np.ndarray  # (29,) the last prediction (kept for the smoother)
@@ -103,6 +106,10 @@ class StepConfig(NamedTuple):
     forget: float  # coupling: per-frame forgetting factor
     min_n: float  # coupling: frames of evidence before it applies
     min_sd: float  # coupling: rad, its tightest noise
+    pace_keep: float  # adaptive process noise: per-frame weight of the short running mean (0: off)
+    pace_keep_long: float  # ... of the long one (the digit's usual level)
+    pace_over: float  # ... how far the short mean may run over the long one before the process noise grows with it
+    pace_max: float  # ... the most it grows (a factor on the variance)
 
 
 class FrameLog(NamedTuple):

@@ -193,6 +193,8 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
                     book.resid2[r] = nu[0] * nu[0] + nu[1] * nu[1] + nu[2] * nu[2]
                 continue
         accepted[r] = True
+        if gate > 0.0:
+            book.nis[r] = d2
         if residuals:
             book.resid2[r] = _residual_after(sinv, nu, r_var[r], slide, tan)
         _correct(p, m, pht, sinv, nu, k, dx)

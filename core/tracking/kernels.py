@@ -6,7 +6,8 @@ the frame needs Python's decision — a chain or digit back after a long occlusi
 frame-wise least squares) or the paper's extrapolation of a partly missing chain. Then the
 bookkeeping (missing runs, coasting, gates), the prediction, the updates filter by filter (the
 filters of one stage share one evaluation of the model at the markers they observe), the
-interphalangeal coupling and the lost-digit check. :func:`run` loops over frames, writes the
+interphalangeal coupling, the lost- and misfit-digit checks, and each finger's pace (the adaptive process noise
+of the next prediction). :func:`run` loops over frames, writes the
 :class:`~core.tracking.bundles.FrameLog`, and returns at the first frame that needs a plan.
 """
 
@@ -21,11 +22,22 @@ from handtrack.tracking.coupling import coupling_step
 from handtrack.tracking.ekf import predict, update
 from handtrack.tracking.uncertainty import sd_from_covariance
 
+# adaptive process noise (``TrackerOptions.adaptive_noise``, the fingers): a finger's innovations, over what its
+# covariance expects, as a short running mean against its usual level; over PACE_OVER times that level its process
+# variance grows with the ratio, up to PACE_MAX times (4x the speed), unless its markers sit beyond its misfit
+# distance. The random walk trails a 500 deg/s flexion far enough for the gate to reject the markers that show it
+# (README, *A simulated trial as fast as the real flexions*).
+PACE_SHORT_S = 0.04  # s: about 5 frames at 120 Hz, so it acts within a movement of 0.2-0.5 s
+PACE_LONG_S = 4.0  # s: the digit's usual level (its own misfit, the markers' noise against the modelled one)
+PACE_OVER = 2.0
+PACE_MAX = 16.0
+
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def read_frame(z, book) -> None:
     """Validity and zero-filled copy of the frame ``z`` (M, 3; NaN = missing); every sample accepted."""
     valid, accepted, zc, resid2 = book.valid, book.accepted, book.zc, book.resid2
+    book.nis[:] = np.nan
     for r in range(z.shape[0]):
         ok = np.isfinite(z[r, 0]) and np.isfinite(z[r, 1]) and np.isfinite(z[r, 2])
         valid[r] = ok
@@ -113,7 +125,12 @@ def _predict(x, v, held, bank, book, cfg) -> None:
             x[i] = book.target[i]
     for f in range(bank.sizes.shape[0]):
         n = bank.idx_off[f + 1] - bank.idx_off[f]
-        predict(bank.p3[f], n, cfg.cv, cfg.dt, bank.qd[f])
+        q = bank.qd[f]
+        if cfg.pace_keep > 0.0:  # a digit moving faster than the model expects: its own process noise grows
+            q = q.copy()
+            for k in range(n):
+                q[k] *= pace_factor(book, cfg, bank.sd_digit[bank.idx_flat[bank.idx_off[f] + k]])
+        predict(bank.p3[f], n, cfg.cv, cfg.dt, q)
     if cfg.history:
         book.prior_x[:] = x
         book.prior_v[:] = v
@@ -212,6 +229,48 @@ def mark_misfit_digits(book, cfg) -> None:
         _count_run(over, d, n >= 2 and np.sqrt(total / n) > limit[d], cfg.misfit_frames, missing, cfg.reinit_frames)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def track_pace(book, cfg) -> None:
+    """Each digit's innovations against what its covariance expects, as two running means (``book.digit_pace``):
+    short (``PACE_SHORT_S``) and the digit's usual level (``PACE_LONG_S``, fed at most ``pace_over`` times itself, so
+    the fast movements it is there to tell apart do not become usual). Read from the markers the gate accepted (2 or
+    more of the digit's; its squared Mahalanobis distances over their expectation, 3 each); a frame with fewer
+    leaves both as they were."""
+    if cfg.pace_keep <= 0.0:
+        return
+    rows, nis = book.digit_rows, book.nis
+    for d in range(rows.shape[0]):
+        total, n = 0.0, 0
+        for k in range(rows.shape[1]):
+            r = rows[d, k]
+            if r >= 0 and nis[r] == nis[r]:
+                total += nis[r]
+                n += 1
+        if n < 2:
+            continue
+        ratio = total / (3.0 * n)
+        pace = book.digit_pace[d]
+        if not pace[1] == pace[1]:  # the digit's first frame
+            pace[0] = ratio
+            pace[1] = ratio
+        pace[0] = cfg.pace_keep * pace[0] + (1.0 - cfg.pace_keep) * ratio
+        pace[1] = cfg.pace_keep_long * pace[1] + (1.0 - cfg.pace_keep_long) * min(ratio, cfg.pace_over * pace[1])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def pace_factor(book, cfg, d) -> float:
+    """The factor on digit ``d``'s process variance for the next prediction: 1 while its short running mean of
+    innovations stays within ``pace_over`` times its usual level, growing with it beyond, to ``pace_max``; 1 for a
+    digit that does not adapt (``book.digit_adapts``), for the root and wrist (``d`` -1), and for a digit whose
+    markers sat beyond its misfit distance on the last frame (``book.digit_over``)."""
+    if cfg.pace_keep <= 0.0 or d < 0 or not book.digit_adapts[d]:
+        return 1.0
+    pace = book.digit_pace[d]
+    if not pace[1] == pace[1] or book.digit_over[d] > 0:  # not seen yet; or what runs large is the misfit, not the pace
+        return 1.0
+    return min(max(pace[0] / (cfg.pace_over * pace[1]), 1.0), cfg.pace_max)
+
+
 @numba.njit(cache=True, nogil=True)
 def frame_step(z, held, planned, tree, bank, book, cp, cfg, t) -> int:
     """One frame (see the module docstring): the number of gated-out samples, or -1 (nothing changed)
@@ -230,6 +289,7 @@ def frame_step(z, held, planned, tree, bank, book, cp, cfg, t) -> int:
     coupling_step(x, v, bank, book, cp, cfg, t)
     mark_lost_digits(book, cfg)
     mark_misfit_digits(book, cfg)
+    track_pace(book, cfg)
     return rejected
 
 

@@ -59,6 +59,21 @@ lost_after_frames : a digit with half or more of its present markers (2 or more)
     whose DIP and nail markers were both gated at the start of a fast flexion lost them for good when the DIP
     marker was then hidden, and settled 47 deg off at the DIP (PIP/DIP/IP worst 4.96 deg; with 1, 2.92); pinch,
     grasp and the 18 real trials per placement came out the same.
+adaptive_noise : a finger whose accepted markers' innovations (squared Mahalanobis distances over their expectation)
+    run, as a 40 ms running mean, over twice their usual level (a 4 s running mean) gets its process variance
+    multiplied by the ratio over that, up to 16x (a random walk 4x as fast), until they settle. The random walk
+    trails a fast flexion: on the simulated flexion trial, as fast as the real ones, a middle finger extending at
+    some 500 deg/s with its nail hidden lagged until the gate rejected its DIP marker. Not the thumb: on a real thumb
+    abduction trial, whose thumb the model misfits by 1.6 mm RMS, the loosened thumb was pulled by its 6 mm MCP-marker
+    misfit into another pose whose IP and tip markers the gate then rejected, and re-solving it found that pose again.
+    Nor a finger whose markers sit farther from the model than its misfit distance (its innovations are large
+    because the model does not fit it there, as a real little finger at full flexion). Off: ``--no-adaptive-noise``.
+misfit_after_frames : a digit whose markers (2 or more, gated or not) sit, RMS, farther from the model than 3x its
+    calibrated residual and 3 mm more this many frames in a row is re-solved on its next frame. 3 (it was 5): the
+    frames the `misfit:D` flag waits (``core.tracking.quality.MISFIT_FRAMES``), so a digit flagged is re-solved
+    at once. On the simulated flexion trial a middle finger whose nail was hidden through a 500 deg/s extension
+    trailed it, its DIP marker was gated, and it read 22 mm off until re-solved; pinch, grasp and the 18 real
+    trials per placement came out the same.
 joint_limits : keep angles within the physiological ranges of ``core.model.limits``.
 reinit_after_s : a sub-chain whose markers were all missing this long is re-initialised by
     frame-wise least squares when they return.
@@ -106,7 +121,10 @@ class TrackerOptions:
                        "(0: never)")  # fmt: skip
     lost_after_frames: int = _opt(1, "Lost after", "a digit whose markers fail the gate this many frames running is "
                                   "re-solved (0: never)", "frames")  # fmt: skip
-    misfit_after_frames: int = _opt(5, "Misfit after", "a digit whose markers sit far from the model (3x its "
+    adaptive_noise: bool = _opt(True, "Adaptive motion noise", "a digit whose markers' innovations run over twice "
+                                "their usual level gets a faster motion model (up to 4x) until they settle",
+                                flag="--no-adaptive-noise")  # fmt: skip
+    misfit_after_frames: int = _opt(3, "Misfit after", "a digit whose markers sit far from the model (3x its "
                                     "calibrated residual and 3 mm more) this many frames running is re-solved "
                                     "(0: never)", "frames")  # fmt: skip
     joint_limits: bool = _opt(True, "Physiological limits", "keep joint angles within physiological ranges",

@@ -35,6 +35,7 @@ from handtrack.tracking.baseline import FramewiseSolver
 from handtrack.tracking.bundles import COAST, HOLD, RESET, FrameBook, FrameLog, StepConfig, new_log
 from handtrack.tracking.coupling import build_coupling
 from handtrack.tracking.filters import DEG, build_bank, filter_specs
+from handtrack.tracking.kernels import PACE_LONG_S, PACE_MAX, PACE_OVER, PACE_SHORT_S
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.quality import misfit_distances
 from handtrack.tracking.uncertainty import factors, sd_from_covariance
@@ -96,6 +97,8 @@ class Tracker:
             self.cv, self.dt, float(opts.gate), bool(opts.joint_limits),
             self.reinit_frames, lost, int(opts.misfit_after_frames), opts.missing == "extrapolate", False,
             forget, 0.5 * self.rate_hz, opts.coupling_min_sd_deg * DEG,
+            float(np.exp(-self.dt / PACE_SHORT_S)) if opts.adaptive_noise else 0.0, float(np.exp(-self.dt / PACE_LONG_S)),
+            PACE_OVER, PACE_MAX,
         )  # fmt: skip
         self.book = self._new_book()
         # a digit's states, re-solved when it comes back or misfits
@@ -132,7 +135,8 @@ class Tracker:
             coasting=np.zeros(nf, dtype=np.bool_), digit_rows=np.array(digit_rows, dtype=np.int64),
             digit_missing=np.zeros(len(DIGITS), dtype=np.int64), digit_lost=np.zeros(len(DIGITS), dtype=np.int64),
             digit_misfit_mm=misfit_distances(self.model), digit_over=np.zeros(len(DIGITS), dtype=np.int64),
-            resid2=np.full(n, np.nan),
+            resid2=np.full(n, np.nan), nis=np.full(n, np.nan), digit_pace=np.full((len(DIGITS), 2), np.nan),
+            digit_adapts=np.array([d != "T" for d in DIGITS]),  # not the thumb: see TrackerOptions.adaptive_noise
             target=np.full(N_STATES, np.nan), prev=np.zeros((2, N_STATES)), prior_x=np.zeros(N_STATES),
             prior_v=np.zeros(N_STATES), prior_p=np.zeros_like(self.bank.p3),
         )  # fmt: skip

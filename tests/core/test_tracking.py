@@ -649,6 +649,59 @@ def test_a_digit_stuck_off_its_markers_is_re_solved_when_it_misfits(session):
     assert (err[9:] < np.maximum(2.0, ref_err[9:] + 1.0)).all(), (err - ref_err).round(2)
 
 
+def test_a_misfitting_digit_is_re_solved_on_the_frame_after_it_is_flagged(session):
+    """The misfit rule waits as many frames as the ``misfit:D`` flag does (``quality.MISFIT_FRAMES``, 3), so a digit
+    the output calls misfitting is re-solved on its next frame, not two frames later (the 5 it was: on the fast
+    simulated flexion trial a finger read 22 mm off through those frames; README). The stuck index of the test
+    above: its first re-solve on the 4th frame after the throw by default, on the 6th with 5."""
+    from handtrack.tracking.quality import MISFIT_FRAMES
+
+    assert TrackerOptions().misfit_after_frames == MISFIT_FRAMES == 3
+    slow = TrackerOptions(gate=0.0, finger_velocity_sd=40.0)
+    first = {}
+    for wait in (3, 5):
+        _, _, events = _thrown_off(session, replace(slow, misfit_after_frames=wait), frames=12)
+        first[wait] = next(k for k, e in enumerate(events) if "reinit:I" in e)
+    assert first == {3: 3, 5: 5}, first
+
+
+def test_a_finger_moving_faster_than_the_model_expects_gets_a_faster_model_until_it_settles(session):
+    """Adaptive process noise: the model's own hand, still but for its index flexing and extending four times
+    0-80 deg at the MCP in 0.15 s half-cycles (some 900 deg/s at peak), its nail hidden after the first second.
+    The default random walk (250 deg/s) trails each movement until the gate rejects the markers that show it; with
+    the index's process noise following its innovations, its MCP and PIP errors over the moving frames are well
+    under three quarters of those without (measured 0.52-0.59 on both sessions), and the gate rejects under half
+    as many samples (0.21-0.29). Over the still first second the markers' noise alone seldom runs over twice its
+    usual level, and the angles move by hundredths of a degree (measured at most 0.07)."""
+    out, model = session
+    x0 = track(model, read_trial(out / "pinch.c3d").select()).states[200]
+    rate = 120.0
+    idx = [STATE_INDEX[f"I_{j}_flex"] for j in ("MCP", "PIP", "DIP")]
+    lo, hi = np.radians([0.0, 5.0, 3.0]), np.radians([80.0, 85.0, 55.0])
+    n_move, n_hold, still = int(0.15 * rate), int(0.2 * rate), int(rate)
+    s = np.linspace(0.0, 1.0, n_move)
+    jerk = 10 * s**3 - 15 * s**4 + 6 * s**5  # minimum-jerk
+    parts, moving = [np.zeros(still)], [np.zeros(still, dtype=bool)]
+    for _ in range(4):
+        parts += [jerk, np.ones(n_hold), 1 - jerk, np.zeros(n_hold)]
+        moving += [np.ones(n_move, dtype=bool), np.zeros(n_hold, dtype=bool)] * 2
+    w, moving = np.concatenate(parts), np.concatenate(moving)
+    states = np.repeat(x0[None], len(w), axis=0)
+    states[:, idx] = lo + w[:, None] * (hi - lo)
+    kin = HandKinematics(model)
+    rng = np.random.default_rng(0)
+    pts = kin.points_many(states)[:, : kin.n_markers] + rng.normal(0.0, 0.4, (len(w), kin.n_markers, 3))
+    pts[still:, model.marker_set.index["I_TIP"]] = np.nan
+    data = MarkerData(model.marker_set.labels, rate, pts)
+    runs = {on: track(model, data, TrackerOptions(adaptive_noise=on)) for on in (False, True)}
+    err = {on: np.degrees(r.states[:, idx] - states[:, idx]) for on, r in runs.items()}
+    rmse = {on: np.sqrt(np.mean(e[moving] ** 2, axis=0)) for on, e in err.items()}
+    assert TrackerOptions().adaptive_noise
+    assert (rmse[True][:2] < 0.75 * rmse[False][:2]).all(), (rmse[True].round(2), rmse[False].round(2))
+    assert runs[True].rejected.sum() < 0.5 * runs[False].rejected.sum(), [r.rejected.sum() for r in runs.values()]
+    assert np.abs(err[True][:still] - err[False][:still]).max() < 0.2
+
+
 def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own(session):
     """Each finger's MCP (knuckle) marker is measured with at least ``knuckle_sd_mm`` (1.8 mm) in place of the
     marker noise (the skin over the knuckle slides); the calibration's residual still wins where it is larger; the
