@@ -31,6 +31,7 @@ PACE_SHORT_S = 0.04  # s: about 5 frames at 120 Hz, so it acts within a movement
 PACE_LONG_S = 4.0  # s: the digit's usual level (its own misfit, the markers' noise against the modelled one)
 PACE_OVER = 2.0
 PACE_MAX = 16.0
+PACE_LEAST = 0.05  # the least usual level, of the modelled one (noise-free markers would make it 0)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -268,7 +269,8 @@ def pace_factor(book, cfg, d) -> float:
     pace = book.digit_pace[d]
     if not pace[1] == pace[1] or book.digit_over[d] > 0:  # not seen yet; or what runs large is the misfit, not the pace
         return 1.0
-    return min(max(pace[0] / (cfg.pace_over * pace[1]), 1.0), cfg.pace_max)
+    usual = max(pace[1], PACE_LEAST)
+    return min(max(pace[0] / (cfg.pace_over * usual), 1.0), cfg.pace_max)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -700,6 +700,8 @@ def test_a_finger_moving_faster_than_the_model_expects_gets_a_faster_model_until
     assert (rmse[True][:2] < 0.75 * rmse[False][:2]).all(), (rmse[True].round(2), rmse[False].round(2))
     assert runs[True].rejected.sum() < 0.5 * runs[False].rejected.sum(), [r.rejected.sum() for r in runs.values()]
     assert np.abs(err[True][:still] - err[False][:still]).max() < 0.2
+    exact = MarkerData(model.marker_set.labels, rate, kin.points_many(states)[:, : kin.n_markers])
+    assert np.isfinite(track(model, exact).states).all()  # innovations of exactly 0 (a usual level of 0) are no error
 
 
 def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own(session):
