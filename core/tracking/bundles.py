@@ -75,6 +75,8 @@ class FrameBook(NamedTuple):
     nis: np.ndarray  # (M,) each accepted marker's squared Mahalanobis innovation this frame (NaN: none)
     digit_pace: np.ndarray  # (D, 2) running means (short, long) of the digit's innovations over their expectation
     digit_adapts: np.ndarray  # (D,) bool: the digit's process noise follows its pace (adaptive noise)
+    digit_qf: np.ndarray  # (D,) the factor on each digit's process variance at the next prediction
+    q_scratch: np.ndarray  # (n,) scratch: one filter's process noise with those factors
     target: np.ndarray  # (29,) states set by the plan after prediction (NaN: free)
     prev: np.ndarray  # (2, 29) the last two posteriors (the paper's extrapolation)
     prior_x: np.ndarray  # (29,) the last prediction (kept for the smoother)

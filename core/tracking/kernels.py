@@ -128,9 +128,10 @@ def _predict(x, v, held, bank, book, cfg) -> None:
         n = bank.idx_off[f + 1] - bank.idx_off[f]
         q = bank.qd[f]
         if cfg.pace_keep > 0.0:  # a digit moving faster than the model expects: its own process noise grows
-            q = q.copy()
+            q = book.q_scratch
             for k in range(n):
-                q[k] *= pace_factor(book, cfg, bank.sd_digit[bank.idx_flat[bank.idx_off[f] + k]])
+                d = bank.sd_digit[bank.idx_flat[bank.idx_off[f] + k]]
+                q[k] = bank.qd[f, k] * (book.digit_qf[d] if d >= 0 else 1.0)
         predict(bank.p3[f], n, cfg.cv, cfg.dt, q)
     if cfg.history:
         book.prior_x[:] = x
@@ -236,7 +237,7 @@ def track_pace(book, cfg) -> None:
     short (``PACE_SHORT_S``) and the digit's usual level (``PACE_LONG_S``, fed at most ``pace_over`` times itself, so
     the fast movements it is there to tell apart do not become usual). Read from the markers the gate accepted (2 or
     more of the digit's; its squared Mahalanobis distances over their expectation, 3 each); a frame with fewer
-    leaves both as they were."""
+    leaves both as they were. Then each digit's factor for the next prediction (``book.digit_qf``)."""
     if cfg.pace_keep <= 0.0:
         return
     rows, nis = book.digit_rows, book.nis
@@ -256,6 +257,8 @@ def track_pace(book, cfg) -> None:
             pace[1] = ratio
         pace[0] = cfg.pace_keep * pace[0] + (1.0 - cfg.pace_keep) * ratio
         pace[1] = cfg.pace_keep_long * pace[1] + (1.0 - cfg.pace_keep_long) * min(ratio, cfg.pace_over * pace[1])
+    for d in range(rows.shape[0]):
+        book.digit_qf[d] = pace_factor(book, cfg, d)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -263,7 +266,7 @@ def pace_factor(book, cfg, d) -> float:
     """The factor on digit ``d``'s process variance for the next prediction: 1 while its short running mean of
     innovations stays within ``pace_over`` times its usual level, growing with it beyond, to ``pace_max``; 1 for a
     digit that does not adapt (``book.digit_adapts``), for the root and wrist (``d`` -1), and for a digit whose
-    markers sat beyond its misfit distance on the last frame (``book.digit_over``)."""
+    markers sit beyond its misfit distance (``book.digit_over``)."""
     if cfg.pace_keep <= 0.0 or d < 0 or not book.digit_adapts[d]:
         return 1.0
     pace = book.digit_pace[d]

@@ -137,6 +137,7 @@ class Tracker:
             digit_misfit_mm=misfit_distances(self.model), digit_over=np.zeros(len(DIGITS), dtype=np.int64),
             resid2=np.full(n, np.nan), nis=np.full(n, np.nan), digit_pace=np.full((len(DIGITS), 2), np.nan),
             digit_adapts=np.array([d != "T" for d in DIGITS]),  # not the thumb: see TrackerOptions.adaptive_noise
+            digit_qf=np.ones(len(DIGITS)), q_scratch=np.empty(self.bank.qd.shape[1]),
             target=np.full(N_STATES, np.nan), prev=np.zeros((2, N_STATES)), prior_x=np.zeros(N_STATES),
             prior_v=np.zeros(N_STATES), prior_p=np.zeros_like(self.bank.p3),
         )  # fmt: skip
