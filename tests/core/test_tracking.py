@@ -667,10 +667,10 @@ def test_a_misfitting_digit_is_re_solved_on_the_frame_after_it_is_flagged(sessio
 
 def test_a_finger_moving_faster_than_the_model_expects_gets_a_faster_model_until_it_settles(session):
     """Adaptive process noise: the model's own hand, still but for its index flexing and extending four times
-    0-80 deg at the MCP in 0.15 s half-cycles (some 900 deg/s at peak), its nail hidden after the first second.
+    0-80 deg at the MCP in 0.15 s half-cycles (some 1000 deg/s at peak), its nail hidden after the first second.
     The default random walk (250 deg/s) trails each movement until the gate rejects the markers that show it; with
-    the index's process noise following its innovations, its MCP and PIP errors over the moving frames are well
-    under three quarters of those without (measured 0.52-0.59 on both sessions), and the gate rejects under half
+    the index's process noise following its innovations, its MCP and PIP errors over the moving frames are
+    under three quarters of those without (measured 0.57-0.64 on both sessions), and the gate rejects under half
     as many samples (0.21-0.29). Over the still first second the markers' noise alone seldom runs over twice its
     usual level, and the angles move by hundredths of a degree (measured at most 0.07)."""
     out, model = session
