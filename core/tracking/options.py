@@ -68,7 +68,8 @@ adaptive_noise : a finger whose accepted markers' innovations (squared Mahalanob
     misfit into another pose whose IP and tip markers the gate then rejected, and re-solving it found that pose again.
     Nor a finger whose markers sit farther from the model than its misfit distance (its innovations are large
     because the model does not fit it there, as a real little finger at full flexion). It reads the distances the
-    gate computes, so ``gate`` 0 turns it off too. Off: ``--no-adaptive-noise``.
+    gate computes, so ``gate`` 0 turns it off too. The random walk only: the constant-velocity model follows a
+    movement's rate already, and its SD factors were fitted without it. Off: ``--no-adaptive-noise``.
 misfit_after_frames : a digit whose markers (2 or more, gated or not) sit, RMS, farther from the model than 3x its
     calibrated residual and 3 mm more this many frames in a row is re-solved on its next frame. 3 (it was 5): the
     frames the `misfit:D` flag waits (``core.tracking.quality.MISFIT_FRAMES``), so a digit flagged is re-solved

@@ -97,7 +97,8 @@ class Tracker:
             self.cv, self.dt, float(opts.gate), bool(opts.joint_limits),
             self.reinit_frames, lost, int(opts.misfit_after_frames), opts.missing == "extrapolate", False,
             forget, 0.5 * self.rate_hz, opts.coupling_min_sd_deg * DEG,
-            float(np.exp(-self.dt / PACE_SHORT_S)) if opts.adaptive_noise else 0.0, float(np.exp(-self.dt / PACE_LONG_S)),
+            float(np.exp(-self.dt / PACE_SHORT_S)) if opts.adaptive_noise and not self.cv else 0.0,  # random walk only
+            float(np.exp(-self.dt / PACE_LONG_S)),
             PACE_OVER, PACE_MAX,
         )  # fmt: skip
         self.book = self._new_book()
