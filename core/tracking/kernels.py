@@ -215,6 +215,18 @@ def mark_lost_digits(book, cfg) -> None:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _digit_total(rows, values, d):
+    """Sum and count of ``values`` (M,; NaN: none) over digit ``d``'s markers ``rows[d]`` (-1 padded)."""
+    total, n = 0.0, 0
+    for k in range(rows.shape[1]):
+        r = rows[d, k]
+        if r >= 0 and values[r] == values[r]:
+            total += values[r]
+            n += 1
+    return total, n
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def mark_misfit_digits(book, cfg) -> None:
     """A digit whose updated markers (2 or more) sit, RMS, farther from the model than its misfit distance
     ``misfit_frames`` frames in a row is re-solved on its next frame, as a lost digit is. Gated markers
@@ -222,12 +234,7 @@ def mark_misfit_digits(book, cfg) -> None:
     rows, resid2, limit = book.digit_rows, book.resid2, book.digit_misfit_mm
     over, missing = book.digit_over, book.digit_missing
     for d in range(rows.shape[0]):
-        total, n = 0.0, 0
-        for k in range(rows.shape[1]):
-            r = rows[d, k]
-            if r >= 0 and resid2[r] == resid2[r]:
-                total += resid2[r]
-                n += 1
+        total, n = _digit_total(rows, resid2, d)
         _count_run(over, d, n >= 2 and np.sqrt(total / n) > limit[d], cfg.misfit_frames, missing, cfg.reinit_frames)
 
 
@@ -242,12 +249,7 @@ def track_pace(book, cfg) -> None:
         return
     rows, nis = book.digit_rows, book.nis
     for d in range(rows.shape[0]):
-        total, n = 0.0, 0
-        for k in range(rows.shape[1]):
-            r = rows[d, k]
-            if r >= 0 and nis[r] == nis[r]:
-                total += nis[r]
-                n += 1
+        total, n = _digit_total(rows, nis, d)
         if n < 2:
             continue
         ratio = total / (3.0 * n)
