@@ -29,8 +29,8 @@ RESET = 3  # re-initialised this frame by frame-wise least squares: not updated,
 
 
 class FilterBank(NamedTuple):
-    p3: np.ndarray  # (F, m, m) covariance of filter f in p3[f, :sizes[f], :sizes[f]]
-    p0: np.ndarray  # (F, m, m) the same at (re-)initialisation
+    p3: np.ndarray  # (F, m + 1, m + 1) filter f's covariance in p3[f, :sizes[f], :sizes[f]], then a spare row/col
+    p0: np.ndarray  # (F, m + 1, m + 1) the same at (re-)initialisation
     qd: np.ndarray  # (F, n) process noise per owned state
     sizes: np.ndarray  # (F,) int64 covariance size (n, or 2n with velocities)
     idx_flat: np.ndarray  # owned states of all filters, filter f at idx_off[f]:idx_off[f + 1]
@@ -43,6 +43,9 @@ class FilterBank(NamedTuple):
     r_var: np.ndarray  # (M,) measurement variance per marker, mm^2
     slide_state: np.ndarray  # (M,) flexion state whose half-angle slides the marker (-1: none)
     slide_var: np.ndarray  # (M,) mm^2 along the marker's arc (0: none)
+    shift_digit: np.ndarray  # (M,) int64 the finger whose common shift the marker carries (-1: none)
+    shift_var: np.ndarray  # (D,) mm^2 of each digit's common shift (0: none)
+    shift_axis: np.ndarray  # (D, 2) int64 the markers whose model positions give the shift's direction (-1: none)
     sd_filter: np.ndarray  # (29,) filter owning each state
     sd_row: np.ndarray  # (29,) its row in that filter's covariance
     sd_k: np.ndarray  # (29,) calibrated SD factor

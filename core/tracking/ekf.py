@@ -145,6 +145,30 @@ def _residual_after(sinv, nu, r_var, slide, tan) -> float:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _clear_spare(p, m) -> None:
+    """Drop the state in the covariance's spare row and column ``m`` (marginalise it)."""
+    for i in range(m + 1):
+        p[m, i] = 0.0
+        p[i, m] = 0.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _shift_axis(pts, a, b, axis) -> bool:
+    """The unit vector from model point ``a`` to ``b`` into ``axis`` (a finger's knuckle to PIP marker: along its
+    proximal phalanx); False if they coincide."""
+    norm = 0.0
+    for i in range(3):
+        axis[i] = pts[b, i] - pts[a, i]
+        norm += axis[i] ** 2
+    if norm <= 1e-12:
+        return False
+    norm = np.sqrt(norm)
+    for i in range(3):
+        axis[i] /= norm
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
     """One EKF measurement update of the filter owning ``idx`` (states) and ``rows`` (markers).
 
@@ -163,24 +187,55 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
     r_var, slide_state, slide_var = bank.r_var, bank.slide_state, bank.slide_var
     n = idx.shape[0]
     m = 2 * n if cv else n
-    dx = np.zeros(m)
-    h = np.empty((3, n))
-    pht = np.empty((m, 3))
+    # a finger's common shift (``TrackerOptions.finger_shift_sd_mm``): an extra state while its shifting markers are
+    # updated, white, zero mean, along its proximal phalanx, in the covariance's spare row and column (index m); once
+    # its markers are done it is dropped (marginalised: no other marker carries it; a digit's rows are consecutive).
+    # Only for a finger whose shifting markers are all present: with one hidden, the rest no longer tell the shift
+    # from the flexion (a hidden DIP marker: PIP and DIP would share the bend as the shift pleases)
+    eligible = np.ones(bank.shift_var.shape[0], dtype=np.bool_)
+    for q in range(rows.shape[0]):
+        d = bank.shift_digit[rows[q]]
+        if d >= 0 and (not valid[rows[q]] or bank.shift_var[d] <= 0.0):
+            eligible[d] = False
+    dx = np.zeros(m + 1)
+    h = np.zeros((3, m + 1))
+    pht = np.empty((m + 1, 3))
     s = np.empty((3, 3))
     sinv = np.empty((3, 3))
-    k = np.empty((m, 3))
+    k = np.empty((m + 1, 3))
     nu = np.empty(3)
     tan = np.zeros(3)
-    nz = np.empty(n, dtype=np.int64)
+    axis = np.zeros(3)
+    nz = np.empty(n + 1, dtype=np.int64)
     rejected = 0
+    holder = -1  # the finger whose shift is in the spare row
     for q in range(rows.shape[0]):
         r = rows[q]
+        d = bank.shift_digit[r]
+        if d >= 0 and not eligible[d]:
+            d = -1
+        if d != holder:
+            if holder >= 0:
+                _clear_spare(p, m)
+            if d >= 0 and not _shift_axis(pts, bank.shift_axis[d, 0], bank.shift_axis[d, 1], axis):
+                d = -1
+            if d >= 0:
+                p[m, m] = bank.shift_var[d]
+                dx[m] = 0.0
+            holder = d
+        ma = m + 1 if holder >= 0 else m
         accepted[r] = False
         if not valid[r]:
             continue
         n_nz = _innovation(r, idx, zc, pts, jac, dx, h, nu, nz)
+        if holder >= 0:
+            for i in range(3):
+                h[i, m] = axis[i]
+                nu[i] -= axis[i] * dx[m]
+            nz[n_nz] = m
+            n_nz += 1
         slide = _slide_tangent(r, jac, slide_state, slide_var, tan)
-        _innovation_cov(p, m, h, nz, n_nz, r_var[r], slide, tan, pht, s)
+        _innovation_cov(p, ma, h, nz, n_nz, r_var[r], slide, tan, pht, s)
         _inv3(s, sinv)
         if gate > 0.0:
             d2 = 0.0
@@ -197,7 +252,9 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
             book.nis[r] = d2
         if residuals:
             book.resid2[r] = _residual_after(sinv, nu, r_var[r], slide, tan)
-        _correct(p, m, pht, sinv, nu, k, dx)
+        _correct(p, ma, pht, sinv, nu, k, dx)
+    if holder >= 0:
+        _clear_spare(p, m)
     for i in range(n):
         x[idx[i]] += dx[i]
         if cv:

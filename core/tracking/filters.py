@@ -78,6 +78,27 @@ def skin_slide_variances(model: HandModel, opts: TrackerOptions) -> np.ndarray:
     return sd**2
 
 
+def finger_shift(ms: MarkerSet, sd_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fingers' common shift (``TrackerOptions.finger_shift_sd_mm``): per marker the digit (index in DIGITS) whose
+    shift it carries (a finger's markers distal of its knuckle; -1 the others), per digit its variance (mm^2; 0 for
+    the thumb, and for all with ``sd_mm`` 0), and per digit the two markers (knuckle, PIP) whose model positions give
+    its direction, along the proximal phalanx."""
+    digit = -np.ones(ms.n, dtype=np.int64)
+    var = np.zeros(len(DIGITS))
+    axis = -np.ones((len(DIGITS), 2), dtype=np.int64)
+    if sd_mm <= 0.0:
+        return digit, var, axis
+    for k, d in enumerate(DIGITS):
+        marks = ms.digit_markers(d)
+        if d not in FINGERS or len(marks) < 2 or marks[0].joint != 0:
+            continue
+        var[k] = sd_mm**2
+        axis[k] = ms.index[marks[0].label], ms.index[marks[1].label]
+        for m in marks[1:]:
+            digit[ms.index[m.label]] = k
+    return digit, var, axis
+
+
 def marker_variances(model: HandModel, marker_sd_mm: float, knuckle_sd_mm: float = 0.0) -> np.ndarray:
     """Measurement variance per marker (M,): the marker SD (a finger's MCP marker: ``knuckle_sd_mm`` if larger), or
     the calibration's fit residual if larger.
@@ -125,7 +146,7 @@ def build_bank(
     cv = opts.process == "constant_velocity"
     sd = state_sd(opts, accel=cv)
     nf, m = len(specs), max(s.size for s in specs)
-    p0 = np.zeros((nf, m, m))
+    p0 = np.zeros((nf, m + 1, m + 1))  # a spare row and column: a finger's common shift during its update
     qd = np.zeros((nf, max(len(s.idx) for s in specs)))
     sd_filter = np.zeros(N_STATES, dtype=np.int64)
     sd_row = np.zeros(N_STATES, dtype=np.int64)
@@ -139,6 +160,7 @@ def build_bank(
     k_sd, c_sd, kh_sd, km_sd = factors(
         calibrated=opts.sd_calibration, scheme=opts.scheme, process=opts.process, noise=scale
     )
+    shift = finger_shift(model.marker_set, opts.finger_shift_sd_mm)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):
@@ -159,6 +181,7 @@ def build_bank(
         r_var=marker_variances(model, opts.marker_sd_mm, opts.knuckle_sd_mm),
         slide_state=skin_slide_states(model.marker_set),
         slide_var=skin_slide_variances(model, opts),
+        **dict(zip(("shift_digit", "shift_var", "shift_axis"), shift)),
         sd_filter=sd_filter,
         sd_row=sd_row,
         sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),

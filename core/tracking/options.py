@@ -40,6 +40,16 @@ thumb_skin_slide_sd_mm : the same for the thumb's joint markers, kept at 2 mm: t
     tip must not be read from the IP marker's slide (real thumb tips hidden on purpose: 2.19 and
     2.70 mm with it, 2.84 and 2.57 without; the simulator, whose thumb follows the model exactly,
     prefers none).
+finger_shift_sd_mm : a common shift of a finger's PIP, DIP and nail markers along its proximal phalanx, taken as
+    measurement noise the three share (each frame's own; SD in mm; 0: none). The model's MCP centre is fixed in the
+    palm; on the real Qualisys trials a resting finger's distal markers moved along the finger together against the
+    model by 0.2-0.4 mm SD, following the wrist, and the filter read that as PIP and DIP flexion (a resting ring DIP
+    moving 4x its marker line). Only while all three are seen: with one hidden the others no longer tell the shift
+    from the flexion (a hidden DIP marker let PIP and DIP share a fast bend as the shift pleased: 58 deg off). With
+    1 mm, on the 18 real trials per placement (``benchmarks/eval_realdata.py --all --placements``) resting digits
+    over twice their marker lines 9 -> 5 of 72 (each trial on itself 12 -> 5), moving hinges under 0.9 4 -> 3 of 38
+    (the moving little PIPs already under it lower: 0.72 -> 0.59, 0.82 -> 0.74); the population's figures within
+    0.02 (``eval_population.py 20``, and ``--trials flexion``, ``--arch``); about 3 % per frame.
 knuckle_sd_mm : the least measurement noise of a finger's MCP (knuckle) marker, per axis, in place of
     ``marker_sd_mm``: the skin over the knuckle slides on its own. On the real Qualisys trials a resting ring
     finger's MCP-PIP marker distance varied 1.2 mm SD while its distal distances held within 0.2 mm, and the
@@ -113,6 +123,8 @@ class TrackerOptions:
                                    "mm")  # fmt: skip
     thumb_skin_slide_sd_mm: float = _opt(2.0, "Thumb skin slide", "extra uncertainty of a thumb joint marker along "
                                          "its arc", "mm")  # fmt: skip
+    finger_shift_sd_mm: float = _opt(1.0, "Finger shift", "how far a finger's PIP, DIP and nail markers may shift "
+                                     "together along it from where its fixed MCP centre puts them", "mm")  # fmt: skip
     knuckle_sd_mm: float = _opt(1.8, "Knuckle marker noise", "how far a finger's MCP (knuckle) marker may stray "
                                 "from the model: the skin over the knuckle slides (per axis)", "mm")  # fmt: skip
     coupling: bool = _opt(True, "DIP-PIP coupling", "while a fingertip marker is hidden, tie DIP to PIP "

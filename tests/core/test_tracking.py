@@ -704,6 +704,64 @@ def test_a_finger_moving_faster_than_the_model_expects_gets_a_faster_model_until
     assert np.isfinite(track(model, exact).states).all()  # innovations of exactly 0 (a usual level of 0) are no error
 
 
+def test_a_finger_whose_distal_markers_shift_together_along_it_is_not_read_as_flexion(session):
+    """Finger shift: the model's own hand held still, each finger's PIP, DIP and nail markers moved together along its
+    proximal phalanx by 0.4 mm SD, slowly (0.25 Hz, each finger in its own phase; real resting fingers' distal markers
+    moved 0.2-0.4 mm SD against their models on the Qualisys trials, following the wrist); 0.1 mm marker noise, so
+    that the shift, not the noise, decides. Without the shift noise the filter reads the shift as PIP and DIP flexion:
+    their errors average over 1.5 times those of the same frames without the shift (measured 3.1). With
+    ``finger_shift_sd_mm`` (1 mm, the default) what the shift adds to the error (in quadrature) is under 0.3 of what it
+    adds without, at every joint (measured at most 0.19 on both sessions). A finger with one of those markers hidden
+    gets no shift (the rest would no longer tell it from the flexion): with the ring's DIP marker hidden its angles
+    are the same with its shift as without, to the bit; with it seen they differ (by 1.1-1.3 deg at most)."""
+    out, model = session
+    x0 = track(model, read_trial(out / "pinch.c3d").select()).states[200]
+    rate, n, start = 120.0, 960, 120  # 8 s; errors from the second second on (after initialisation)
+    kin = HandKinematics(model)
+    ms = model.marker_set
+    states = np.repeat(x0[None], n, axis=0)
+    still = kin.points_many(states)[:, : kin.n_markers]
+    shifted, ring_only = still.copy(), still.copy()
+    for k, d in enumerate("IMRL"):
+        knuckle, *distal = (ms.index[f"{d}_{j}"] for j in ("MCP", "PIP", "DIP", "TIP"))
+        along = still[0, distal[0]] - still[0, knuckle]
+        shift = 0.4 * np.sqrt(2.0) * np.sin(2 * np.pi * 0.25 * np.arange(n) / rate + k * np.pi / 2)
+        shifted[:, distal] += shift[:, None, None] * along / np.linalg.norm(along)
+        if d == "R":
+            ring_only[:, distal] = shifted[:, distal]
+    noise = np.random.default_rng(3).normal(0.0, 0.1, still.shape)
+    idx = [STATE_INDEX[f"{d}_{j}_flex"] for d in "IMRL" for j in ("PIP", "DIP")]
+
+    def errors(points, sd):
+        res = track(model, MarkerData(ms.labels, rate, points), TrackerOptions(finger_shift_sd_mm=sd))
+        return np.degrees(res.states[start:, idx] - states[start:, idx])
+
+    assert TrackerOptions().finger_shift_sd_mm == 1.0
+    rmse = {
+        name: np.sqrt(np.mean(errors(pts + noise, sd) ** 2, axis=0))
+        for name, pts, sd in (("noise", still, 1.0), ("off", shifted, 0.0), ("on", shifted, 1.0))
+    }
+    assert (rmse["off"] / rmse["noise"]).mean() > 1.5, (rmse["off"] / rmse["noise"]).round(2)
+
+    def added(name):  # what the shift adds to the noise's error, in quadrature
+        return np.sqrt(np.maximum(rmse[name] ** 2 - rmse["noise"] ** 2, 0.0))
+
+    assert (added("on") < 0.3 * added("off")).all(), (added("on") / added("off")).round(2)
+
+    def ring(points, var):  # the ring's PIP and DIP with its shift's variance alone set (the others' none)
+        tracker = Tracker(model, rate)
+        tracker.bank.shift_var[:] = 0.0
+        tracker.bank.shift_var[DIGITS.index("R")] = var
+        return np.degrees([tracker.step(z)[ring_idx] for z in points][start:])
+
+    ring_idx = [STATE_INDEX["R_PIP_flex"], STATE_INDEX["R_DIP_flex"]]
+    seen = ring_only + noise
+    assert np.abs(ring(seen, 1.0) - ring(seen, 0.0)).max() > 0.1  # with its markers seen, the shift counts
+    hidden = seen.copy()
+    hidden[:, ms.index["R_DIP"]] = np.nan
+    np.testing.assert_array_equal(ring(hidden, 1.0), ring(hidden, 0.0))
+
+
 def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own(session):
     """Each finger's MCP (knuckle) marker is measured with at least ``knuckle_sd_mm`` (1.8 mm) in place of the
     marker noise (the skin over the knuckle slides); the calibration's residual still wins where it is larger; the
