@@ -160,7 +160,7 @@ def build_bank(
     k_sd, c_sd, kh_sd, km_sd = factors(
         calibrated=opts.sd_calibration, scheme=opts.scheme, process=opts.process, noise=scale
     )
-    shift = finger_shift(model.marker_set, opts.finger_shift_sd_mm)
+    shift_digit, shift_var, shift_axis = finger_shift(model.marker_set, opts.finger_shift_sd_mm)
     lo, hi = bounds if opts.joint_limits else (np.full(N_STATES, -np.inf), np.full(N_STATES, np.inf))
 
     def offsets(parts):
@@ -181,7 +181,9 @@ def build_bank(
         r_var=marker_variances(model, opts.marker_sd_mm, opts.knuckle_sd_mm),
         slide_state=skin_slide_states(model.marker_set),
         slide_var=skin_slide_variances(model, opts),
-        **dict(zip(("shift_digit", "shift_var", "shift_axis"), shift)),
+        shift_digit=shift_digit,
+        shift_var=shift_var,
+        shift_axis=shift_axis,
         sd_filter=sd_filter,
         sd_row=sd_row,
         sd_k=np.ascontiguousarray(k_sd, dtype=np.float64),

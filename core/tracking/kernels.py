@@ -268,8 +268,9 @@ def pace_factor(book, cfg, d) -> float:
     """The factor on digit ``d``'s process variance for the next prediction: 1 while its short running mean of
     innovations stays within ``pace_over`` times its usual level, growing with it beyond, to ``pace_max``; 1 for a
     digit that does not adapt (``book.digit_adapts``), for the root and wrist (``d`` -1), and for a digit whose
-    markers sit beyond its misfit distance (``book.digit_over``)."""
-    if cfg.pace_keep <= 0.0 or d < 0 or not book.digit_adapts[d]:
+    markers sit beyond its misfit distance (``book.digit_over``). Called by :func:`track_pace` only, with the
+    adaptive noise on."""
+    if d < 0 or not book.digit_adapts[d]:
         return 1.0
     pace = book.digit_pace[d]
     if not pace[1] == pace[1] or book.digit_over[d] > 0:  # not seen yet; or what runs large is the misfit, not the pace
