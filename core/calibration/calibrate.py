@@ -211,6 +211,8 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     ba = _palm_arch(packing, ba, obs, ms, notes)
     noise = _trial_noise(trials)
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
+    if not ba.converged and ba.last_gain >= UNCONVERGED_NOTE_GAIN:
+        notes.append(unconverged_note(ba))
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += offset_checks(ba.model)
     checks += length_checks(ba.model)
@@ -238,6 +240,22 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     meta |= {NOISE_KEY: round(noise, 4)} if np.isfinite(noise) else {}
     model = replace(ba.model, hand=subject.hand, meta=meta | {"marker_residual_mm": residual})
     return CalibrationResult(model, report, int(len(ba.angles)), int(len(can)), used, ba.angles, subject)
+
+
+# A fit that stops at its limit with its last step still taking this share of its cost off is said to have stopped
+# short (a hundred more such steps would take off 1 %); below it, what is left is noise in the fit's last digits.
+UNCONVERGED_NOTE_GAIN = 1e-4
+
+
+def unconverged_note(ba: fit.BundleResult) -> str:
+    """The report's note for a model fit that stopped at its iteration limit while its cost still fell: where a
+    hand's markers press its angles against their bounds (real hands the model does not fit exactly) the fit creeps,
+    and its geometry is where it stopped, not its optimum (README, the real-data section)."""
+    return (
+        f"the model fit stopped at its iteration limit ({ba.iterations}) while still improving (its last step lowered "
+        f"the misfit by {100 * ba.last_gain:.2g} %): the geometry is where the fit stopped, not its best fit; on real "
+        "hands such a fit run on moved the ring and little fingers' MCP zero by up to 15 deg"
+    )
 
 
 def _trial_noise(trials: list[MarkerData]) -> float:

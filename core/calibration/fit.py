@@ -332,6 +332,10 @@ class BundleResult:
     # decided the parameter
     param_sd: np.ndarray | None = None
     moves: np.ndarray | None = None  # marker_dependence of its packing: another fit of the same layout reuses it
+    # whether it stopped because its cost stopped falling (by tol, or no step lowered it), not at its iteration
+    # limit; and the share of its cost its last iteration took off
+    converged: bool = True
+    last_gain: float = 0.0
 
 
 def marker_dependence(packing: Packing, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -413,7 +417,7 @@ def bundle_adjust(
     if moves is None:  # else a fit of the same packing layout found it
         moves = marker_dependence(packing, x, lo, hi)
     groups = _disjoint_groups(moves, [i for i in range(n_p) if not lat.start <= i < dep.stop])
-    done = 0
+    done, converged, rel = 0, False, 0.0
     for it in range(1, iterations + 1):
         done = it
         model = packing.model(x)
@@ -483,6 +487,7 @@ def bundle_adjust(
                 break
         rel = abs(old_cost - new_cost) / max(old_cost, 1e-12)
         if lam > 1e8 or rel < tol:
+            converged = True
             break
     # the shared parameters' information, the frames' angles eliminated, undamped
     vinv_wt = np.linalg.solve(v + 1e-6 * np.eye(na), wm.transpose(0, 2, 1))
@@ -493,4 +498,4 @@ def bundle_adjust(
         param_sd = None
     norms = np.linalg.norm(res, axis=2)
     norms[~vis] = np.nan
-    return BundleResult(x, packing.model(x), ang, norms, done, param_sd, moves)
+    return BundleResult(x, packing.model(x), ang, norms, done, param_sd, moves, converged, 0.0 if lam > 1e8 else rel)

@@ -481,3 +481,23 @@ def test_a_misfitting_digit_has_its_marker_offsets_held_harder_and_only_that_dig
     assert len(w) == len(ms.digit_labels) == 20
     for lab, weight in w.items():
         assert weight == pytest.approx({"I": 2.0, "M": 26.0}.get(lab[0], 1.0)), lab
+
+
+def test_a_simulated_hands_model_fit_is_not_said_to_have_stopped_short(calibrated):
+    """On a simulated hand the bundle adjustment settles within its iteration limits (or stops at one with nothing
+    left to gain, UNCONVERGED_NOTE_GAIN), and the report carries no note that it stopped short."""
+    res, _, _ = calibrated
+    assert not [n for n in res.report.notes if n.startswith("the model fit stopped")], res.report.notes
+
+
+def test_a_model_fit_stopped_at_its_iteration_limit_says_so(monkeypatch):
+    """Where the fit runs out of iterations while its cost still falls (real hands whose angles press their bounds;
+    here forced with a limit of 2), the report says that the geometry is where it stopped."""
+    import handtrack.calibration.calibrate as cc
+
+    subject, trial, _, _ = calibration_case(11, "right")
+    real = cc.fit.bundle_adjust
+    monkeypatch.setattr(cc.fit, "bundle_adjust", lambda *a, **k: real(*a, **{**k, "iterations": 2}))
+    res = calibrate(subject, [trial], max_frames=120)
+    notes = [n for n in res.report.notes if n.startswith("the model fit stopped at its iteration limit (2)")]
+    assert len(notes) == 1 and "lowered the misfit by" in notes[0], res.report.notes
