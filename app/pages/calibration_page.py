@@ -10,11 +10,13 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QFont, QPageSize, QPainter, QPdfWriter
 from PySide6.QtWidgets import (
     QFileDialog,
+    QFrame,
     QHBoxLayout,
     QInputDialog,
     QLabel,
     QMessageBox,
     QPushButton,
+    QScrollArea,
     QSlider,
     QSplitter,
     QVBoxLayout,
@@ -102,9 +104,17 @@ class CalibrationPage(QWidget):
         self.notes_label = QLabel("")
         self.notes_label.setWordWrap(True)
         self.notes_label.setStyleSheet("color: #444;")
+        self.notes_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.notes_label.setAlignment(Qt.AlignmentFlag.AlignTop | Qt.AlignmentFlag.AlignLeft)
+        # a real trial's report carries a dozen notes: they scroll under the cards instead of pushing over them
+        self.notes_area = QScrollArea()
+        self.notes_area.setWidgetResizable(True)
+        self.notes_area.setFrameShape(QFrame.Shape.NoFrame)
+        self.notes_area.setWidget(self.notes_label)
+        self.notes_area.setMinimumHeight(120)
         rv.addWidget(self.cards, 1)
         rv.addWidget(self.table, 1)
-        rv.addWidget(self.notes_label)
+        rv.addWidget(self.notes_area, 1)
         rv.addWidget(self.forced_label)
         rv.addWidget(self.details_button)
         lower.addWidget(review)
