@@ -10,7 +10,8 @@ estimated from hand size. Trials are calibrated per marker placement (``placemen
 forearm markers' spacing tells placements apart); ``--together`` calibrates all six as one, to
 show why that fails. Each trial is then tracked with its placement's model (default options).
 
-Per trial it prints: frames tracked; per digit the RMS distance of the model's predicted markers
+Per trial it prints: whether its model's fit converged or stopped short at its iteration limit (the
+calibration report's note); frames tracked; per digit the RMS distance of the model's predicted markers
 from the measured ones; the share of frames inside the physiological ranges of
 ``core.model.limits`` when tracked *without* the joint-limit constraint (with it, every frame is
 inside by construction); the flexion range of the moving digit's joints; the flexion SD of the
@@ -261,7 +262,8 @@ def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool
             rest_bad[ref] += [f"{f.stem} {d} {s} {v:.1f} vs {2 * g:.1f}"
                               for d, (s, v, g) in r[f"{ref}rest_sd"].items() if v > 2 * g]  # fmt: skip
         arch = "-" if model.arch is None else f"{r['arch'][0]:.0f}..{r['arch'][1]:.0f}"
-        print(f"{f.stem}: RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
+        short = any(n.startswith("the model fit stopped") for n in model.meta.get("quality", {}).get("notes", ()))
+        print(f"{f.stem}: fit {'stopped short' if short else 'converged'} | RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
               + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
               + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}"
               + f" (lines {r['l_mcp_lines'][0]:.0f}..{r['l_mcp_lines'][1]:.0f}, median {r['l_mcp_lines'][2]:+.0f} from them)",

@@ -254,7 +254,7 @@ def unconverged_note(ba: fit.BundleResult) -> str:
     return (
         f"the model fit stopped at its iteration limit ({ba.iterations}) while still improving (its last step lowered "
         f"the misfit by {100 * ba.last_gain:.2g} %): the geometry is where the fit stopped, not its best fit; on real "
-        "hands such a fit run on moved the ring and little fingers' MCP zero by up to 15 deg"
+        "hands such a fit run on moved the little finger's MCP zero by up to 15 deg"
     )
 
 
