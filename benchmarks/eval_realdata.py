@@ -45,7 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from handtrack.calibration.calibrate import calibrate  # noqa: E402
+from handtrack.calibration.calibrate import UNCONVERGED_NOTE, calibrate  # noqa: E402
 from handtrack.calibration.thickness import with_estimated_thicknesses  # noqa: E402
 from handtrack.geometry.rigid import marker_flexion_deg  # noqa: E402
 from handtrack.geometry.rootframe import placement_groups  # noqa: E402
@@ -262,7 +262,7 @@ def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool
             rest_bad[ref] += [f"{f.stem} {d} {s} {v:.1f} vs {2 * g:.1f}"
                               for d, (s, v, g) in r[f"{ref}rest_sd"].items() if v > 2 * g]  # fmt: skip
         arch = "-" if model.arch is None else f"{r['arch'][0]:.0f}..{r['arch'][1]:.0f}"
-        short = any(n.startswith("the model fit stopped") for n in model.meta.get("quality", {}).get("notes", ()))
+        short = any(n.startswith(UNCONVERGED_NOTE) for n in model.meta.get("quality", {}).get("notes", ()))
         print(f"{f.stem}: fit {'stopped short' if short else 'converged'} | RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
               + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
               + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}"

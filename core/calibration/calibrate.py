@@ -245,6 +245,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
 # A fit that stops at its limit with its last step still taking this share of its cost off is said to have stopped
 # short (a hundred more such steps would take off 1 %); below it, what is left is noise in the fit's last digits.
 UNCONVERGED_NOTE_GAIN = 1e-4
+UNCONVERGED_NOTE = "the model fit stopped at its iteration limit"  # how the note starts (benchmarks look for it)
 
 
 def unconverged_note(ba: fit.BundleResult) -> str:
@@ -252,9 +253,9 @@ def unconverged_note(ba: fit.BundleResult) -> str:
     hand's markers press its angles against their bounds (real hands the model does not fit exactly) the fit creeps,
     and its geometry is where it stopped, not its optimum (README, the real-data section)."""
     return (
-        f"the model fit stopped at its iteration limit ({ba.iterations}) while still improving (its last step lowered "
-        f"the misfit by {100 * ba.last_gain:.2g} %): the geometry is where the fit stopped, not its best fit; on real "
-        "hands such a fit run on moved the little finger's MCP zero by up to 15 deg"
+        f"{UNCONVERGED_NOTE} ({ba.iterations}) while still improving (its last step lowered the misfit by "
+        f"{100 * ba.last_gain:.2g} %): the geometry is where the fit stopped, not its best fit; on real hands such a "
+        "fit run on moved the little finger's MCP zero by up to 17 deg"
     )
 
 
