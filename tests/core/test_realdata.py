@@ -212,3 +212,23 @@ def test_a_model_with_four_forearm_markers_tracks_a_file_that_lost_one():
     gap = np.linalg.norm(kin.points_many(full.states)[:, tips] - kin.points_many(without.states)[:, tips], axis=2)
     assert np.isfinite(without.states).all()
     assert np.sqrt(np.mean(gap**2)) < 1.0  # mm: the fingertips agree within a millimetre RMS
+
+
+def test_a_real_right_hand_mirrored_is_the_same_left_hand():
+    """The real trial reflected through the lab's x (a left hand's recording) and calibrated as a left hand gives
+    the mirror image of the right hand's: the same angles and positions, the same report, to rounding. The
+    simulator's hands are mirrored in the model itself; this holds the whole pipeline (label map, anatomical
+    forearm frame, handedness, calibration and tracking) to it on real markers."""
+    data = _mapped("Middle_flexion")
+    right = _calibrated("Middle_flexion")
+    mirror = np.array([-1.0, 1.0, 1.0])
+    left_data = MarkerData(data.labels, data.rate_hz, data.points * mirror, data.source, data.first_frame)
+    subject = with_estimated_thicknesses({"subject": "ganguly2021", "hand": "left"}, [left_data])
+    left = calibrate(subject, [left_data])
+    assert left.model.hand == "left"
+    assert [(c.item, c.verdict) for c in left.report.checks] == [(c.item, c.verdict) for c in right.report.checks]
+    r_res, l_res = track(right.model, data), track(left.model, left_data)
+    np.testing.assert_allclose(l_res.states[:, 6:], r_res.states[:, 6:], atol=1e-9)  # rad: every joint angle
+    r_pts = HandKinematics(right.model).points_many(r_res.states)
+    l_pts = HandKinematics(left.model).points_many(l_res.states)
+    np.testing.assert_allclose(l_pts, r_pts * mirror, atol=1e-6)  # mm: every marker, joint centre and tip
