@@ -2,7 +2,7 @@
 
 Unknowns: the shared model parameters (wrist centre relative to the bracelet, digit bases,
 finger abduction axes, the thumb's rest frame, 15 link lengths, each digit marker's offset across its
-digit, each digit's marker depth) and, for each frame used,
+digit, each digit's marker depth, each joint marker's offset along its digit) and, for each frame used,
 the 23 wrist and digit angles. Residuals: the 20 digit markers (and any palm markers, whose
 palm-frame positions are then unknowns too) in canonical root coordinates. Solved with Levenberg-Marquardt on the normal equations, eliminating the
 per-frame angles with the Schur complement (per-frame Jacobians are the model's analytic
@@ -60,6 +60,13 @@ DEPTH_SD_MM = 2.0
 # Past that the depth would be explaining some other misfit (a real fit reached -25 mm where the thumb pulled the
 # hand): a wall, as for the offsets across the digit.
 DEPTH_RANGE_MM = (-2.0, 6.0)
+# A joint marker's placement along its digit, off the joint line (``HandModel.marker_along_mm``): fitted with a
+# prior, as the offsets across it. By eye the joint line is harder to find than the dorsal midline, so the prior
+# is wider. Where the joint moves, the marker's path shows it: the offset turns with the distal segment, the
+# marker's height over the joint at half the angle. Where it does not, the prior keeps the marker over the joint
+# and the link length takes the spacing. A wall past ALONG_MAX_MM, as across the digit.
+ALONG_SD_MM = 0.5
+ALONG_MAX_MM = 3.0
 LATERAL_START = 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15  # after the wrist, bases, finger axes, thumb frame and lengths
 TILTS = slice(16, 24)  # each finger's abduction axis, tilted from the palm's normal (two angles, rad)
 # The abduction axis is held near the palm's normal (SD 10 deg) where the trial does not show it: its tilt about the
@@ -82,7 +89,7 @@ WRIST_PRIOR_SD_MM = 5.0
 # are held where the geometric method and the priors put them, these SDs small enough to hold them and large
 # enough to keep the normal equations well conditioned: base (mm), abduction-axis tilt (rad), depth (mm),
 # offset across the digit (mm).
-STILL_FINGER_SD = {"base": 0.3, "tilt": 0.01, "depth": 0.2, "lateral": 0.2}
+STILL_FINGER_SD = {"base": 0.3, "tilt": 0.01, "depth": 0.2, "lateral": 0.2, "along": 0.2}
 _LO, _HI = (b[6:] for b in state_bounds(widen_deg=CALIBRATION_MARGIN_DEG))  # (24,): slice [:n] for 23
 
 
@@ -142,10 +149,11 @@ class Packing:
         kinds = [(i, "base") for i in base] + [(i, "tilt") for i in axes]
         kinds += [(self.depth.start + DIGITS.index(d), "depth")]
         kinds += [(self.lateral.start + j, "lateral") for j, lab in enumerate(self.digit_labels) if lab[0] == d]
+        kinds += [(self.along.start + j, "along") for j, lab in enumerate(self.along_labels) if lab[0] == d]
         return tuple((i, float(x0[i]), STILL_FINGER_SD[kind]) for i, kind in kinds)
 
     def size(self) -> int:
-        return self.depth.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
+        return self.along.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
 
     @property
     def arch_params(self) -> slice:
@@ -167,6 +175,22 @@ class Packing:
         return slice(self.lateral.stop, self.lateral.stop + len(DIGITS))
 
     @functools.cached_property
+    def along_labels(self) -> tuple[str, ...]:
+        """The joint (skin-stretch) markers, observed order: the ones with an offset along the digit."""
+        ms = self.template.marker_set
+        return tuple(m.label for d in DIGITS for m in ms.digit_markers(d) if m.joint >= 0)
+
+    @functools.cached_property
+    def along_rows(self) -> np.ndarray:
+        """For each of ``along_labels``, its row among the observed digit markers."""
+        return np.array([self.digit_labels.index(lab) for lab in self.along_labels], dtype=int)
+
+    @property
+    def along(self) -> slice:
+        """Where the joint markers' offsets along the digit sit in the vector (``along_labels``), after the depths."""
+        return slice(self.depth.stop, self.depth.stop + len(self.along_labels))
+
+    @functools.cached_property
     def depth_digit(self) -> np.ndarray:
         """For each digit marker (observed order), the index of its digit's depth in DIGITS."""
         ms = self.template.marker_set
@@ -184,6 +208,7 @@ class Packing:
         x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in self.digit_labels])]
         first = {d: m.marker_set.digit_markers(d)[0].label for d in DIGITS}
         x += [np.array([m.marker_depth_mm.get(first[d], 0.0) for d in DIGITS])]
+        x += [np.array([m.marker_along_mm.get(lab, 0.0) for lab in self.along_labels])]
         x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
         if self.arch:
             a = m.arch
@@ -211,7 +236,8 @@ class Packing:
         i += 15
         lateral = dict(zip(self.digit_labels, map(float, x[self.lateral])))
         depth = {lab: float(x[self.depth][k]) for lab, k in zip(self.digit_labels, self.depth_digit)}
-        i = self.depth.stop
+        along = dict(zip(self.along_labels, map(float, x[self.along])))
+        i = self.along.stop
         palm = {lab: tuple(x[i + 3 * k : i + 3 * k + 3]) for k, lab in enumerate(m.palm_markers_mm)}
         for d in FINGERS:
             axis = rotvec_matrix([tilts[d][0], tilts[d][1], 0.0]) @ self.abd_axis0[d]
@@ -231,6 +257,7 @@ class Packing:
             palm_markers_mm=palm,
             marker_lateral_mm=lateral,
             marker_depth_mm=depth,
+            marker_along_mm=along,
             arch=arch,
         )
 
@@ -253,6 +280,7 @@ def _walls(packing: Packing, n_p: int) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = np.full(n_p, -np.inf), np.full(n_p, np.inf)
     lo[packing.lateral], hi[packing.lateral] = -LATERAL_MAX_MM, LATERAL_MAX_MM
     lo[packing.depth], hi[packing.depth] = DEPTH_RANGE_MM
+    lo[packing.along], hi[packing.along] = -ALONG_MAX_MM, ALONG_MAX_MM
     return lo, hi
 
 
@@ -399,6 +427,10 @@ def bundle_adjust(
     prior[lat] = (MARKER_NOISE_MM / PLACEMENT_SD_MM) ** 2 * np.asarray(packing.placement_weight or 1.0)
     dep = packing.depth
     prior[dep] = (MARKER_NOISE_MM / DEPTH_SD_MM) ** 2
+    alo = packing.along
+    # held as hard as the same marker's offset across the digit (a misfitting digit's harder, calibrate.placement_weights)
+    weight = np.asarray(packing.placement_weight or np.ones(len(packing.digit_labels)))
+    prior[alo] = (MARKER_NOISE_MM / ALONG_SD_MM) ** 2 * weight[packing.along_rows]
     walls = _walls(packing, n_p)
     prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
     prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
@@ -416,7 +448,7 @@ def bundle_adjust(
     res = residuals(x, ang)
     if moves is None:  # else a fit of the same packing layout found it
         moves = marker_dependence(packing, x, lo, hi)
-    groups = _disjoint_groups(moves, [i for i in range(n_p) if not lat.start <= i < dep.stop])
+    groups = _disjoint_groups(moves, [i for i in range(n_p) if not lat.start <= i < alo.stop])
     done, converged, rel = 0, False, 0.0
     for it in range(1, iterations + 1):
         done = it
@@ -455,6 +487,13 @@ def bundle_adjust(
         b[:, :, dep] = 0.0
         for k, j in enumerate(packing.depth_digit):
             b[:, 3 * k : 3 * k + 3, dep.start + j] = moved[:, k]
+        # each joint marker's offset along its digit moves that marker alone, as across it: one evaluation
+        dx = np.zeros(n_p)
+        dx[alo] = LATERAL_STEP_MM
+        moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw
+        b[:, :, alo] = 0.0
+        for k, row in enumerate(packing.along_rows):
+            b[:, 3 * row : 3 * row + 3, alo.start + k] = moved[:, row]
         r = (res * sw).reshape(n_t, n_r)
         at = a.transpose(0, 2, 1)
         v = at @ a  # (T, 23, 23); batched products run on BLAS, einsum would not

@@ -107,6 +107,11 @@ class HandModel:
     # (or fingertip) centre than half the caliper thickness plus the marker height. Calibration fits one per digit
     # where the trial's joint motion shows it; missing labels: none.
     marker_depth_mm: dict[str, float] = field(default_factory=dict)
+    # Each joint (skin-stretch) marker's placement along its digit (mm, distal positive): how far off its joint
+    # line it sits, on the skin of the segment distal of the joint, so that offset turns with that segment while
+    # the marker's height over the joint turns at half the joint's angle. Calibration fits it; missing labels: over
+    # the joint.
+    marker_along_mm: dict[str, float] = field(default_factory=dict)
     # The palm's arch (4th/5th CMC flexion), where calibration found the trial needs it; None: a rigid palm.
     arch: PalmArch | None = None
 
@@ -159,6 +164,8 @@ class HandModel:
             del d["marker_lateral_mm"]  # every marker on the midline: files stay as they were
         if not self.marker_depth_mm:
             del d["marker_depth_mm"]  # every marker at its caliper depth: files stay as they were
+        if not self.marker_along_mm:
+            del d["marker_along_mm"]  # every joint marker over its joint: files stay as they were
         if self.arch is None:
             del d["arch"]  # a rigid palm: files stay as they were
         d["schema"] = MODEL_SCHEMA
@@ -206,6 +213,7 @@ class HandModel:
                 digit_markers=tuple(tuple(DigitMarker(**m) for m in dm) for dm in d.get("digit_markers", ())),
                 marker_lateral_mm={k: float(v) for k, v in d.get("marker_lateral_mm", {}).items()},
                 marker_depth_mm={k: float(v) for k, v in d.get("marker_depth_mm", {}).items()},
+                marker_along_mm={k: float(v) for k, v in d.get("marker_along_mm", {}).items()},
                 arch=arch,
             )
         except (KeyError, TypeError, ValueError) as exc:

@@ -190,7 +190,13 @@ def build_tree(model: HandModel) -> KinematicTree:
             if m.joint >= 0:  # skin-stretch marker: turns about the joint by half the joint's flexion
                 parent, offset, st = joints[m.joint]
                 b.frame(f"mk_{m.label}", parent, trans0=offset, axis=-_X, state=st, scale=0.5)
-                marker_frames[m.label] = (f"mk_{m.label}", (c, 0.0, r))
+                along = float(model.marker_along_mm.get(m.label, 0.0))
+                if along == 0.0:
+                    marker_frames[m.label] = (f"mk_{m.label}", (c, 0.0, r))
+                else:  # off the joint line: that offset on the distal segment's skin, which turns at the whole
+                    # angle; a second half turn about the marker's own position gives it (half + half)
+                    b.frame(f"mk2_{m.label}", f"mk_{m.label}", trans0=(c, 0.0, r), axis=-_X, state=st, scale=0.5)
+                    marker_frames[m.label] = (f"mk2_{m.label}", (0.0, along, 0.0))
             elif m.segment == 2 and m.along == 1.0:  # over the fingertip centre (the nail marker)
                 marker_frames[m.label] = (f"{d}_tip", (c, 0.0, r))
             else:  # rigid on a segment, dorsal of a point along it

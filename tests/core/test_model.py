@@ -7,7 +7,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from handtrack.model.kinematics import POINT_NAMES, HandKinematics
-from handtrack.model.layout import DIGITS, FINGERS, N_STATES, STATE_INDEX, SUBCHAINS, digit_marker_labels
+from handtrack.model.layout import (
+    DIGITS,
+    FINGERS,
+    N_STATES,
+    POSITION_POINTS,
+    STATE_INDEX,
+    SUBCHAINS,
+    digit_marker_labels,
+)
 from handtrack.model.limits import LIMITS_DEG
 from handtrack.simulate.subject import make_subject
 
@@ -151,6 +159,28 @@ def test_full_jacobian_matches_finite_differences(kin, rng):
         analytic = jac.copy()
         numeric = _fd_jacobian(lambda x: kin.points(x)[:24], q)
         _assert_jacobian_close(analytic, numeric)
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_a_joint_marker_off_its_joint_rides_the_distal_segment_and_keeps_an_exact_jacobian(hand, rng):
+    """``marker_along_mm``: the offset turns with the segment distal of the joint, the rest of the marker at half
+    the joint's angle (a second half turn about the marker); over the joint (0) the model is the paper's."""
+    from dataclasses import replace
+
+    model = make_subject(4, hand)
+    labels = [lab for d in DIGITS for lab in digit_marker_labels(d) if not lab.endswith("TIP")]
+    along = dict(zip(labels, map(float, rng.normal(0.0, 2.0, len(labels)))))
+    kin_a, kin_0 = HandKinematics(replace(model, marker_along_mm=along)), HandKinematics(model)
+    n = kin_a.n_markers
+    for q in random_states(rng, 4):
+        pts_a, pts_0 = kin_a.points(q).copy(), kin_0.points(q)
+        np.testing.assert_allclose(pts_a[n:], pts_0[n:])  # the joints do not move
+        for lab, (a, b) in (("I_PIP", ("I_PIP", "I_DIP")), ("T_TM", ("T_TM", "T_MCP")), ("L_DIP", ("L_DIP", "L_tip"))):
+            seg = pts_0[n + POSITION_POINTS.index(b)] - pts_0[n + POSITION_POINTS.index(a)]
+            shift = pts_a[kin_a.marker_set.index[lab]] - pts_0[kin_0.marker_set.index[lab]]
+            np.testing.assert_allclose(shift, along[lab] * seg / np.linalg.norm(seg), atol=1e-9)
+        _, jac = kin_a.markers_and_jacobian(q)
+        _assert_jacobian_close(jac.copy(), _fd_jacobian(lambda x: kin_a.points(x)[:24].copy(), q))
 
 
 def test_subchain_jacobians_match_finite_differences(kin, rng):
