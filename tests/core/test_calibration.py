@@ -72,10 +72,16 @@ def test_markers_higher_than_the_subject_file_says_are_found_from_the_joints_mot
     assert all(f"{d} +" in trial_note for d in DIGITS), trial_note
 
 
-def test_link_lengths_within_1mm(calibrated):
+def test_link_lengths_within_2mm(calibrated):
+    """Each link within 2 mm of the truth. It was 1 mm while every joint was taken to lie under its marker. With
+    each joint marker's offset along the digit fitted (``marker_along_mm``), a link trades a little against the
+    offsets of the markers at its ends: seed 13 left's middle DIP-tip link comes out 1.6 mm short against its DIP
+    marker's -1.7 mm. Over 20 population hands (seeds 0-9, both hands) the worst link was 1.27 mm with the fit and
+    0.32 mm without; with the joint markers placed 1 mm SD off their joints along the digit, 1.21 mm with it and
+    3.16 mm without (117 of 300 links over 1 mm)."""
     res, truth, _ = calibrated
     for d in DIGITS:
-        np.testing.assert_allclose(res.model.digits[d].lengths_mm, truth.digits[d].lengths_mm, atol=1.0, err_msg=d)
+        np.testing.assert_allclose(res.model.digits[d].lengths_mm, truth.digits[d].lengths_mm, atol=2.0, err_msg=d)
 
 
 def test_wrist_centre_within_3mm(calibrated):

@@ -13,10 +13,10 @@ import pytest
 from handtrack.calibration.calibrate import calibrate
 from handtrack.calibration.subject import Subject
 from handtrack.io import read_trial
-from handtrack.io.results import read_positions_csv
-from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, digit_marker_labels
+from handtrack.io.results import read_angles_csv, read_positions_csv
+from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels
 from handtrack.model.params import HandModel
-from handtrack.simulate.population import OFFSET_MM, lateral_sizes, placement_rng
+from handtrack.simulate.population import OFFSET_MM, along_rng, lateral_sizes, placement_rng
 from handtrack.simulate.session import simulate_session
 from handtrack.tracking import smoother
 from handtrack.tracking.api import track
@@ -73,6 +73,44 @@ def test_fingertips_within_1_5_mm_on_markers_placed_off_the_midline(population_c
     rmse = np.sqrt(np.nanmean(err**2, axis=0))
     assert rmse.max() <= 1.5, rmse.round(2)
     assert np.isfinite(res.states[res.init_frame :]).all()
+
+
+ALONG_MM = 1.5  # SD of the joint markers' placement along the digit, off their joints (a by-eye placement)
+FLEX = [f"{d}_{j}_flex" for d in "IMRL" for j in ("PIP", "DIP")] + ["T_IP_flex"]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=lambda c: f"seed{c[0]}-{c[1]}")
+def along_case(request, tmp_path_factory):
+    """The same subjects with every joint marker placed ``ALONG_MM`` SD off its joint along the digit."""
+    seed, hand = request.param
+    out = tmp_path_factory.mktemp(f"along{seed}{hand}")
+    simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, along_mm=ALONG_MM)
+    cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+    return seed, hand, out, cal
+
+
+def test_joint_markers_placed_off_their_joints_along_the_digit_are_found(along_case):
+    """The fitted offsets along the digit follow the simulator's (``population.along_offsets``, drawn per joint
+    marker in marker order): within 0.4 of their RMS (measured 0.13 and 0.22; a model without them is off by all
+    of it, 1.0)."""
+    seed, _, _, cal = along_case
+    rng = along_rng(seed)
+    labels = [m.label for d in "TIMRL" for m in cal.model.marker_set.digit_markers(d) if m.joint >= 0]
+    truth = np.array([rng.normal(0.0, ALONG_MM) for _ in labels])
+    fitted = np.array([cal.model.marker_along_mm.get(lab, 0.0) for lab in labels])
+    assert np.sqrt(np.mean((fitted - truth) ** 2)) < 0.4 * np.sqrt(np.mean(truth**2)), (fitted.round(2), truth.round(2))
+
+
+def test_flexion_within_2_5_deg_with_joint_markers_off_their_joints(along_case):
+    """The grasp's PIP, DIP and thumb IP flexion within the generalisation issue's 2.5 deg (measured 1.30 and 1.55
+    deg; with every joint taken to lie under its marker these subjects' worst were 2.74 and 2.02 deg)."""
+    _, _, out, cal = along_case
+    truth = read_angles_csv(out / "truth" / "grasp_angles.csv")[:, 2:-1]
+    res = track(cal.model, read_trial(out / "grasp.c3d").select(), TrackerOptions())
+    rmse = [
+        np.sqrt(np.nanmean((np.degrees(res.states[:, STATE_INDEX[n]]) - truth[:, STATE_INDEX[n]]) ** 2)) for n in FLEX
+    ]
+    assert max(rmse) <= 2.5, dict(zip(FLEX, np.round(rmse, 2)))
 
 
 def test_smoothing_bridges_the_coupled_gaps_with_what_follows_them(population_case, monkeypatch):
