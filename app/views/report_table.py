@@ -17,6 +17,7 @@ SECTIONS = {
     "wrist": "Wrist centre",
     "motion": "Range of motion",
     "markers": "Off midline",
+    "along": "Off joint",
     "model": "Model fit",
 }
 

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from handtrack.calibration import fit
 from handtrack.calibration.checks import (
+    along_checks,
     coverage_notes,
     digit_idx,
     estimated_check,
@@ -215,6 +216,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
         notes.append(unconverged_note(ba))
     checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
     checks += offset_checks(ba.model)
+    checks += along_checks(ba.model)
     checks += length_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from handtrack.calibration.fit import ALONG_MAX_MM
 from handtrack.calibration.quality import Check, grade
 from handtrack.geometry.handedness import DIGIT_INDEX
 from handtrack.io.markerdata import MarkerData
@@ -272,6 +273,30 @@ def offset_checks(model) -> list[Check]:
     return checks
 
 
+def along_checks(model) -> list[Check]:
+    """How far each digit's joint markers sit off their joints along it (the fitted offsets along the digit),
+    largest per digit. The fit holds them within ``ALONG_MAX_MM``; one there is a warning: the marker is that far
+    off its joint, or the offset is taking up some other misfit."""
+    checks = []
+    for d in DIGITS:
+        offsets = {m.label: model.marker_along_mm.get(m.label, 0.0) for m in model.marker_set.digit_markers(d)
+                   if m.joint >= 0}  # fmt: skip
+        if not offsets:
+            continue
+        lab = max(offsets, key=lambda k: abs(offsets[k]))
+        size = abs(offsets[lab])
+        v = "pass" if size < ALONG_MAX_MM - 0.05 else "warn"
+        side = "distal" if offsets[lab] > 0 else "proximal"
+        hint = (
+            f"largest {lab}"
+            if v == "pass"
+            else f"{lab} sits {size:.1f} mm {side} of its joint, the most the fit allows: check that it is over "
+            "its joint line and its label, or the offset is taking up some other misfit"
+        )
+        checks.append(Check("along", f"{DIGIT_NAMES[d]} markers off their joints", size, "mm", v, hint))
+    return checks
+
+
 def provenance_notes(
     estimated: list[str],
     depths: dict[str, tuple[float, bool]] | None = None,
@@ -297,7 +322,8 @@ def provenance_notes(
     but = f" but the {joints} and axes of the {still_names}" if still else ""
     trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame)" + but + ", "
              + ("the wrist centre, " if wrist_from_trial else "")
-             + "and where each marker sits across its digit relative to the digit's other markers")  # fmt: skip
+             + "and where each marker sits across its digit relative to the digit's other markers and, where its "
+             + "joint moves, how far it sits off that joint along the digit")  # fmt: skip
     if seen:
         trial += f"; how much deeper the joint centres lie than {depth} and the marker height say: " + ", ".join(seen)
     priors = [] if wrist_from_trial else ["the wrist centre (the trial never turns the wrist with the fingers still)"]

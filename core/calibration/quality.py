@@ -78,7 +78,8 @@ class QualityReport:
         titles = {
             "subject": "Subject entries", "labels": "Marker labels", "visibility": "Marker visibility", "digits": "Digit plane fit",
             "links": "Link lengths (per-frame SD; model length for the hand's size)", "wrist": "Wrist centre", "motion": "Range of motion covered",
-            "markers": "Markers off the digit's midline (fitted)", "model": "Model fit",
+            "markers": "Markers off the digit's midline (fitted)", "along": "Joint markers off their joints along the digit (fitted)",
+            "model": "Model fit",
         }  # fmt: skip
         out = [f"Calibration quality: {self.verdict.upper()}"]
         for sec, title in titles.items():

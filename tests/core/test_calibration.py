@@ -14,7 +14,7 @@ from handtrack.cli import main
 from handtrack.io import write_trial
 from handtrack.io.markerdata import MarkerData
 from handtrack.model.kinematics import HandKinematics, rotvec_matrix
-from handtrack.model.layout import DIGITS, MARKER_INDEX, N_MARKERS, STATE_INDEX
+from handtrack.model.layout import DIGIT_NAMES, DIGITS, MARKER_INDEX, N_MARKERS, STATE_INDEX
 from tests.core.helpers import calibration_case
 
 JOINT_ROWS = slice(N_MARKERS + 1, None)  # every joint centre and fingertip centre (not the wrist)
@@ -507,3 +507,21 @@ def test_a_model_fit_stopped_at_its_iteration_limit_says_so(monkeypatch):
     res = calibrate(subject, [trial], max_frames=120)
     notes = [n for n in res.report.notes if n.startswith("the model fit stopped at its iteration limit (2)")]
     assert len(notes) == 1 and "lowered the misfit by" in notes[0], res.report.notes
+
+
+def test_a_joint_marker_at_the_along_fits_limit_is_a_warning():
+    """The report's 'off their joints' check: the largest fitted offset along each digit, a warning where one
+    reached the fit's wall (the marker that far off its joint, or the offset taking up another misfit)."""
+    from handtrack.calibration.checks import along_checks
+    from handtrack.calibration.fit import ALONG_MAX_MM
+    from handtrack.simulate.subject import make_subject
+
+    model = make_subject(3, "right")
+    placed = replace(model, marker_along_mm={"I_PIP": 1.2, "I_DIP": -0.4, "L_MCP": -ALONG_MAX_MM})
+    checks = {c.item: c for c in along_checks(placed)}
+    assert set(checks) == {f"{DIGIT_NAMES[d]} markers off their joints" for d in DIGITS}
+    index, little = checks["index markers off their joints"], checks["little markers off their joints"]
+    assert (index.verdict, index.value, index.hint) == ("pass", 1.2, "largest I_PIP")
+    assert little.verdict == "warn" and little.value == ALONG_MAX_MM and "L_MCP" in little.hint
+    assert "proximal" in little.hint
+    assert checks["middle markers off their joints"].value == 0.0  # none fitted: over the joint
