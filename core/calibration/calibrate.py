@@ -452,12 +452,12 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         if fingers:
             notes.append(
                 f"{', '.join(fingers)}: the trial barely moves the MCP, so the base joint, abduction axis, marker "
-                f"depth and offsets across the finger stay at the geometric estimate and the priors"
+                f"depth and offsets across and along the finger stay at the geometric estimate and the priors"
             )
         if "T" in still:
             notes.append(
                 "thumb: the trial barely moves the TM, so its centre, the thumb's rest frame, marker depth and offsets "
-                "across the thumb stay at the geometric estimate and the priors"
+                "across and along the thumb stay at the geometric estimate and the priors"
             )
     ba = fit.bundle_adjust(packing, obs, angles0)
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
@@ -507,7 +507,8 @@ def _misfit_held(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms
     weight = misfit_weight(misfit)
     over = [f"{d} {fit.PLACEMENT_SD_MM / np.sqrt(w):.2f} mm" for d, w in zip(DIGITS, weight) if w >= 2.0]
     notes.append(
-        "markers' offsets across the digit held to their prior harder where the markers misfit (the skin's slide "
+        "markers' offsets across the digit held to their prior harder where the markers misfit, as are their "
+        "offsets along it (the skin's slide "
         f"would otherwise move them): the prior's SD of {fit.PLACEMENT_SD_MM:g} mm narrowed to "
         + ", ".join(over)
         + ", so more of each offset comes from the prior than from the trial"

@@ -136,7 +136,7 @@ class Packing:
     def still_digit(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
         """The entries of ``held`` for digit ``d``, at the vector ``x0``'s values: its base joint's centre, the
         orientation of its joint axes (a finger's abduction axis; the thumb's rest frame), its marker depth and its
-        markers' offsets across it."""
+        markers' offsets across and along it."""
         if d == "M":
             base = [3]  # the middle finger's base: its distance along y alone (the palm frame's gauge)
         else:
