@@ -61,10 +61,12 @@ DEPTH_SD_MM = 2.0
 # hand): a wall, as for the offsets across the digit.
 DEPTH_RANGE_MM = (-2.0, 6.0)
 # A joint marker's placement along its digit, off the joint line (``HandModel.marker_along_mm``): fitted with a
-# prior, as the offsets across it. By eye the joint line is harder to find than the dorsal midline, so the prior
-# is wider. Where the joint moves, the marker's path shows it: the offset turns with the distal segment, the
-# marker's height over the joint at half the angle. Where it does not, the prior keeps the marker over the joint
-# and the link length takes the spacing. A wall past ALONG_MAX_MM, as across the digit.
+# prior, as the offsets across it. Where the joint moves, the marker's path shows it: the offset turns with the
+# distal segment, the marker's height over the joint at half the angle. Where it does not, the prior keeps the
+# marker over the joint and the link length takes the spacing. The prior is narrower than across the digit's
+# (PLACEMENT_SD_MM) and the wall nearer (LATERAL_MAX_MM), though by eye a joint line is no easier to find than the
+# dorsal midline: with 1.5 mm and 6 mm most real offsets ran to the walls and one subject's links across its 18
+# trials scattered (mean SD 2.5 -> 4.2 mm); with these, 2.6 (README, the population section).
 ALONG_SD_MM = 0.5
 ALONG_MAX_MM = 3.0
 LATERAL_START = 3 + 1 + 3 * 4 + 2 * 4 + 3 + 15  # after the wrist, bases, finger axes, thumb frame and lengths
