@@ -451,6 +451,12 @@ def bundle_adjust(
     if moves is None:  # else a fit of the same packing layout found it
         moves = marker_dependence(packing, x, lo, hi)
     groups = _disjoint_groups(moves, [i for i in range(n_p) if not lat.start <= i < alo.stop])
+    # (block of parameters, [(marker row, parameter)]): parameters that each move their own markers alone
+    own_rows = (
+        (lat, [(k, lat.start + k) for k in range(lat.stop - lat.start)]),  # marker k's rows are 3k..3k+2
+        (dep, [(k, dep.start + j) for k, j in enumerate(packing.depth_digit)]),
+        (alo, [(row, alo.start + k) for k, row in enumerate(packing.along_rows)]),
+    )
     done, converged, rel = 0, False, 0.0
     for it in range(1, iterations + 1):
         done = it
@@ -475,27 +481,15 @@ def bundle_adjust(
             diff = residuals(x + dx, ang) - res  # (T, 20 + P, 3)
             for i in group:
                 b[:, :, i] = (np.where(moves[i][:, None], diff, 0.0) / steps[i] * sw).reshape(n_t, n_r)
-        # each marker's offset across its digit moves that marker alone: one evaluation gives them all
-        dx = np.zeros(n_p)
-        dx[lat] = LATERAL_STEP_MM
-        moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw  # (T, 20 + P, 3)
-        b[:, :, lat] = 0.0
-        for k in range(lat.stop - lat.start):  # marker k's rows are 3k..3k+2
-            b[:, 3 * k : 3 * k + 3, lat.start + k] = moved[:, k]
-        # and a digit's depth moves that digit's markers alone: one evaluation for the five
-        dx = np.zeros(n_p)
-        dx[dep] = LATERAL_STEP_MM
-        moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw
-        b[:, :, dep] = 0.0
-        for k, j in enumerate(packing.depth_digit):
-            b[:, 3 * k : 3 * k + 3, dep.start + j] = moved[:, k]
-        # each joint marker's offset along its digit moves that marker alone, as across it: one evaluation
-        dx = np.zeros(n_p)
-        dx[alo] = LATERAL_STEP_MM
-        moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw
-        b[:, :, alo] = 0.0
-        for k, row in enumerate(packing.along_rows):
-            b[:, 3 * row : 3 * row + 3, alo.start + k] = moved[:, row]
+        # parameters that each move their own markers alone share one evaluation per kind: each marker's offset
+        # across its digit and along it moves that marker, a digit's depth moves that digit's markers
+        for block, pairs in own_rows:
+            dx = np.zeros(n_p)
+            dx[block] = LATERAL_STEP_MM
+            moved = (residuals(x + dx, ang) - res) / LATERAL_STEP_MM * sw  # (T, 20 + P, 3)
+            b[:, :, block] = 0.0
+            for row, i in pairs:
+                b[:, 3 * row : 3 * row + 3, i] = moved[:, row]
         r = (res * sw).reshape(n_t, n_r)
         at = a.transpose(0, 2, 1)
         v = at @ a  # (T, 23, 23); batched products run on BLAS, einsum would not
