@@ -4,7 +4,10 @@
 mean and covariance of every frame (a :class:`~core.tracking.bundles.FrameLog` kept with history)
 and the transition Jacobian of every filter, as filterpy's ``rts_smoother(Xs, Ps, Fs, Qs)`` takes
 them. Random walk: ``F = I``; constant velocity: ``F = [[I, dt I], [0, I]]``. Frames before
-initialisation stay as they are; a filter re-initialised at a frame restarts its pass there.
+initialisation stay as they are. A filter re-initialised at a frame (a digit back after a long gap, or one its
+markers stopped fitting) is smoothed across the restart: the frames before it are pulled toward the re-solved
+estimate through the prediction the filter would have made without the restart
+(:func:`_prediction_before_reset`), so a gap that ended in a re-initialisation is bridged like any other.
 
 For the cascade, each downstream filter was conditioned on the *forward* estimate of the
 filters upstream (the wrist absorbs part of the root's noise, and so on), so smoothing every
@@ -52,6 +55,21 @@ def _filter_history(log: FrameLog, spec: FilterSpec, offset: int, cv: bool):
     return xs, ps
 
 
+def _prediction_before_reset(xs_all, ps_all, kind, reset, t: int, fmat: np.ndarray):
+    """The prior of frame ``t + 1`` as the filter would have predicted it from frame ``t`` had it not restarted there
+    (its logged prior is the prediction from the re-solved state, which knows nothing of frame ``t``): ``F x_t`` and
+    ``F P_t F' + Q``, with ``Q`` the process noise of frame ``t``'s own prediction (the pace factor of that moment
+    included), read back from the log as ``P_prior(t) - F P_post(t-1) F'``. None where frame ``t`` was itself a
+    start (no prediction to read ``Q`` from)."""
+    if t < 1 or kind[t] != 2 or kind[t - 1] == 0 or reset[t]:
+        return None
+    pf_prev = ps_all[t - 1, 1]
+    q = ps_all[t, 0] - fmat @ pf_prev @ fmat.T
+    q = 0.5 * (q + q.T)
+    pf = ps_all[t, 1]
+    return fmat @ xs_all[t, 1], fmat @ pf @ fmat.T + q
+
+
 def rts_smooth(log: FrameLog, specs: list[FilterSpec], cv: bool, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Smoothed states (T, 29; NaN where not tracked) from a forward run's ``log``, and the smoothed SD
     of every state (T, 29)."""
@@ -71,10 +89,17 @@ def rts_smooth(log: FrameLog, specs: list[FilterSpec], cv: bool, dt: float) -> t
                 xs = None
                 continue
             xf, pf = xs_all[t, 1], ps_all[t, 1]
-            if xs is None or kind[t + 1] != 2 or log.reset[t + 1, k]:
+            if xs is None or kind[t + 1] != 2:
+                xs, ps = xf, pf
+                prior = None
+            elif log.reset[t + 1, k]:
+                prior = _prediction_before_reset(xs_all, ps_all, kind, log.reset[:, k], t, fmat)
+            else:
+                prior = xs_all[t + 1, 0], ps_all[t + 1, 0]
+            if prior is None:
                 xs, ps = xf, pf
             else:
-                xp, pp = xs_all[t + 1, 0], ps_all[t + 1, 0]
+                xp, pp = prior
                 gain = np.linalg.solve(pp, fmat @ pf).T  # C = Pf F^T Pp^-1 (both symmetric)
                 xs = xf + gain @ (xs - xp)
                 ps = pf + gain @ (ps - pp) @ gain.T
