@@ -16,12 +16,12 @@ import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from handtrack.model.kinematics import HandKinematics, rotvec_matrix
 from handtrack.model.layout import DIGITS, FINGERS, N_STATES
 from handtrack.model.limits import CALIBRATION_MARGIN_DEG, state_bounds
 from handtrack.model.params import DigitGeometry, HandModel, PalmArch, finger_rest_rotation
+from handtrack.model.tree import matrix_rotvec
 
 N_ANGLES = 23  # states 6..28; 24 with the palm arch (its state, 29, is last)
 # The palm arch (params.PalmArch). Its joint centres are not identifiable from a trial: moving a CMC centre along
@@ -202,9 +202,7 @@ class Packing:
         m = self.template
         x = [np.asarray(m.bracelet_centre_mm), [m.digits["M"].base_mm[1]]]
         x += [np.asarray(m.digits[d].base_mm) for d in ("T", "I", "R", "L")]
-        x += [
-            _tilt(self.abd_axis0[d], Rotation.from_rotvec(m.digits[d].base_rotvec).as_matrix()[:, 2]) for d in FINGERS
-        ]
+        x += [_tilt(self.abd_axis0[d], rotvec_matrix(m.digits[d].base_rotvec)[:, 2]) for d in FINGERS]
         x += [np.zeros(3)]
         x += [np.asarray(m.digits[d].lengths_mm) for d in DIGITS]
         x += [np.array([m.marker_lateral_mm.get(lab, 0.0) for lab in self.digit_labels])]
@@ -244,9 +242,9 @@ class Packing:
         for d in FINGERS:
             axis = rotvec_matrix([tilts[d][0], tilts[d][1], 0.0]) @ self.abd_axis0[d]
             rot = finger_rest_rotation(bases[d], axis)
-            digits[d] = DigitGeometry(tuple(bases[d]), tuple(Rotation.from_matrix(rot).as_rotvec()), tuple(lengths[d]))
-        thumb = Rotation.from_rotvec(thumb_dr) * Rotation.from_matrix(self.thumb_rot0)
-        digits["T"] = DigitGeometry(tuple(bases["T"]), tuple(thumb.as_rotvec()), tuple(lengths["T"]))
+            digits[d] = DigitGeometry(tuple(bases[d]), tuple(matrix_rotvec(rot)), tuple(lengths[d]))
+        thumb = matrix_rotvec(rotvec_matrix(thumb_dr) @ self.thumb_rot0)
+        digits["T"] = DigitGeometry(tuple(bases["T"]), tuple(thumb), tuple(lengths["T"]))
         arch = None
         if self.arch:
             oblique, dratio = x[self.arch_params]

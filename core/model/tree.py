@@ -125,11 +125,37 @@ def rotvec_matrix(rotvec) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
 
 
+def matrix_rotvec(rot) -> np.ndarray:
+    """Rotation vector (angle in [0, pi]) of a rotation matrix, through its unit quaternion taken from the largest of
+    its four squared components (Shepperd 1978, as scipy's ``Rotation.from_matrix``); cheaper than scipy for one."""
+    m = np.asarray(rot, float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    k = int(np.argmax([m[0, 0], m[1, 1], m[2, 2], tr]))
+    if k == 3:
+        quat = np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1], 1.0 + tr])
+    else:
+        i, j, n = k, (k + 1) % 3, (k + 2) % 3
+        quat = np.empty(4)
+        quat[i] = 1.0 - tr + 2.0 * m[i, i]
+        quat[j] = m[j, i] + m[i, j]
+        quat[n] = m[n, i] + m[i, n]
+        quat[3] = m[n, j] - m[j, n]
+    quat /= np.sqrt(quat @ quat)
+    if quat[3] < 0.0:
+        quat = -quat
+    s = float(np.sqrt(quat[:3] @ quat[:3]))
+    angle = 2.0 * np.arctan2(s, quat[3])
+    # small angles: angle / sin(angle / 2) -> 2 (its series), where the division would lose digits
+    scale = 2.0 + angle**2 / 12.0 + 7.0 * angle**4 / 2880.0 if angle < 1e-3 else angle / s
+    return scale * quat[:3]
+
+
 def build_tree(model: HandModel) -> KinematicTree:
     """Lay the model out as a frame tree; points: the model's markers, then :data:`POSITION_POINTS` (and, with
     the palm arch, :data:`ARCH_POINTS`). The arch's two frames sit between the palm and the ring and little
     fingers' rest frames: the finger's base hangs on its metacarpal, which turns about the CMC joint."""
     b = _TreeBuilder()
+    ms = model.marker_set  # made (and checked) on every access: once here
     b.frame("root_t", None)  # origin = root translation state (handled in the kernel)
     b.frame("root_rx", "root_t", axis=_X, state="root_rx")
     b.frame("root_ry", "root_rx", axis=_Y, state="root_ry")
@@ -184,7 +210,7 @@ def build_tree(model: HandModel) -> KinematicTree:
             joint_frames.update(
                 {f"{d}_MCP": f"{d}_abd", f"{d}_PIP": f"{d}_PIP", f"{d}_DIP": f"{d}_DIP", f"{d}_tip": f"{d}_tip"}
             )
-        for m in model.marker_set.digit_markers(d):
+        for m in ms.digit_markers(d):
             r = model.marker_radius_mm(m.label)
             c = float(model.marker_lateral_mm.get(m.label, 0.0))  # off the midline, along the flexion axis
             if m.joint >= 0:  # skin-stretch marker: turns about the joint by half the joint's flexion
@@ -201,7 +227,6 @@ def build_tree(model: HandModel) -> KinematicTree:
                 marker_frames[m.label] = (f"{d}_tip", (c, 0.0, r))
             else:  # rigid on a segment, dorsal of a point along it
                 marker_frames[m.label] = (segments[m.segment], (c, m.along * g.lengths_mm[m.segment], r))
-    ms = model.marker_set
     for lab, corner in zip(ms.root, model.root_template_mm()):
         marker_frames[lab] = ("hand", tuple(corner))
     for lab in ms.palm:
