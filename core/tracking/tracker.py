@@ -272,8 +272,8 @@ class Tracker:
             elif cfg.extrapolate and not present.all():
                 b.target[f.idx] = 2 * b.prev[0][f.idx] - b.prev[1][f.idx]  # continue the last change
                 b.mode[k] = COAST
-        if events:
-            self.frame_events[t] = events
+        if events:  # a digit re-solved and the filter holding it restarted: one word for it
+            self.frame_events[t] = list(dict.fromkeys(events))
 
     def _reinit_states(self, states, rows, zc, valid, log: FrameLog, t: int, solve=None) -> None:
         """Frame-wise least squares for ``states`` on ``rows``; their rates and covariances restart. With ``solve``

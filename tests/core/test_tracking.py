@@ -121,31 +121,34 @@ def test_smoothing_strictly_better(session):
     assert sm_flex.mean() < fwd_flex.mean()
 
 
-def test_the_smoother_bridges_a_gap_that_ends_in_a_re_initialisation(session):
-    """The index's four markers hidden for 0.4 s where its tip moves most in the grasp (a rule, not a chosen
-    frame): the forward pass holds the finger and re-solves it when the markers return (flagged ``reinit:I``).
-    The backward pass smooths across that restart, so the gap is bridged from both ends. Restarting the backward
-    pass there, as it did, left the gap at the forward pass's error (measured 0.98-1.03 of it on seeds 41/42 and
-    three digits); smoothed across it, 0.16-0.25 (the finger moves 90-130 mm in the gap, nonlinearly, so a random
-    walk's bridge is no straight line through it either)."""
+@pytest.mark.parametrize(("scheme", "digit"), [("full", "I"), ("cascade", "T")])
+def test_the_smoother_bridges_a_gap_that_ends_in_a_re_initialisation(session, scheme, digit):
+    """A digit's four markers hidden for 0.4 s where its tip moves most in the grasp (a rule, not a chosen frame):
+    the forward pass holds the digit and re-solves it when the markers return (flagged ``reinit:D``, once: in the
+    cascade the thumb's own filter restarts with it). The backward pass smooths across that restart, so the gap is
+    bridged from both ends. Restarting the backward pass there, as it did, left the gap at the forward pass's error
+    (measured 0.98-1.03 of it, seeds 41/42); smoothed across it, 0.18-0.25 (the digit moves 100-130 mm in the gap,
+    nonlinearly, so a random walk's bridge is no straight line through it either)."""
     out, model = session
     data = read_trial(out / "grasp.c3d").select()
     pos, _ = _truth(out, "grasp")
-    k = POSITION_POINTS.index("I_tip")
+    k = POSITION_POINTS.index(f"{digit}_tip")
     n = int(round(0.4 * data.rate_hz))
     moved = np.convolve(np.linalg.norm(np.diff(pos[:, k], axis=0), axis=1), np.ones(n), "valid")
     s = int(np.argmax(moved[30:-30])) + 30
     pts = data.points.copy()
-    pts[s : s + n, [MARKER_INDEX[lab] for lab in digit_marker_labels("I")]] = np.nan
-    hidden = MarkerData(data.labels, data.rate_hz, pts, "index hidden")
-    fwd, smoothed = track(model, hidden), track(model, hidden, smooth=True)
-    assert "reinit:I" in fwd.flags[s + n].split(";"), fwd.flags[s + n]
+    pts[s : s + n, [MARKER_INDEX[lab] for lab in digit_marker_labels(digit)]] = np.nan
+    hidden = MarkerData(data.labels, data.rate_hz, pts, f"{digit} hidden")
+    opts = TrackerOptions(scheme=scheme)
+    fwd, smoothed = track(model, hidden, opts), track(model, hidden, opts, smooth=True)
+    words = fwd.flags[s + n].split(";")
+    assert f"reinit:{digit}" in words and len(set(words)) == len(words), fwd.flags[s + n]
 
     def gap_rmse(result):
         e = np.linalg.norm(result.positions(model)[s : s + n, k] - pos[s : s + n, k], axis=1)
         return float(np.sqrt(np.mean(e**2)))
 
-    assert gap_rmse(fwd) > 20.0  # the gap is a real test: held still, the finger falls far behind
+    assert gap_rmse(fwd) > 20.0  # the gap is a real test: held still, the digit falls far behind
     assert gap_rmse(smoothed) <= 0.4 * gap_rmse(fwd), (gap_rmse(smoothed), gap_rmse(fwd))
 
 
