@@ -90,7 +90,6 @@ def rts_smooth(log: FrameLog, specs: list[FilterSpec], cv: bool, dt: float) -> t
                 continue
             xf, pf = xs_all[t, 1], ps_all[t, 1]
             if xs is None or kind[t + 1] != 2:
-                xs, ps = xf, pf
                 prior = None
             elif log.reset[t + 1, k]:
                 prior = _prediction_before_reset(xs_all, ps_all, kind, log.reset[:, k], t, fmat)
