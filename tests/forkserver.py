@@ -131,6 +131,27 @@ class ForkServer:
         code, sig = self.wait(pid)
         return code, sig, time.monotonic() - t0
 
+    def run_and_kill_after(
+        self, call: str, args: list, log: Path, word: str, after_s: float, limit_s: float = 30.0
+    ) -> tuple[int | None, int | None, float]:
+        """Run, SIGKILL ``after_s`` after the child first prints ``word`` (a moment inside the part of the run that
+        matters, however long this run's start-up took); (code, signal, seconds it ran)."""
+        t0 = time.monotonic()
+        pid = self.run(call, args, log)
+        while not (log.exists() and word in log.read_text(errors="replace")) and not _finished(pid):
+            if time.monotonic() - t0 > limit_s:
+                break
+            time.sleep(0.005)
+        deadline = time.monotonic() + after_s
+        while time.monotonic() < deadline and not _finished(pid):
+            time.sleep(min(0.005, max(deadline - time.monotonic(), 0)))
+        try:
+            os.kill(pid, 9)
+        except ProcessLookupError:
+            pass
+        code, sig = self.wait(pid)
+        return code, sig, time.monotonic() - t0
+
     def time_to(self, call: str, args: list, log: Path, word: str, limit_s: float = 30.0) -> float:
         """Seconds from fork until the child prints ``word`` (it is then killed): how long a run's start-up
         takes on this machine, so that kill moments can be drawn over the part of the run that matters."""

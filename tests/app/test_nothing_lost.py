@@ -45,12 +45,21 @@ def test_autosave_killed_at_random_moments(server, tmp_path):
     shutil.copy(SAMPLE / "subject.json", folder)
     settings = str(tmp_path / "settings")
     ready = server.time_to("tests.kill_targets:autosave", [str(folder), settings], tmp_path / "r.log", "saved notes")
-    saves = 0
-    for k, t in enumerate(moments(1804, ready + 1.0)):
+    saves, reached = 0, set()  # reached: how far the save loop got in each run killed while saving
+    # half the moments over start-up and saving; half within the second after this run's first save, so that a
+    # run starting slower than the one timed (a loaded machine) still leaves saves to interrupt
+    over_all, while_saving = moments(1804, ready + 1.0, MOMENTS // 2), moments(1805, 1.0, MOMENTS - MOMENTS // 2)
+    for k, t in enumerate([*over_all, *while_saving]):
         log = tmp_path / f"{k}.log"
-        _, sig, _ = server.run_and_kill("tests.kill_targets:autosave", [str(folder), settings], log, float(t))
+        call, args = "tests.kill_targets:autosave", [str(folder), settings]
+        if k < len(over_all):
+            _, sig, _ = server.run_and_kill(call, args, log, float(t))
+        else:
+            _, sig, _ = server.run_and_kill_after(call, args, log, "saved notes", float(t))
         assert sig == signal.SIGKILL
         notes = last_count(log, "saved notes")
+        if k >= len(over_all):
+            reached.add(notes)
         text = (folder / "session.json").read_text()
         state = json.loads(text)  # never half a file
         assert set(state) >= {"operator", "notes", "step"}
@@ -60,7 +69,8 @@ def test_autosave_killed_at_random_moments(server, tmp_path):
             assert state["notes"].startswith("edit ") and int(state["notes"][5:]) >= notes, f"moment {t:.3f} s"
         if "saved subject" in log.read_text():  # this run's save, or a later one of this run
             assert int(subject.subject[1:]) >= last_count(log, "saved subject")
-    assert saves >= MOMENTS // 3  # a good share of the moments fell while saving
+    assert saves >= len(while_saving)  # every run of the second half got to its saving before the kill
+    assert len(reached) >= 3, reached  # the kills fell at different points of the saving, not all at its start
     Subject.load(folder / "subject.json").save(folder / "subject.json")  # the next saves clear what kills left
     SessionState.load(folder).save(folder)
     assert [p.name for p in folder.iterdir() if ".part-" in p.name] == []
@@ -71,7 +81,7 @@ def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tm
     name = f"ht-dlg-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
     settings = str(tmp_path / "settings")
-    recorded = 0
+    recorded, reached = 0, set()  # reached: samples on disk in each run killed while recording
     try:
         ready = server.time_to(
             "tests.kill_targets:record_dialog",
@@ -79,13 +89,21 @@ def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tm
             tmp_path / "r.log",
             "samples",
         )
-        for k, t in enumerate(moments(1805, ready + 1.5)):
+        # half the moments over start-up and recording, half within 1.5 s of this run's first samples on disk
+        over_all, while_recording = moments(1805, ready + 1.5, MOMENTS // 2), moments(1806, 1.5, MOMENTS - MOMENTS // 2)
+        for k, t in enumerate([*over_all, *while_recording]):
             d = tmp_path / f"run{k}"
             d.mkdir()
             log = tmp_path / f"{k}.log"
-            _, sig, _ = server.run_and_kill("tests.kill_targets:record_dialog", [str(d), name, settings], log, float(t))
+            call, args = "tests.kill_targets:record_dialog", [str(d), name, settings]
+            if k < len(over_all):
+                _, sig, _ = server.run_and_kill(call, args, log, float(t))
+            else:
+                _, sig, _ = server.run_and_kill_after(call, args, log, "samples", float(t))
             assert sig == signal.SIGKILL
             on_disk = last_count(log)
+            if k >= len(over_all):
+                reached.add(on_disk)
             finals = [p for p in d.glob("*.c3d") if not is_recovered(p)]
             assert finals == [], f"moment {t:.3f} s: {finals} under a final name"
             recover_unfinished(d)  # what opening the session does
@@ -99,7 +117,8 @@ def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tm
                 recorded += 1
     finally:
         stop(stream)
-    assert recorded >= MOMENTS // 3
+    assert recorded >= len(while_recording)  # every run of the second half had recorded before the kill
+    assert len(reached) >= 3, reached  # the kills fell at different points of the recording
 
 
 # -- a full disk, in the app ----------------------------------------------------------------------------

@@ -179,19 +179,28 @@ def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
     data, trial = looping_head
     name = f"ht-kill-{uuid.uuid4().hex[:8]}"
     stream = spawn_stream(trial, name)
-    recorded = 0
+    recorded, reached = 0, set()  # reached: samples tracked in each run killed while recording
     (tmp_path / "r").mkdir()
     try:  # moments over start-up and 1.5 s of recording, however long start-up takes on this machine
         ready = server.time_to(
             "tests.kill_targets:live_record", [str(tmp_path / "r"), name], tmp_path / "r.log", "samples"
         )
-        for k, t in enumerate(moments(1803, ready + 1.5)):
+        # half the moments over start-up and recording, half within 1.5 s of this run's first tracked samples (so a
+        # run starting slower than the one timed, on a loaded machine, still leaves a recording to interrupt)
+        over_all, while_recording = moments(1803, ready + 1.5, MOMENTS // 2), moments(1807, 1.5, MOMENTS - MOMENTS // 2)
+        for k, t in enumerate([*over_all, *while_recording]):
             d = tmp_path / f"run{k}"
             d.mkdir()
             log = tmp_path / f"{k}.log"
-            code, sig, _ = server.run_and_kill("tests.kill_targets:live_record", [str(d), name], log, float(t))
+            call, args = "tests.kill_targets:live_record", [str(d), name]
+            if k < len(over_all):
+                code, sig, _ = server.run_and_kill(call, args, log, float(t))
+            else:
+                code, sig, _ = server.run_and_kill_after(call, args, log, "samples", float(t))
             assert sig == signal.SIGKILL, log.read_text()  # a 60 s run: always killed
             tracked = last_count(log)
+            if k >= len(over_all):
+                reached.add(tracked)
             outputs = [d / "a.csv", d / "p.csv", d / "raw.c3d"]
             assert not any(f.exists() for f in outputs), f"moment {t:.3f} s: a final name exists"
             recover_before_run(outputs, d / "raw.c3d")  # what the next run does
@@ -211,7 +220,8 @@ def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
                         np.testing.assert_array_equal(rows[:, 0], np.arange(len(rows)))
     finally:
         stop(stream)
-    assert recorded >= MOMENTS // 3  # a good share of the moments fell while recording
+    assert recorded >= len(while_recording)  # every run of the second half had recorded before the kill
+    assert len(reached) >= 3, reached  # the kills fell at different points of the recording
 
 
 # -- a disk that fills up ----------------------------------------------------------------------------
