@@ -214,7 +214,8 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
     if not ba.converged and ba.last_gain >= UNCONVERGED_NOTE_GAIN:
         notes.append(unconverged_note(ba))
-    checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model)
+    used = frames[keep]
+    checks += model_checks(ba.residual_mm, ms.palm, geo, ba.model, used, _model_geometry(subject, ba))
     checks += offset_checks(ba.model)
     checks += along_checks(ba.model)
     checks += length_checks(ba.model)
@@ -226,7 +227,6 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     depths = _depths(packing, ba)
     depths.update({d: (depths[d][0], False) for d in still if d in depths})  # held, not decided by the trial
     notes += provenance_notes(estimated, depths, pivoted, still)
-    used = frames[keep]
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
     _noise_notes(noise, trials, notes)
@@ -393,14 +393,26 @@ def _canonical(subject: Subject, trials: list[MarkerData], ms: MarkerSet, root: 
     return can, root_ok, np.concatenate(rms_parts)
 
 
+def _radii(subject: Subject, d: str) -> np.ndarray:
+    return np.array([subject.thickness_mm[lab] / 2 + subject.marker_height_mm for lab in digit_marker_labels(d)])
+
+
+def _model_geometry(subject: Subject, ba: fit.BundleResult) -> dict:
+    """The geometric method (step 2) run on the fitted model's own markers at the fit's frames: what it reads on a
+    hand the model describes exactly. Its links move with the posture too (a marker deeper than the subject file
+    says, or off the digit's line, puts the method's centres off by an amount that changes as the joints turn), so
+    the measured links' spread is read against it (``checks.model_checks``)."""
+    pred = fit._predict(ba.model, ba.angles)[:, :20]
+    refs = _dorsal_refs(pred)
+    return {d: digit_geometry(pred[:, digit_idx(d)], _radii(subject, d), refs[d]) for d in DIGITS}
+
+
 def _digit_geometry(subject: Subject, dig: np.ndarray, checks: list[Check]) -> dict:
     """Per digit and frame, the geometric method's plane, joint centres and lengths (step 2)."""
     refs = _dorsal_refs(dig)
     geo = {}
     for d in DIGITS:
-        labels = digit_marker_labels(d)
-        radii = np.array([subject.thickness_mm[lab] / 2 + subject.marker_height_mm for lab in labels])
-        geo[d] = digit_geometry(dig[:, digit_idx(d)], radii, refs[d])
+        geo[d] = digit_geometry(dig[:, digit_idx(d)], _radii(subject, d), refs[d])
         checks.append(plane_check(d, float(np.nanmedian(geo[d].plane_rms_mm)) if geo[d].valid.any() else np.nan))
     return geo
 

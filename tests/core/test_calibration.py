@@ -525,3 +525,30 @@ def test_a_joint_marker_at_the_along_fits_limit_is_a_warning():
     assert little.verdict == "warn" and little.value == ALONG_MAX_MM and "L_MCP" in little.hint
     assert "proximal" in little.hint
     assert checks["middle markers off their joints"].value == 0.0  # none fitted: over the joint
+
+
+@pytest.mark.parametrize(("seed", "hand"), [(2, "right"), (4, "left")])
+def test_link_spread_is_read_against_the_model_so_a_sound_hand_passes_and_a_sliding_marker_does_not(
+    tmp_path, seed, hand
+):
+    """The geometric method's links change with posture wherever a marker sits deeper or off the line than it
+    assumes, which the population draws: read raw, their per-frame SD went over the 3 mm warning on 8 of 16
+    population hand-calibrations (seeds 0-7, none with a loose marker; these two among them, at 4.0 and 3.0-3.2 mm)
+    and on the moving finger of 6 of the 18 real trials. Read against the same method on the fitted model's markers,
+    a sound hand's worst link is 0.6 mm (seeds 0-2), the real trials' 2.5 mm. A marker sliding +-6 mm along the
+    digit (a loose one; SD 4.2 mm) is still flagged on that digit's links, measured 3.8-4.1 mm."""
+    from handtrack.io import read_trial
+    from handtrack.simulate.population import OFFSET_MM
+    from handtrack.simulate.session import simulate_session
+
+    simulate_session(tmp_path, seed, hand=hand, offset_mm=OFFSET_MM, population=True)
+    subject, trial = Subject.load(tmp_path / "subject.json"), read_trial(tmp_path / "calibration.c3d").select()
+    spread = [c for c in calibrate(subject, [trial]).report.checks if c.item.endswith("(SD)")]
+    assert len(spread) == 15 and all(c.verdict == "pass" for c in spread), [c.line() for c in spread if c.value > 1]
+    pts = trial.points.copy()
+    j, k = MARKER_INDEX["M_DIP"], MARKER_INDEX["M_TIP"]
+    along = (pts[:, k] - pts[:, j]) / np.linalg.norm(pts[:, k] - pts[:, j], axis=1, keepdims=True)
+    pts[:, j] += 6.0 * np.sin(2 * np.pi * np.arange(len(pts)) / trial.rate_hz / 3.0)[:, None] * along
+    loose = calibrate(subject, [MarkerData(trial.labels, trial.rate_hz, pts, "loose M_DIP")]).report
+    flagged = {c.item for c in loose.checks if c.item.endswith("(SD)") and c.verdict != "pass"}
+    assert flagged and all(item.startswith("middle") for item in flagged), flagged
