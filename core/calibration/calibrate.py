@@ -402,7 +402,7 @@ def _model_geometry(subject: Subject, ba: fit.BundleResult) -> dict:
     hand the model describes exactly. Its links move with the posture too (a marker deeper than the subject file
     says, or off the digit's line, puts the method's centres off by an amount that changes as the joints turn), so
     the measured links' spread is read against it (``checks.model_checks``)."""
-    pred = fit._predict(ba.model, ba.angles)[:, :20]
+    pred = fit._predict(ba.model, ba.angles)[:, : len(ba.model.marker_set.digit_labels)]  # less the palm markers
     refs = _dorsal_refs(pred)
     return {d: digit_geometry(pred[:, digit_idx(d)], _radii(subject, d), refs[d]) for d in DIGITS}
 
