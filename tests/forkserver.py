@@ -117,32 +117,20 @@ class ForkServer:
         r = self._ask({"op": "wait", "pid": pid})
         return r["code"], r["signal"]
 
-    def run_and_kill(self, call: str, args: list, log: Path, after_s: float) -> tuple[int | None, int | None, float]:
-        """Run, SIGKILL after ``after_s`` (if still running); (code, signal, seconds it ran)."""
-        t0 = time.monotonic()
-        pid = self.run(call, args, log)
-        deadline = t0 + after_s
-        while time.monotonic() < deadline and not _finished(pid):
-            time.sleep(min(0.005, max(deadline - time.monotonic(), 0)))
-        try:
-            os.kill(pid, 9)
-        except ProcessLookupError:
-            pass
-        code, sig = self.wait(pid)
-        return code, sig, time.monotonic() - t0
-
-    def run_and_kill_after(
-        self, call: str, args: list, log: Path, word: str, after_s: float, limit_s: float = 30.0
+    def run_and_kill(
+        self, call: str, args: list, log: Path, after_s: float, word: str | None = None, limit_s: float = 30.0
     ) -> tuple[int | None, int | None, float]:
-        """Run, SIGKILL ``after_s`` after the child first prints ``word`` (a moment inside the part of the run that
-        matters, however long this run's start-up took); (code, signal, seconds it ran)."""
+        """Run, SIGKILL after ``after_s`` (if still running); (code, signal, seconds it ran). With ``word``, the
+        ``after_s`` count from when the child first prints it (a moment inside the part of the run that matters,
+        however long this run's start-up took; waiting for it gives up after ``limit_s``)."""
         t0 = time.monotonic()
         pid = self.run(call, args, log)
-        while not (log.exists() and word in log.read_text(errors="replace")) and not _finished(pid):
-            if time.monotonic() - t0 > limit_s:
-                break
-            time.sleep(0.005)
-        deadline = time.monotonic() + after_s
+        if word is not None:
+            while not (log.exists() and word in log.read_text(errors="replace")) and not _finished(pid):
+                if time.monotonic() - t0 > limit_s:
+                    break
+                time.sleep(0.005)
+        deadline = (t0 if word is None else time.monotonic()) + after_s
         while time.monotonic() < deadline and not _finished(pid):
             time.sleep(min(0.005, max(deadline - time.monotonic(), 0)))
         try:

@@ -169,11 +169,10 @@ def _link_joints(d: str) -> tuple[str, str, str, str]:
     return ("TM", "MCP", "IP", "tip") if d == "T" else ("MCP", "PIP", "DIP", "tip")
 
 
-def model_checks(residual_mm: np.ndarray, palm: tuple[str, ...], geo, model, used=None, geo_model=None) -> list[Check]:
+def model_checks(residual_mm: np.ndarray, palm: tuple[str, ...], geo, model, used, geo_model) -> list[Check]:
     """The fitted model against the markers (per digit, per palm marker), and the link lengths' spread: per frame,
     the geometric method's link on the markers (``geo``, every frame) less the same method's link on the fitted
-    model's markers (``geo_model``, at the fit's frames ``used``), whose posture-borne change it cancels; without
-    ``geo_model``, the measured links' own spread."""
+    model's markers (``geo_model``, at the fit's frames ``used``), whose posture-borne change it cancels."""
     checks = []
     for lab, col in zip(palm, range(20, 20 + len(palm))):
         rms = float(np.sqrt(np.nanmean(residual_mm[:, col] ** 2)))
@@ -190,10 +189,7 @@ def model_checks(residual_mm: np.ndarray, palm: tuple[str, ...], geo, model, use
     for d in DIGITS:
         joints = _link_joints(d)
         for k in range(3):
-            if geo_model is None:
-                sd = float(np.nanstd(geo[d].lengths_mm[:, k]))
-            else:
-                sd = float(np.nanstd(geo[d].lengths_mm[used, k] - geo_model[d].lengths_mm[:, k]))
+            sd = float(np.nanstd(geo[d].lengths_mm[used, k] - geo_model[d].lengths_mm[:, k]))
             v = grade(sd, 3.0, 5.0, False)
             name = f"{DIGIT_NAMES[d]} {joints[k]}-{joints[k + 1]}"
             hint = (

@@ -55,7 +55,7 @@ def test_autosave_killed_at_random_moments(server, tmp_path):
         if k < len(over_all):
             _, sig, _ = server.run_and_kill(call, args, log, float(t))
         else:
-            _, sig, _ = server.run_and_kill_after(call, args, log, "saved notes", float(t))
+            _, sig, _ = server.run_and_kill(call, args, log, float(t), word="saved notes")
         assert sig == signal.SIGKILL
         notes = last_count(log, "saved notes")
         if k >= len(over_all):
@@ -99,7 +99,7 @@ def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tm
             if k < len(over_all):
                 _, sig, _ = server.run_and_kill(call, args, log, float(t))
             else:
-                _, sig, _ = server.run_and_kill_after(call, args, log, "samples", float(t))
+                _, sig, _ = server.run_and_kill(call, args, log, float(t), word="samples")
             assert sig == signal.SIGKILL
             on_disk = last_count(log)
             if k >= len(over_all):

@@ -196,7 +196,7 @@ def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
             if k < len(over_all):
                 code, sig, _ = server.run_and_kill(call, args, log, float(t))
             else:
-                code, sig, _ = server.run_and_kill_after(call, args, log, "samples", float(t))
+                code, sig, _ = server.run_and_kill(call, args, log, float(t), word="samples")
             assert sig == signal.SIGKILL, log.read_text()  # a 60 s run: always killed
             tracked = last_count(log)
             if k >= len(over_all):
