@@ -8,8 +8,9 @@ The measurement update works on lab-frame marker residuals with the upstream sta
 their current estimates. With isotropic marker noise this equals the paper's formulation on
 markers transformed into the root or palm frame (a rotation leaves the weighted least squares
 unchanged), without transforming covariances. The markers are taken one after another, each a
-3-row Kalman update ``K = P H^T S^-1``, ``P -= K H P`` (symmetrised) with ``S = H P H^T + R``
-inverted in closed form (3 x 3). Each marker's innovation is gated first: a sample whose
+3-row Kalman update ``K = P H^T S^-1``, ``P -= K H P`` with ``S = H P H^T + R`` inverted in closed form
+(3 x 3); every loop over the covariance runs along its rows (``P H^T`` is kept transposed), so the compiler
+vectorises them, and ``P`` is symmetrised once the filter's markers are done. Each marker's innovation is gated first: a sample whose
 Mahalanobis distance ``nu^T S^-1 nu`` exceeds ``gate`` is rejected (mislabelled or ghost marker).
 """
 
@@ -84,35 +85,51 @@ def _innovation(r, idx, z, pts, jac, dx, h, nu, nz) -> int:
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _innovation_cov(p, m, h, nz, n_nz, r_var, slide, tan, pht, s) -> None:
-    """``pht = P H^T`` (m, 3) and ``S = H P H^T + r I + slide t t^T`` (3, 3), over the non-zero columns."""
-    for i in range(m):
-        a0 = a1 = a2 = 0.0
-        for q in range(n_nz):
-            j = nz[q]
-            a0 += p[i, j] * h[0, j]
-            a1 += p[i, j] * h[1, j]
-            a2 += p[i, j] * h[2, j]
-        pht[i, 0], pht[i, 1], pht[i, 2] = a0, a1, a2
+    """``pht = (P H^T)^T`` (3, m) and ``S = H P H^T + r I + slide t t^T`` (3, 3), over the non-zero columns.
+    ``P`` is symmetric, so its column ``j`` is read as its row: every inner loop runs along a row."""
+    for c in range(3):
+        for i in range(m):
+            pht[c, i] = 0.0
+    for q in range(n_nz):
+        j = nz[q]
+        h0, h1, h2 = h[0, j], h[1, j], h[2, j]
+        row = p[j]
+        for i in range(m):
+            pji = row[i]
+            pht[0, i] += pji * h0
+            pht[1, i] += pji * h1
+            pht[2, i] += pji * h2
     for c1 in range(3):
         for c2 in range(3):
             acc = 0.0
             for q in range(n_nz):
-                acc += h[c1, nz[q]] * pht[nz[q], c2]
+                acc += h[c1, nz[q]] * pht[c2, nz[q]]
             s[c1, c2] = acc + (r_var if c1 == c2 else 0.0) + slide * tan[c1] * tan[c2]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _correct(p, m, pht, sinv, nu, k, dx) -> None:
-    """``K = P H^T S^-1``; ``dx += K nu``; ``P -= K (P H^T)^T`` (symmetric: one triangle, mirrored)."""
+    """``K^T = S^-1 (P H^T)^T`` (3, m, into ``k``); ``dx += K nu``; ``P -= K (P H^T)^T``, row by row over the whole
+    square (:func:`symmetrise` evens out the rounding once the filter's markers are done)."""
     for i in range(m):
+        a0, a1, a2 = pht[0, i], pht[1, i], pht[2, i]
         for c in range(3):
-            k[i, c] = pht[i, 0] * sinv[0, c] + pht[i, 1] * sinv[1, c] + pht[i, 2] * sinv[2, c]
+            k[c, i] = a0 * sinv[0, c] + a1 * sinv[1, c] + a2 * sinv[2, c]
     for i in range(m):
-        dx[i] += k[i, 0] * nu[0] + k[i, 1] * nu[1] + k[i, 2] * nu[2]
+        dx[i] += k[0, i] * nu[0] + k[1, i] * nu[1] + k[2, i] * nu[2]
     for i in range(m):
-        k0, k1, k2 = k[i, 0], k[i, 1], k[i, 2]
-        for j in range(i, m):
-            val = p[i, j] - (k0 * pht[j, 0] + k1 * pht[j, 1] + k2 * pht[j, 2])
+        k0, k1, k2 = k[0, i], k[1, i], k[2, i]
+        row = p[i]
+        for j in range(m):
+            row[j] -= k0 * pht[0, j] + k1 * pht[1, j] + k2 * pht[2, j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def symmetrise(p, m) -> None:
+    """``P = (P + P^T) / 2`` over its first ``m`` rows and columns."""
+    for i in range(m):
+        for j in range(i + 1, m):
+            val = 0.5 * (p[i, j] + p[j, i])
             p[i, j] = val
             p[j, i] = val
 
@@ -199,10 +216,10 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
             eligible[d] = False
     dx = np.zeros(m + 1)
     h = np.zeros((3, m + 1))
-    pht = np.empty((m + 1, 3))
+    pht = np.empty((3, m + 1))
     s = np.empty((3, 3))
     sinv = np.empty((3, 3))
-    k = np.empty((m + 1, 3))
+    k = np.empty((3, m + 1))
     nu = np.empty(3)
     tan = np.zeros(3)
     axis = np.zeros(3)
@@ -255,6 +272,7 @@ def update(x, v, p, idx, rows, book, bank, gate, cv, residuals) -> int:
         _correct(p, ma, pht, sinv, nu, k, dx)
     if holder >= 0:
         _clear_spare(p, m)
+    symmetrise(p, m)
     for i in range(n):
         x[idx[i]] += dx[i]
         if cv:
