@@ -832,3 +832,49 @@ def test_skin_slide_noise_is_the_thumbs_by_default_and_each_digits_own(session):
     assert np.all(default[nails] == 0.0) and np.all(default[list(ms.root_rows) + list(ms.palm_rows)] == 0.0)
     both = Tracker(model, 120.0, TrackerOptions(skin_slide_sd_mm=1.5, thumb_skin_slide_sd_mm=0.0)).bank.slide_var
     assert np.allclose(both[fingers], 1.5**2) and np.all(both[joint["T"]] == 0.0) and np.all(both[nails] == 0.0)
+
+
+@pytest.mark.parametrize("scheme", ["full", "cascade"])
+def test_the_sequential_marker_update_equals_the_batch_kalman_update(scheme, rng):
+    """``ekf.update`` takes a filter's markers one after another (each linearly corrected for the state change of those
+    before it) and updates the covariance along its rows over the whole square, symmetrising once at the end. With
+    the gate, the fingers' common shift and the thumb's skin slide off, that is exactly the batch update
+    ``K = P H' (H P H' + R)^-1``, ``x += K (z - h)``, ``P -= K H P``: checked on a dense random covariance (a
+    transposed product or a half-written triangle would not match), every filter, every marker seen."""
+    from handtrack.simulate.subject import make_subject
+    from handtrack.tracking import ekf, kernels
+
+    model = make_subject(7)
+    opts = TrackerOptions(scheme=scheme, gate=0.0, finger_shift_sd_mm=0.0, thumb_skin_slide_sd_mm=0.0)
+    tracker = Tracker(model, 120.0, opts)
+    bank, book = tracker.bank, tracker.book
+    kin = HandKinematics(model)
+    q = np.radians(rng.uniform(5.0, 25.0, 29))
+    q[:3] = rng.normal(0.0, 20.0, 3)
+    pts, jac = (a.copy() for a in kin.markers_and_jacobian(q))
+    z = pts + rng.normal(0.0, 2.0, pts.shape)  # a few mm off the model: a real correction
+    kernels.read_frame(z, book)
+    book.pts[: len(pts)] = pts
+    book.jac[:] = jac
+    for f in range(len(bank.sizes)):
+        n = int(bank.sizes[f])
+        idx = bank.idx_flat[bank.idx_off[f] : bank.idx_off[f + 1]]
+        rows = bank.rows_flat[bank.rows_off[f] : bank.rows_off[f + 1]]
+        a = rng.normal(size=(n, n))
+        p = np.radians(3.0) ** 2 * (a @ a.T / n + 0.1 * np.eye(n))  # dense, well conditioned
+        bank.p3[f, :n, :n] = p
+        x = q.copy()
+        ekf.update(x, np.zeros(29), bank.p3[f], idx, rows, book, bank, 0.0, False, False)
+
+        h = jac[rows][:, :, idx].reshape(-1, n)
+        s = h @ p @ h.T + np.diag(np.repeat(bank.r_var[rows], 3))
+        k = p @ h.T @ np.linalg.inv(s)
+        want_x = q[idx] + k @ (z[rows] - pts[rows]).ravel()
+        want_p = p - k @ h @ p
+        assert np.allclose(x[idx], want_x, rtol=0, atol=1e-9), f"filter {f}: state"
+        others = np.setdiff1d(np.arange(29), idx)
+        assert np.array_equal(x[others], q[others]), f"filter {f}: states it does not own moved"
+        got_p = bank.p3[f, :n, :n]
+        assert np.allclose(got_p, want_p, rtol=0, atol=1e-12 * np.abs(p).max()), f"filter {f}: covariance"
+        assert np.array_equal(got_p, got_p.T), f"filter {f}: covariance not symmetric"
+        assert book.accepted[rows].all()
