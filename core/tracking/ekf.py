@@ -9,8 +9,8 @@ their current estimates. With isotropic marker noise this equals the paper's for
 markers transformed into the root or palm frame (a rotation leaves the weighted least squares
 unchanged), without transforming covariances. The markers are taken one after another, each a
 3-row Kalman update ``K = P H^T S^-1``, ``P -= K H P`` with ``S = H P H^T + R`` inverted in closed form
-(3 x 3). Every loop over the covariance runs along its rows (``P H^T`` is kept transposed), so the compiler
-vectorises them; ``P`` is symmetrised once the filter's markers are done. Each marker's innovation is gated
+(3 x 3). Every loop over the covariance runs along its rows, over contiguous memory (``P H^T`` is kept
+transposed); ``P`` is symmetrised once the filter's markers are done. Each marker's innovation is gated
 first: a sample whose Mahalanobis distance ``nu^T S^-1 nu`` exceeds ``gate`` is rejected (mislabelled or ghost
 marker).
 """
