@@ -52,10 +52,8 @@ def test_autosave_killed_at_random_moments(server, tmp_path):
     for k, t in enumerate([*over_all, *while_saving]):
         log = tmp_path / f"{k}.log"
         call, args = "tests.kill_targets:autosave", [str(folder), settings]
-        if k < len(over_all):
-            _, sig, _ = server.run_and_kill(call, args, log, float(t))
-        else:
-            _, sig, _ = server.run_and_kill(call, args, log, float(t), word="saved notes")
+        word = None if k < len(over_all) else "saved notes"
+        _, sig, _ = server.run_and_kill(call, args, log, float(t), word=word)
         assert sig == signal.SIGKILL
         notes = last_count(log, "saved notes")
         if k >= len(over_all):
@@ -96,10 +94,8 @@ def test_live_recording_dialog_killed_at_random_moments(server, looping_head, tm
             d.mkdir()
             log = tmp_path / f"{k}.log"
             call, args = "tests.kill_targets:record_dialog", [str(d), name, settings]
-            if k < len(over_all):
-                _, sig, _ = server.run_and_kill(call, args, log, float(t))
-            else:
-                _, sig, _ = server.run_and_kill(call, args, log, float(t), word="samples")
+            word = None if k < len(over_all) else "samples"
+            _, sig, _ = server.run_and_kill(call, args, log, float(t), word=word)
             assert sig == signal.SIGKILL
             on_disk = last_count(log)
             if k >= len(over_all):

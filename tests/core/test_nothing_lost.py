@@ -193,10 +193,8 @@ def test_live_record_killed_at_random_moments(server, looping_head, tmp_path):
             d.mkdir()
             log = tmp_path / f"{k}.log"
             call, args = "tests.kill_targets:live_record", [str(d), name]
-            if k < len(over_all):
-                code, sig, _ = server.run_and_kill(call, args, log, float(t))
-            else:
-                code, sig, _ = server.run_and_kill(call, args, log, float(t), word="samples")
+            word = None if k < len(over_all) else "samples"
+            code, sig, _ = server.run_and_kill(call, args, log, float(t), word=word)
             assert sig == signal.SIGKILL, log.read_text()  # a 60 s run: always killed
             tracked = last_count(log)
             if k >= len(over_all):

@@ -34,6 +34,8 @@ from handtrack.model.layout import (
 from handtrack.model.limits import state_bounds
 from handtrack.model.params import HandModel
 from handtrack.simulate.session import read_contacts, simulate_session
+from handtrack.simulate.subject import make_subject
+from handtrack.tracking import ekf, kernels
 from handtrack.tracking.api import track
 from handtrack.tracking.baseline import FramewiseSolver
 from handtrack.tracking.coupling import _line as coupling_line
@@ -841,9 +843,6 @@ def test_the_sequential_marker_update_equals_the_batch_kalman_update(scheme, rng
     the gate, the fingers' common shift and the thumb's skin slide off, that is exactly the batch update
     ``K = P H' (H P H' + R)^-1``, ``x += K (z - h)``, ``P -= K H P``: checked on a dense random covariance (a
     transposed product or a half-written triangle would not match), every filter, every marker seen."""
-    from handtrack.simulate.subject import make_subject
-    from handtrack.tracking import ekf, kernels
-
     model = make_subject(7)
     opts = TrackerOptions(scheme=scheme, gate=0.0, finger_shift_sd_mm=0.0, thumb_skin_slide_sd_mm=0.0)
     tracker = Tracker(model, 120.0, opts)
