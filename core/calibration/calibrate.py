@@ -204,11 +204,12 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
         checks.append(estimated_check(len(estimated), subject.extra[ESTIMATED_KEY].get("hand_scale", float("nan"))))
     checks += visibility_checks(can, ms)
     geo = _digit_geometry(subject, dig, checks)
-    wrist_c, ref, pivoted = _wrist_centre(dig, root.fallback_wrist, checks, notes)
+    wrist_c, ref, pivot_frames = _wrist_centre(dig, root.fallback_wrist, checks, notes)
+    pivoted = len(pivot_frames) > 0
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
     if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
-    ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes)
+    ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames)
     ba = _palm_arch(packing, ba, obs, ms, notes)
     noise = _trial_noise(trials)
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
@@ -226,7 +227,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     still = tuple(d for k, d in enumerate(DIGITS) if packing.depth.start + k in held)
     depths = _depths(packing, ba)
     depths.update({d: (depths[d][0], False) for d in still if d in depths})  # held, not decided by the trial
-    notes += provenance_notes(estimated, depths, pivoted, still)
+    notes += provenance_notes(estimated, depths, pivoted, still, packing.wrist_offset)
     if len(trials) > 1:
         notes += coverage_notes(trials, used, np.degrees(ba.angles))
     _noise_notes(noise, trials, notes)
@@ -418,13 +419,14 @@ def _digit_geometry(subject: Subject, dig: np.ndarray, checks: list[Check]) -> d
 
 
 def _wrist_centre(dig: np.ndarray, fallback: np.ndarray, checks: list[Check], notes: list[str]):
-    """The wrist centre by the pivot fit (step 3), the reference frame of the initial model, and whether the
-    pivot fit found it (else the root's anatomical estimate, which the model fit then holds with a prior)."""
+    """The wrist centre by the pivot fit (step 3), the reference frame of the initial model, and the still-finger
+    frames the pivot fit found it from (none: the root's anatomical estimate, which the model fit then holds with a
+    prior)."""
     wf = fit_wrist_centre(dig)
     checks += wrist_checks(wf)
     if wf is not None:
         notes.append(f"wrist centre from {len(wf.frames)} still-finger frames")
-        return wf.centre_mm, wf.reference, True
+        return wf.centre_mm, wf.reference, wf.frames
     full = np.flatnonzero(np.isfinite(dig).all(axis=(1, 2)))
     if len(full) == 0:
         raise CalibrationError("no frame has all 20 digit markers; cannot calibrate")
@@ -432,12 +434,13 @@ def _wrist_centre(dig: np.ndarray, fallback: np.ndarray, checks: list[Check], no
         f"wrist centre from the prior: the trial never turns the wrist with the fingers still, so the model fit "
         f"holds the centre at its estimate from the forearm markers or bracelet ({fit.WRIST_PRIOR_SD_MM:g} mm SD)"
     )
-    return fallback, int(full[len(full) // 2]), False
+    return fallback, int(full[len(full) // 2]), np.array([], dtype=int)
 
 
-def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: list[str]):
-    """Frame-wise angles, then the bundle adjustment of the whole model (step 4); outlying frames are
-    left out and the fit repeated. Returns the fit, the frames tried and which of them were kept."""
+def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: list[str], pivot_frames=()):
+    """Frame-wise angles, then the bundle adjustment of the whole model (step 4), with the wrist's two axes where
+    the still-finger frames ``pivot_frames`` show them (:func:`wrist_phase`); outlying frames are left out and the
+    fit repeated. Returns the fit, the frames tried and which of them were kept."""
     dig = can[:, ms.digit_slice]
     palm_obs = can[:, list(ms.palm_rows)]
     frames = _pick_frames(np.isfinite(dig).all(axis=(1, 2)) & root_ok, max_frames)
@@ -471,7 +474,12 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
                 "thumb: the trial barely moves the TM, so its centre, the thumb's rest frame, marker depth and offsets "
                 "across and along the thumb stay at the geometric estimate and the priors"
             )
+    phase = np.isin(frames, pivot_frames)
+    two_axes, spans = wrist_phase(angles0[phase])
+    packing = replace(packing, wrist_offset=two_axes)
     ba = fit.bundle_adjust(packing, obs, angles0)
+    if len(pivot_frames):
+        notes.append(_wrist_axes_note(ba, two_axes, spans))
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
     if not keep.all():
@@ -479,6 +487,40 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         packing = _repack(packing, ba)
         ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8, moves=ba.moves)
     return ba, frames, keep, packing, obs[keep]
+
+
+# The wrist's deviation axis may sit some mm distal of its flexion axis (HandModel.wrist_dev_offset_mm); one centre
+# then misplaces the palm by 2 d sin(dev / 2) where the wrist both flexes and deviates (1.7 mm at d = 5 mm and 20
+# deg), and a calibration trial that turns the wrist so passes that to the digits' geometry (population subjects
+# with such a wrist: two population subjects' thumbs 1.2-1.5 mm off at the tip, 1.0-1.2 simulated without it). The offset is fitted
+# where the trial's still-finger frames (the protocol's wrist phase, which also finds the wrist centre) turn the
+# wrist through both, so that one centre and two can be told apart: flexion over WRIST_PHASE_FLEX_DEG and deviation
+# over WRIST_PHASE_DEV_DEG (2nd-98th percentile; the simulated wrist phase turns about 100 and 35 deg; normal active
+# ranges are about 150 and 50: flexion 80 + extension 70, radial 20 + ulnar 30). Elsewhere (no wrist phase: the 18 real trials) the model keeps one centre,
+# as the paper's: nothing in such a trial tells the two apart, and fitted there the offset took up other misfit
+# (README, the population section).
+WRIST_PHASE_FLEX_DEG = 30.0
+WRIST_PHASE_DEV_DEG = 15.0
+
+
+def wrist_phase(angles: np.ndarray) -> tuple[bool, tuple[float, float]]:
+    """Whether frame-wise angles (T, 23 or 24; rad) of still-finger frames turn the wrist enough in flexion and
+    deviation to fit its two axes, and the two spans (deg, 2nd-98th percentile; 0 without frames)."""
+    if len(angles) < 10:
+        return False, (0.0, 0.0)
+    spans = np.ptp(np.percentile(np.degrees(angles[:, :2]), [2, 98], axis=0), axis=0)
+    flex, dev = float(spans[0]), float(spans[1])
+    return flex >= WRIST_PHASE_FLEX_DEG and dev >= WRIST_PHASE_DEV_DEG, (flex, dev)
+
+
+def _wrist_axes_note(ba: fit.BundleResult, two_axes: bool, spans: tuple[float, float]) -> str:
+    """What the report says about the wrist's axes, for a trial with still-finger frames."""
+    flex, dev = spans
+    shown = f"the still-finger frames turn the wrist {flex:.0f} deg in flexion and {dev:.0f} in deviation"
+    d = ba.model.wrist_dev_offset_mm
+    if not two_axes:
+        return f"wrist with one centre: {shown} (two axes need {WRIST_PHASE_FLEX_DEG:g} and {WRIST_PHASE_DEV_DEG:g})"
+    return f"wrist with two axes: {shown}; the deviation axis fitted {d:.1f} mm distal of the flexion axis"
 
 
 # A digit whose markers miss the model beyond their noise (params.digit_misfit_mm, m mm) carries a residual that
@@ -639,11 +681,19 @@ def _depths(packing: fit.Packing, ba: fit.BundleResult) -> dict[str, tuple[float
 
 def _repack(packing: fit.Packing, ba: fit.BundleResult, arch: bool | None = None) -> fit.Packing:
     """A packing whose initial point is the previous solution (same gauge references); with ``arch`` the
-    palm arch's parameters are (or are not) unknowns too (default: as in ``packing``)."""
+    palm arch's parameters are (or are not) unknowns too (default: as in ``packing``); the wrist's offset as in
+    ``packing``."""
     model = ba.model
     rot_t = Rotation.from_rotvec(model.digits["T"].base_rotvec).as_matrix()
     # the abduction axes keep their reference (the palm's normal: their prior is about it)
     arch = packing.arch if arch is None else arch
     return fit.Packing(
-        model, packing.abd_axis0, rot_t, arch, packing.centre_prior_mm, packing.held, packing.placement_weight
+        model,
+        packing.abd_axis0,
+        rot_t,
+        arch,
+        packing.centre_prior_mm,
+        packing.held,
+        packing.placement_weight,
+        packing.wrist_offset,
     )

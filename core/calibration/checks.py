@@ -304,6 +304,7 @@ def provenance_notes(
     depths: dict[str, tuple[float, bool]] | None = None,
     wrist_from_trial: bool = True,
     still: tuple[str, ...] = (),
+    wrist_axes: bool = False,
 ) -> list[str]:
     """Which of the model's parameters the trial determined and which came from a prior or the subject file.
 
@@ -311,6 +312,7 @@ def provenance_notes(
     (its SD after the fit under half the prior's) or the prior held it. ``wrist_from_trial``: whether the pivot
     fit found the wrist centre (else its estimate from the forearm markers or bracelet held it). ``still``: the
     digits whose base joint barely moved, so that their base joint and axes were held at the geometric estimate.
+    ``wrist_axes``: whether the fit found the wrist's deviation axis apart from its flexion axis.
     """
     depth = "the caliper thicknesses in the subject file" + (
         f" ({len(estimated)} of them estimated from hand size)" if estimated else ""
@@ -324,6 +326,7 @@ def provenance_notes(
     but = f" but the {joints} and axes of the {still_names}" if still else ""
     trial = ("each digit's joint centres, segment lengths and abduction axis (thumb: its rest frame)" + but + ", "
              + ("the wrist centre, " if wrist_from_trial else "")
+             + ("how far the wrist's deviation axis lies from its flexion axis, " if wrist_axes else "")
              + "and where each marker sits across its digit relative to the digit's other markers and, where its "
              + "joint moves, how far it sits off that joint along the digit")  # fmt: skip
     if seen:

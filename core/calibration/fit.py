@@ -34,6 +34,12 @@ N_ANGLES = 23  # states 6..28; 24 with the palm arch (its state, 29, is last)
 ARCH_CENTRE_FRACTION = 0.3
 ARCH_RATIO0, ARCH_RATIO_SD = 0.5, 0.15  # CMC4 moves about half as much as CMC5
 ARCH_OBLIQUITY0, ARCH_OBLIQUITY_SD = np.radians(45.0), np.radians(30.0)
+# The wrist's deviation axis distal of its flexion axis (HandModel.wrist_dev_offset_mm), where the trial shows it
+# (calibrate.WRIST_PHASE_*): a prior about the paper's one centre, 5 mm SD as the wrist centre's own
+# (WRIST_PRIOR_SD_MM), our judgement, not a published figure; the wall keeps it within the carpus (the capitate,
+# where both axes pass, is some 20 mm long), so that an axis past it explains another misfit rather than the wrist.
+WRIST_OFFSET_SD_MM = 5.0
+WRIST_OFFSET_RANGE_MM = (-10.0, 15.0)
 # A marker's offset across its digit is fitted with a prior: markers are placed on the dorsal midline by eye,
 # about 1 mm either side (the population simulator's spread). The prior decides only what the trial cannot: a
 # common offset of all of a digit's markers is the same as moving the digit's base sideways, and the prior puts
@@ -134,6 +140,8 @@ class Packing:
     # per digit marker (observed order), how many times the placement prior's weight it is held with (empty: once
     # each); calibrate.placement_weights sets it for a digit whose markers misfit
     placement_weight: tuple[float, ...] = ()
+    # the wrist's deviation-axis offset (mm) is the vector's last entry, after the arch's
+    wrist_offset: bool = False
 
     def still_digit(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
         """The entries of ``held`` for digit ``d``, at the vector ``x0``'s values: its base joint's centre, the
@@ -154,13 +162,23 @@ class Packing:
         kinds += [(self.along.start + j, "along") for j, lab in enumerate(self.along_labels) if lab[0] == d]
         return tuple((i, float(x0[i]), STILL_FINGER_SD[kind]) for i, kind in kinds)
 
+    def _tail(self) -> int:
+        """Where the optional parameters start: after the palm markers."""
+        return self.along.stop + 3 * len(self.template.palm_markers_mm)
+
     def size(self) -> int:
-        return self.along.stop + 3 * len(self.template.palm_markers_mm) + (2 if self.arch else 0)
+        return self._tail() + (2 if self.arch else 0) + (1 if self.wrist_offset else 0)
 
     @property
     def arch_params(self) -> slice:
-        n = self.size()
-        return slice(n - 2, n) if self.arch else slice(n, n)
+        n = self._tail()
+        return slice(n, n + 2) if self.arch else slice(n, n)
+
+    @property
+    def wrist_offset_param(self) -> slice:
+        """Where the wrist's deviation-axis offset sits (empty without it): the vector's last entry."""
+        n = self.arch_params.stop
+        return slice(n, n + 1) if self.wrist_offset else slice(n, n)
 
     @functools.cached_property
     def digit_labels(self) -> tuple[str, ...]:
@@ -213,6 +231,8 @@ class Packing:
         if self.arch:
             a = m.arch
             x += [np.zeros(2) if a is None else np.array([arch_obliquity(a) - ARCH_OBLIQUITY0, a.ratio - ARCH_RATIO0])]
+        if self.wrist_offset:
+            x += [np.array([m.wrist_dev_offset_mm])]
         return np.concatenate(x)
 
     def model(self, x: np.ndarray) -> HandModel:
@@ -249,6 +269,7 @@ class Packing:
         if self.arch:
             oblique, dratio = x[self.arch_params]
             arch = arch_of(bases, ARCH_OBLIQUITY0 + float(oblique), ARCH_RATIO0 + float(dratio))
+        offset = float(x[self.wrist_offset_param][0]) if self.wrist_offset else m.wrist_dev_offset_mm
         return replace(
             m,
             hand="right",
@@ -259,6 +280,7 @@ class Packing:
             marker_depth_mm=depth,
             marker_along_mm=along,
             arch=arch,
+            wrist_dev_offset_mm=offset,
         )
 
 
@@ -281,6 +303,7 @@ def _walls(packing: Packing, n_p: int) -> tuple[np.ndarray, np.ndarray]:
     lo[packing.lateral], hi[packing.lateral] = -LATERAL_MAX_MM, LATERAL_MAX_MM
     lo[packing.depth], hi[packing.depth] = DEPTH_RANGE_MM
     lo[packing.along], hi[packing.along] = -ALONG_MAX_MM, ALONG_MAX_MM
+    lo[packing.wrist_offset_param], hi[packing.wrist_offset_param] = WRIST_OFFSET_RANGE_MM
     return lo, hi
 
 
@@ -434,6 +457,7 @@ def bundle_adjust(
     walls = _walls(packing, n_p)
     prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
     prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
+    prior[packing.wrist_offset_param] = (MARKER_NOISE_MM / WRIST_OFFSET_SD_MM) ** 2
     mean = np.zeros(n_p)  # the priors' centres: zero but for a held wrist centre's and a still finger's
     if packing.centre_prior_mm is not None:
         prior[0:3] = (MARKER_NOISE_MM / WRIST_PRIOR_SD_MM) ** 2

@@ -114,6 +114,10 @@ class HandModel:
     marker_along_mm: dict[str, float] = field(default_factory=dict)
     # The palm's arch (4th/5th CMC flexion), where calibration found the trial needs it; None: a rigid palm.
     arch: PalmArch | None = None
+    # The wrist's radio-ulnar deviation axis this far (mm) distal of its flexion axis, on the line from the wrist
+    # centre to the middle finger's MCP centre (both axes as the palm frame has them); 0: the paper's one wrist
+    # centre. Calibration fits it only where the trial turns the wrist through both with the fingers still.
+    wrist_dev_offset_mm: float = 0.0
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
@@ -121,6 +125,10 @@ class HandModel:
         missing = [d for d in DIGITS if d not in self.digits]
         if missing:
             raise ValueError(f"model lacks digits {missing}")
+        if not np.isfinite(self.wrist_dev_offset_mm):
+            raise ValueError(
+                f"wrist deviation-axis offset must be a finite number of mm, not {self.wrist_dev_offset_mm}"
+            )
 
     def marker_radius_mm(self, label: str) -> float:
         """Distance of a digit marker's centre from its joint (or fingertip) centre."""
@@ -168,6 +176,8 @@ class HandModel:
             del d["marker_along_mm"]  # every joint marker over its joint: files stay as they were
         if self.arch is None:
             del d["arch"]  # a rigid palm: files stay as they were
+        if self.wrist_dev_offset_mm == 0.0:
+            del d["wrist_dev_offset_mm"]  # one wrist centre: files stay as they were
         d["schema"] = MODEL_SCHEMA
         d["protocol"] = PROTOCOL
         return d
@@ -215,6 +225,7 @@ class HandModel:
                 marker_depth_mm={k: float(v) for k, v in d.get("marker_depth_mm", {}).items()},
                 marker_along_mm={k: float(v) for k, v in d.get("marker_along_mm", {}).items()},
                 arch=arch,
+                wrist_dev_offset_mm=float(d.get("wrist_dev_offset_mm", 0.0)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: malformed model file ({exc})") from exc

@@ -150,6 +150,16 @@ def matrix_rotvec(rot) -> np.ndarray:
     return scale * quat[:3]
 
 
+def wrist_dev_axis_point(model: HandModel) -> np.ndarray | None:
+    """A point of the wrist's deviation axis (which runs along the palm's z), palm frame at zero deviation, mm:
+    ``wrist_dev_offset_mm`` from the wrist centre towards the middle finger's MCP centre; None for the paper's one
+    wrist centre, where both axes cross."""
+    if model.wrist_dev_offset_mm == 0.0:
+        return None
+    towards = np.asarray(model.digits["M"].base_mm, float)
+    return model.wrist_dev_offset_mm * towards / np.linalg.norm(towards)
+
+
 def build_tree(model: HandModel) -> KinematicTree:
     """Lay the model out as a frame tree; points: the model's markers, then :data:`POSITION_POINTS` (and, with
     the palm arch, :data:`ARCH_POINTS`). The arch's two frames sit between the palm and the ring and little
@@ -162,7 +172,12 @@ def build_tree(model: HandModel) -> KinematicTree:
     b.frame("root", "root_ry", axis=_Z, state="root_rz")
     b.frame("hand", "root", rot0=np.eye(3) if model.hand == "right" else MIRROR)
     b.frame("wrist_flex", "hand", axis=-_X, state="wrist_flex")
-    b.frame("palm", "wrist_flex", axis=_Z, state="wrist_dev")
+    offset = wrist_dev_axis_point(model)
+    if offset is None:
+        b.frame("palm", "wrist_flex", axis=_Z, state="wrist_dev")
+    else:  # the deviation axis (the palm's z) through that point, distal of the flexion axis
+        b.frame("wrist_dev", "wrist_flex", trans0=offset, axis=_Z, state="wrist_dev")
+        b.frame("palm", "wrist_dev", trans0=-offset)
     marker_frames: dict[str, tuple[str, tuple[float, float, float]]] = {}
     joint_frames: dict[str, str] = {}
     carrier = {d: ("palm", np.zeros(3)) for d in DIGITS}  # the frame a digit's base hangs on, and its origin
@@ -233,7 +248,7 @@ def build_tree(model: HandModel) -> KinematicTree:
         marker_frames[lab] = ("palm", tuple(model.palm_markers_mm[lab]))
     for lab in ms.labels:
         b.point(lab, *marker_frames[lab])
-    b.point("wrist", "palm")
+    b.point("wrist", "wrist_flex")  # the wrist centre: on the flexion axis (the palm's origin at zero deviation)
     for name in POSITION_POINTS[1:] + (ARCH_POINTS if arch is not None else ()):
         b.point(name, joint_frames[name])
     return b.build()

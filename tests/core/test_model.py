@@ -237,3 +237,37 @@ def test_a_marker_off_the_midline_sits_across_its_segment_and_is_saved(tmp_path,
     moved.save(tmp_path / "m.json")
     assert HandModel.load(tmp_path / "m.json").marker_lateral_mm == {"I_DIP": 1.5, "T_IP": -0.8}
     assert "marker_lateral_mm" not in base.to_dict()
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_a_wrist_with_two_axes_turns_the_palm_about_its_deviation_axis_with_an_exact_jacobian(hand, tmp_path, rng):
+    """``wrist_dev_offset_mm``: the deviation axis passes that far from the wrist centre towards the middle MCP, so
+    that point of the palm stays on the flexion-turned axis however the wrist deviates; the wrist centre (the
+    positions' first point) stays on the flexion axis; the Jacobian stays exact; the model file keeps the offset (one
+    centre is written as before, without the key)."""
+    from dataclasses import replace
+
+    from handtrack.model.params import HandModel
+
+    base = make_subject(5, hand)
+    two = replace(base, wrist_dev_offset_mm=5.0)
+    k0, k2 = HandKinematics(base), HandKinematics(two)
+    n, w, m = k0.n_markers, POSITION_POINTS.index("wrist"), POSITION_POINTS.index("M_MCP")
+    tips = [n + POSITION_POINTS.index(f"{d}_tip") for d in DIGITS]
+    for q in random_states(rng, 4):
+        q[STATE_INDEX["wrist_dev"]] = rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.4)  # 11-23 deg
+        straight = q.copy()
+        straight[STATE_INDEX["wrist_dev"]] = 0.0
+        p_straight, p0, p2 = k0.points(straight), k0.points(q), k2.points(q)
+        np.testing.assert_allclose(k2.points(straight), p_straight, atol=1e-9)  # the same hand undeviated
+        np.testing.assert_allclose(p2[n + w], p0[n + w], atol=1e-9)  # the wrist centre does not move
+        towards = p_straight[n + m] - p_straight[n + w]
+        pivot = p_straight[n + w] + 5.0 * towards / np.linalg.norm(towards)  # the deviation axis's point
+        d_straight, d0, d2 = (np.linalg.norm(p[tips] - pivot, axis=1) for p in (p_straight, p0, p2))
+        np.testing.assert_allclose(d2, d_straight, atol=1e-9)  # the hand turns about that axis ...
+        assert np.abs(d0 - d_straight).max() > 0.2  # ... which one centre does not
+        _, jac = k2.markers_and_jacobian(q)
+        _assert_jacobian_close(jac.copy(), _fd_jacobian(lambda x: k2.points(x)[:24].copy(), q))
+    two.save(tmp_path / "m.json")
+    assert HandModel.load(tmp_path / "m.json").wrist_dev_offset_mm == 5.0
+    assert "wrist_dev_offset_mm" not in base.to_dict()

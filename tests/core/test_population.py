@@ -57,6 +57,23 @@ def test_a_wrist_outside_the_model_deviates_about_its_own_axis():
     np.testing.assert_allclose(pts[:, :4], same[:, :4])  # the bracelet stays on the forearm
 
 
+def test_the_models_two_axis_wrist_is_the_simulators():
+    """The model's own wrist with two axes (``HandModel.wrist_dev_offset_mm``) moves every point as the simulator's
+    independent construction of such a wrist (``true_points``) does, on the calibration motion of subjects that
+    have one, both hands."""
+    from dataclasses import replace
+
+    with_offset = [s for s in SEEDS if population_subject(s)[1] > 0][:3]
+    for seed in with_offset:
+        for hand in ("right", "left"):
+            model, offset = population_subject(seed, hand)
+            q = calibration_trajectory(np.random.default_rng(seed), 10.0)
+            truth = true_points(HandKinematics(model), q, offset)
+            np.testing.assert_allclose(
+                HandKinematics(replace(model, wrist_dev_offset_mm=offset)).points_many(q), truth, atol=1e-9
+            )
+
+
 def test_placement_errors_lie_across_the_digit_and_stay_on_the_skin():
     model, _ = population_subject(7)
     kin = HandKinematics(model)
