@@ -36,8 +36,8 @@ ARCH_RATIO0, ARCH_RATIO_SD = 0.5, 0.15  # CMC4 moves about half as much as CMC5
 ARCH_OBLIQUITY0, ARCH_OBLIQUITY_SD = np.radians(45.0), np.radians(30.0)
 # The wrist's deviation axis distal of its flexion axis (HandModel.wrist_dev_offset_mm), where the trial shows it
 # (calibrate.WRIST_PHASE_*): a prior about the paper's one centre, 5 mm SD as the wrist centre's own
-# (WRIST_PRIOR_SD_MM), our judgement, not a published figure; the wall keeps it within the carpus (the capitate,
-# where both axes pass, is some 20 mm long), so that an axis past it explains another misfit rather than the wrist.
+# (WRIST_PRIOR_SD_MM), and a wall within the carpus, both our judgement and not published figures: an offset past
+# the wall would be explaining some other misfit rather than the wrist.
 WRIST_OFFSET_SD_MM = 5.0
 WRIST_OFFSET_RANGE_MM = (-10.0, 15.0)
 # A marker's offset across its digit is fitted with a prior: markers are placed on the dorsal midline by eye,
@@ -140,7 +140,7 @@ class Packing:
     # per digit marker (observed order), how many times the placement prior's weight it is held with (empty: once
     # each); calibrate.placement_weights sets it for a digit whose markers misfit
     placement_weight: tuple[float, ...] = ()
-    # the wrist's deviation-axis offset (mm) is the vector's last entry, after the arch's
+    # the wrist's deviation-axis offset (mm) is an unknown too, after the palm markers (before the arch's two)
     wrist_offset: bool = False
 
     def still_digit(self, d: str, x0: np.ndarray) -> tuple[tuple[int, float, float], ...]:
@@ -170,15 +170,15 @@ class Packing:
         return self._tail() + (2 if self.arch else 0) + (1 if self.wrist_offset else 0)
 
     @property
-    def arch_params(self) -> slice:
+    def wrist_offset_param(self) -> slice:
+        """Where the wrist's deviation-axis offset sits (empty without it): after the palm markers."""
         n = self._tail()
-        return slice(n, n + 2) if self.arch else slice(n, n)
+        return slice(n, n + 1) if self.wrist_offset else slice(n, n)
 
     @property
-    def wrist_offset_param(self) -> slice:
-        """Where the wrist's deviation-axis offset sits (empty without it): the vector's last entry."""
-        n = self.arch_params.stop
-        return slice(n, n + 1) if self.wrist_offset else slice(n, n)
+    def arch_params(self) -> slice:
+        n = self.wrist_offset_param.stop
+        return slice(n, n + 2) if self.arch else slice(n, n)
 
     @functools.cached_property
     def digit_labels(self) -> tuple[str, ...]:
@@ -228,11 +228,11 @@ class Packing:
         x += [np.array([m.marker_depth_mm.get(first[d], 0.0) for d in DIGITS])]
         x += [np.array([m.marker_along_mm.get(lab, 0.0) for lab in self.along_labels])]
         x += [np.asarray(p, float) for p in m.palm_markers_mm.values()]
+        if self.wrist_offset:
+            x += [np.array([m.wrist_dev_offset_mm])]
         if self.arch:
             a = m.arch
             x += [np.zeros(2) if a is None else np.array([arch_obliquity(a) - ARCH_OBLIQUITY0, a.ratio - ARCH_RATIO0])]
-        if self.wrist_offset:
-            x += [np.array([m.wrist_dev_offset_mm])]
         return np.concatenate(x)
 
     def model(self, x: np.ndarray) -> HandModel:
@@ -298,7 +298,8 @@ def _tilt(axis0: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 def _walls(packing: Packing, n_p: int) -> tuple[np.ndarray, np.ndarray]:
     """Per parameter, the range past which a steep wall holds it (infinite for most): the marker offsets
-    across the digit (LATERAL_MAX_MM either side) and the digits' marker depths (DEPTH_RANGE_MM)."""
+    across the digit (LATERAL_MAX_MM either side), the digits' marker depths (DEPTH_RANGE_MM), the joint markers'
+    offsets along the digit (ALONG_MAX_MM) and the wrist's deviation-axis offset (WRIST_OFFSET_RANGE_MM)."""
     lo, hi = np.full(n_p, -np.inf), np.full(n_p, np.inf)
     lo[packing.lateral], hi[packing.lateral] = -LATERAL_MAX_MM, LATERAL_MAX_MM
     lo[packing.depth], hi[packing.depth] = DEPTH_RANGE_MM

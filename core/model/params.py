@@ -7,7 +7,8 @@ Frames (right hand; a left hand is the mirror image, see ``kinematics``):
   ``z`` dorsal. For forearm markers other than the bracelet the same axes come from the hand
   (``core.geometry.rootframe``).
 * **palm** — the root frame turned by wrist flexion (about root ``-x``) then radial
-  deviation (about the flexed ``+z``). At zero wrist angles it equals the root frame.
+  deviation (about the flexed ``+z``; through a point ``wrist_dev_offset_mm`` distal of the
+  wrist centre where the model has the wrist's two axes). At zero wrist angles it equals the root frame.
 * **digit rest frame** — for each digit, a rotation of the palm frame placed at the MCP
   (thumb: TM) centre: ``y`` along the proximal segment, ``z`` dorsal, ``x`` the flexion axis
   direction (flexion turns about ``-x``). The digit plane is its ``y-z`` plane.

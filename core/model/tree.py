@@ -157,6 +157,9 @@ def wrist_dev_axis_point(model: HandModel) -> np.ndarray | None:
     if model.wrist_dev_offset_mm == 0.0:
         return None
     towards = np.asarray(model.digits["M"].base_mm, float)
+    if towards[0] == 0.0 and towards[2] == 0.0:  # on the palm's y, as a calibrated model's middle MCP is (its
+        # gauge): the offset along y exactly, so that the MCP's distance does not enter it by rounding
+        return np.array([0.0, np.copysign(model.wrist_dev_offset_mm, towards[1]), 0.0])
     return model.wrist_dev_offset_mm * towards / np.linalg.norm(towards)
 
 
