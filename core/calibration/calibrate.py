@@ -209,10 +209,12 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
     if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
-    ba, frames, keep, packing, obs = _fit(model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames)
+    ba, frames, keep, packing, obs, spans = _fit(model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames)
     ba = _palm_arch(packing, ba, obs, ms, notes)
     noise = _trial_noise(trials)
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
+    if pivoted:
+        notes.append(_wrist_axes_note(ba, packing.wrist_offset, spans))
     if not ba.converged and ba.last_gain >= UNCONVERGED_NOTE_GAIN:
         notes.append(unconverged_note(ba))
     used = frames[keep]
@@ -440,7 +442,8 @@ def _wrist_centre(dig: np.ndarray, fallback: np.ndarray, checks: list[Check], no
 def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: list[str], pivot_frames=()):
     """Frame-wise angles, then the bundle adjustment of the whole model (step 4), with the wrist's two axes where
     the still-finger frames ``pivot_frames`` show them (:func:`wrist_phase`); outlying frames are left out and the
-    fit repeated. Returns the fit, the frames tried and which of them were kept."""
+    fit repeated. Returns the fit, the frames tried, which of them were kept, the packing, the kept frames'
+    observations and the still-finger frames' wrist spans (:func:`wrist_phase`)."""
     dig = can[:, ms.digit_slice]
     palm_obs = can[:, list(ms.palm_rows)]
     frames = _pick_frames(np.isfinite(dig).all(axis=(1, 2)) & root_ok, max_frames)
@@ -478,15 +481,13 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
     two_axes, spans = wrist_phase(angles0[phase])
     packing = replace(packing, wrist_offset=two_axes)
     ba = fit.bundle_adjust(packing, obs, angles0)
-    if len(pivot_frames):
-        notes.append(_wrist_axes_note(ba, two_axes, spans))
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
     if not keep.all():
         notes.append(f"{int((~keep).sum())} outlying frames left out of the model fit")
         packing = _repack(packing, ba)
         ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8, moves=ba.moves)
-    return ba, frames, keep, packing, obs[keep]
+    return ba, frames, keep, packing, obs[keep], spans
 
 
 # The wrist's deviation axis may sit some mm distal of its flexion axis (HandModel.wrist_dev_offset_mm); one centre
@@ -520,7 +521,10 @@ def _wrist_axes_note(ba: fit.BundleResult, two_axes: bool, spans: tuple[float, f
     d = ba.model.wrist_dev_offset_mm
     if not two_axes:
         return f"wrist with one centre: {shown} (two axes need {WRIST_PHASE_FLEX_DEG:g} and {WRIST_PHASE_DEV_DEG:g})"
-    return f"wrist with two axes: {shown}; the deviation axis fitted {d:.1f} mm distal of the flexion axis"
+    near = " (under 1 mm: as good as one centre, which would misplace the palm by under 0.35 mm at 20 deg)"
+    return f"wrist with two axes: {shown}; the deviation axis fitted {d:.1f} mm distal of the flexion axis" + (
+        near if abs(d) < 1.0 else ""
+    )
 
 
 # A digit whose markers miss the model beyond their noise (params.digit_misfit_mm, m mm) carries a residual that
