@@ -233,9 +233,9 @@ MISFIT_GAIN_PER_MM: dict[str, dict[str, dict[str, dict[str, float]]]] = {
             "forward": {"finger MCP": 2.7, "finger PIP": 2.3, "finger DIP": 1.5, "thumb MCP": 2.3, "thumb IP": 1.1},
             "smoothed": {"finger MCP": 4.9, "finger PIP": 4.7, "finger DIP": 3.2, "thumb MCP": 5.3, "thumb IP": 2.5},
         },
-        "random_walk": {
-            "forward": {"finger MCP": 2.6, "finger PIP": 2.2, "finger DIP": 1.6, "thumb MCP": 2.4, "thumb IP": 1.2},
-            "smoothed": {"finger MCP": 2.8, "finger PIP": 3.1, "finger DIP": 2.5, "thumb MCP": 3.5, "thumb IP": 1.8},
+        "random_walk": {  # refitted with the wrist's two axes (calibrate.wrist_phase); the other tables were not
+            "forward": {"finger MCP": 1.7, "finger PIP": 2.0, "finger DIP": 1.8, "thumb MCP": 3.1, "thumb IP": 1.5},
+            "smoothed": {"finger MCP": 2.3, "finger PIP": 2.8, "finger DIP": 2.8, "thumb MCP": 5.1, "thumb IP": 2.4},
         },
     },
     "cascade": {
