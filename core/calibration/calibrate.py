@@ -209,12 +209,13 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
     if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
-    ba, frames, keep, packing, obs, spans = _fit(model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames)
+    ba, frames, keep, packing, obs, phase = _fit(model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames)
+    ba, packing, tried_mm = _wrist_axes(packing, ba, obs, phase[0])
     ba = _palm_arch(packing, ba, obs, ms, notes)
     noise = _trial_noise(trials)
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
     if pivoted:
-        notes.append(_wrist_axes_note(ba, packing.wrist_offset, spans))
+        notes.append(_wrist_axes_note(ba, packing.wrist_offset, phase[1], tried_mm))
     if not ba.converged and ba.last_gain >= UNCONVERGED_NOTE_GAIN:
         notes.append(unconverged_note(ba))
     used = frames[keep]
@@ -440,10 +441,10 @@ def _wrist_centre(dig: np.ndarray, fallback: np.ndarray, checks: list[Check], no
 
 
 def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: list[str], pivot_frames=()):
-    """Frame-wise angles, then the bundle adjustment of the whole model (step 4), with the wrist's two axes where
-    the still-finger frames ``pivot_frames`` show them (:func:`wrist_phase`); outlying frames are left out and the
-    fit repeated. Returns the fit, the frames tried, which of them were kept, the packing, the kept frames'
-    observations and the still-finger frames' wrist spans (:func:`wrist_phase`)."""
+    """Frame-wise angles, then the bundle adjustment of the whole model (step 4, one wrist centre); outlying frames
+    are left out and the fit repeated. Returns the fit, the frames tried, which of them were kept, the packing, the kept frames'
+    observations and whether the still-finger frames ``pivot_frames`` show the wrist's two axes, with their wrist
+    spans (:func:`wrist_phase`)."""
     dig = can[:, ms.digit_slice]
     palm_obs = can[:, list(ms.palm_rows)]
     frames = _pick_frames(np.isfinite(dig).all(axis=(1, 2)) & root_ok, max_frames)
@@ -477,9 +478,7 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
                 "thumb: the trial barely moves the TM, so its centre, the thumb's rest frame, marker depth and offsets "
                 "across and along the thumb stay at the geometric estimate and the priors"
             )
-    phase = np.isin(frames, pivot_frames)
-    two_axes, spans = wrist_phase(angles0[phase])
-    packing = replace(packing, wrist_offset=two_axes)
+    phase = wrist_phase(angles0[np.isin(frames, pivot_frames)])
     ba = fit.bundle_adjust(packing, obs, angles0)
     frame_rms = np.sqrt(np.nanmean(ba.residual_mm**2, axis=1))
     keep = frame_rms <= max(3.0 * np.median(frame_rms), 2.5)
@@ -487,7 +486,7 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
         notes.append(f"{int((~keep).sum())} outlying frames left out of the model fit")
         packing = _repack(packing, ba)
         ba = fit.bundle_adjust(packing, obs[keep], ba.angles[keep], iterations=8, moves=ba.moves)
-    return ba, frames, keep, packing, obs[keep], spans
+    return ba, frames, keep, packing, obs[keep], phase
 
 
 # The wrist's deviation axis may sit some mm distal of its flexion axis (HandModel.wrist_dev_offset_mm); one centre
@@ -514,16 +513,46 @@ def wrist_phase(angles: np.ndarray) -> tuple[bool, tuple[float, float]]:
     return flex >= WRIST_PHASE_FLEX_DEG and dev >= WRIST_PHASE_DEV_DEG, (flex, dev)
 
 
-def _wrist_axes_note(ba: fit.BundleResult, two_axes: bool, spans: tuple[float, float]) -> str:
+# Where the wrist phase shows the two axes, the offset is tried on every other frame of the fit, from the one-centre
+# solution; it is kept, and the fit redone on all the frames with it, only from this far apart: nearer, one centre
+# misplaces the palm by under 0.35 mm at 20 deg of deviation, below the markers' noise, and a free offset that
+# explains nothing still lets a flat direction of the fit drift (a simulated hand without an offset, fitted 0.0 mm:
+# its thumb's joint centres went 1.2 -> 2.6 mm from the truth at equal marker residuals).
+WRIST_OFFSET_MIN_MM = 1.0
+
+
+def _wrist_axes(
+    packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, shown: bool
+) -> tuple[fit.BundleResult, fit.Packing, float | None]:
+    """The one-centre fit ``ba`` and its packing, or, where the wrist phase ``shown`` its two axes and the offset
+    tried comes out WRIST_OFFSET_MIN_MM or more, the fit with the offset and its packing; and the offset tried (mm;
+    None where not shown)."""
+    if not shown:
+        return ba, packing, None
+    start = replace(_repack(packing, ba), wrist_offset=True)
+    half = slice(0, None, 2)
+    trial = fit.bundle_adjust(start, obs[half], ba.angles[half], iterations=10)
+    tried = float(trial.model.wrist_dev_offset_mm)
+    if abs(tried) < WRIST_OFFSET_MIN_MM:
+        return ba, packing, tried
+    angles0 = ba.angles.copy()
+    angles0[half] = trial.angles  # the trial's frames start where it left them
+    two = fit.bundle_adjust(_repack(start, trial), obs, angles0, iterations=12, moves=trial.moves)
+    return two, start, tried
+
+
+def _wrist_axes_note(ba: fit.BundleResult, two_axes: bool, spans: tuple[float, float], tried: float | None) -> str:
     """What the report says about the wrist's axes, for a trial with still-finger frames."""
     flex, dev = spans
     shown = f"the still-finger frames turn the wrist {flex:.0f} deg in flexion and {dev:.0f} in deviation"
-    d = ba.model.wrist_dev_offset_mm
-    if not two_axes:
+    if two_axes:
+        d = ba.model.wrist_dev_offset_mm
+        return f"wrist with two axes: {shown}; the deviation axis fitted {d:.1f} mm distal of the flexion axis"
+    if tried is None:
         return f"wrist with one centre: {shown} (two axes need {WRIST_PHASE_FLEX_DEG:g} and {WRIST_PHASE_DEV_DEG:g})"
-    near = " (under 1 mm: as good as one centre, which would misplace the palm by under 0.35 mm at 20 deg)"
-    return f"wrist with two axes: {shown}; the deviation axis fitted {d:.1f} mm distal of the flexion axis" + (
-        near if abs(d) < 1.0 else ""
+    return (
+        f"wrist with one centre: {shown}, and a deviation axis apart from the flexion axis came out {tried:.1f} mm "
+        f"from it (one centre kept under {WRIST_OFFSET_MIN_MM:g} mm)"
     )
 
 

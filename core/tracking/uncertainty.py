@@ -104,20 +104,20 @@ CALIBRATION: dict[str, dict[str, dict[str, dict[str, tuple[float, float, float, 
                 "thumb IP": (0.5, 0.3, 1.0, 1.45),
             },
         },
-        "random_walk": {
+        "random_walk": {  # refitted with the wrist's two axes (calibrate.wrist_phase): finger and thumb MCP moved
             "forward": {
-                "finger MCP": (0.3, 0.4, 0.35, 0.45),
+                "finger MCP": (0.25, 0.4, 0.3, 0.4),
                 "finger PIP": (0.5, 0.3, 0.5, 0.7),
                 "finger DIP": (0.5, 0.4, 0.65, 0.95),
-                "thumb MCP": (0.55, 0.0, 0.55, 0.7),
+                "thumb MCP": (0.35, 0.7, 0.4, 0.6),
                 "thumb IP": (0.35, 0.8, 0.7, 0.85),
             },
             "smoothed": {
-                "finger MCP": (0.3, 0.3, 0.35, 0.4),
-                "finger PIP": (0.4, 0.4, 0.45, 0.55),
-                "finger DIP": (0.35, 0.6, 0.5, 0.75),
-                "thumb MCP": (0.2, 0.6, 0.3, 0.5),
-                "thumb IP": (0.5, 0.0, 0.65, 0.85),
+                "finger MCP": (0.25, 0.3, 0.3, 0.4),
+                "finger PIP": (0.4, 0.4, 0.4, 0.55),
+                "finger DIP": (0.35, 0.6, 0.5, 0.8),
+                "thumb MCP": (0.45, 0.4, 0.45, 0.6),
+                "thumb IP": (0.5, 0.0, 0.65, 0.8),
             },
         },
     },
@@ -233,9 +233,9 @@ MISFIT_GAIN_PER_MM: dict[str, dict[str, dict[str, dict[str, float]]]] = {
             "forward": {"finger MCP": 2.7, "finger PIP": 2.3, "finger DIP": 1.5, "thumb MCP": 2.3, "thumb IP": 1.1},
             "smoothed": {"finger MCP": 4.9, "finger PIP": 4.7, "finger DIP": 3.2, "thumb MCP": 5.3, "thumb IP": 2.5},
         },
-        "random_walk": {  # refitted with the wrist's two axes (calibrate.wrist_phase); the other tables were not
-            "forward": {"finger MCP": 1.7, "finger PIP": 2.0, "finger DIP": 1.8, "thumb MCP": 3.1, "thumb IP": 1.5},
-            "smoothed": {"finger MCP": 2.3, "finger PIP": 2.8, "finger DIP": 2.8, "thumb MCP": 5.1, "thumb IP": 2.4},
+        "random_walk": {  # refitted with the wrist's two axes (calibrate.wrist_phase; README); the others were not
+            "forward": {"finger MCP": 1.9, "finger PIP": 2.0, "finger DIP": 1.8, "thumb MCP": 2.8, "thumb IP": 1.5},
+            "smoothed": {"finger MCP": 2.6, "finger PIP": 2.8, "finger DIP": 2.8, "thumb MCP": 4.1, "thumb IP": 2.4},
         },
     },
     "cascade": {

@@ -558,24 +558,26 @@ def test_link_spread_is_read_against_the_model_so_a_sound_hand_passes_and_a_slid
 def test_a_wrist_phase_finds_how_far_the_deviation_axis_lies_from_the_flexion_axis(tmp_path):
     """Calibrated from its own trial, whose first seconds turn the wrist through flexion and deviation with the
     fingers still, the first population subject whose deviation axis sits 4-6 mm distal of the flexion axis gets
-    that offset, and the first whose axes cross gets about none: each within 1 mm (a fifth of the offsets, half of
-    the gap between none and the least of them; 0.1-0.2 mm on seeds 0, 1 and 3). The report says the wrist has two
-    axes and that the trial decided how far apart. A trial without a wrist phase keeps one centre (the still-wrist
-    test above)."""
+    that offset within 1 mm (a fifth of the offsets; measured 0.1-0.2 mm on seeds 0 and 1), and the report says the
+    wrist has two axes and that the trial decided how far apart. The first whose axes cross keeps one centre, the
+    offset tried said in the report (under calibrate.WRIST_OFFSET_MIN_MM). A trial without a wrist phase keeps one
+    centre too (the still-wrist test above)."""
     from handtrack.io import read_trial
     from handtrack.simulate.population import OFFSET_MM, population_subject
     from handtrack.simulate.session import simulate_session
 
     offsets = {s: population_subject(s)[1] for s in range(20)}
-    cases = [
-        (next(s for s, d in offsets.items() if d > 0), "right"),
-        (next(s for s, d in offsets.items() if d == 0), "left"),
-    ]
-    for seed, hand in cases:
+    with_offset, without = next(s for s, d in offsets.items() if d > 0), next(s for s, d in offsets.items() if d == 0)
+    for seed, hand in ((with_offset, "right"), (without, "left")):
         out = tmp_path / f"{seed}{hand}"
         simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True)
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
-        assert abs(cal.model.wrist_dev_offset_mm - offsets[seed]) <= 1.0, (seed, hand, cal.model.wrist_dev_offset_mm)
-        assert any(n.startswith("wrist with two axes") for n in cal.report.notes)
         trial_note = next(n for n in cal.report.notes if n.startswith("from the trial"))
-        assert "deviation axis" in trial_note
+        if seed == with_offset:
+            assert abs(cal.model.wrist_dev_offset_mm - offsets[seed]) <= 1.0, (seed, cal.model.wrist_dev_offset_mm)
+            assert any(n.startswith("wrist with two axes") for n in cal.report.notes)
+            assert "deviation axis" in trial_note
+        else:
+            assert cal.model.wrist_dev_offset_mm == 0.0
+            assert any(n.startswith("wrist with one centre") and "came out" in n for n in cal.report.notes)
+            assert "deviation axis" not in trial_note
