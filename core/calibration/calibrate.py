@@ -442,9 +442,9 @@ def _wrist_centre(dig: np.ndarray, fallback: np.ndarray, checks: list[Check], no
 
 def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: list[str], pivot_frames=()):
     """Frame-wise angles, then the bundle adjustment of the whole model (step 4, one wrist centre); outlying frames
-    are left out and the fit repeated. Returns the fit, the frames tried, which of them were kept, the packing, the kept frames'
-    observations and whether the still-finger frames ``pivot_frames`` show the wrist's two axes, with their wrist
-    spans (:func:`wrist_phase`)."""
+    are left out and the fit repeated. Returns the fit, the frames tried, which of them were kept, the packing, the
+    kept frames' observations, and whether the still-finger frames ``pivot_frames`` show the wrist's two axes with
+    their wrist spans (:func:`wrist_phase`)."""
     dig = can[:, ms.digit_slice]
     palm_obs = can[:, list(ms.palm_rows)]
     frames = _pick_frames(np.isfinite(dig).all(axis=(1, 2)) & root_ok, max_frames)
@@ -489,16 +489,16 @@ def _fit(model0, packing, can, ms: MarkerSet, root_ok, max_frames: int, notes: l
     return ba, frames, keep, packing, obs[keep], phase
 
 
-# The wrist's deviation axis may sit some mm distal of its flexion axis (HandModel.wrist_dev_offset_mm); one centre
-# then misplaces the palm by 2 d sin(dev / 2) where the wrist both flexes and deviates (1.7 mm at d = 5 mm and 20
-# deg), and a calibration trial that turns the wrist so passes that to the digits' geometry (population subjects
-# with such a wrist: two population subjects' thumbs 1.2-1.5 mm off at the tip, 1.0-1.2 simulated without it). The offset is fitted
-# where the trial's still-finger frames (the protocol's wrist phase, which also finds the wrist centre) turn the
-# wrist through both, so that one centre and two can be told apart: flexion over WRIST_PHASE_FLEX_DEG and deviation
-# over WRIST_PHASE_DEV_DEG (2nd-98th percentile; the simulated wrist phase turns about 100 and 35 deg; normal active
-# ranges are about 150 and 50: flexion 80 + extension 70, radial 20 + ulnar 30). Elsewhere (no wrist phase: the 18 real trials) the model keeps one centre,
-# as the paper's: nothing in such a trial tells the two apart, and fitted there the offset took up other misfit
-# (README, the population section).
+# The wrist's deviation axis may sit some mm distal of its flexion axis (HandModel.wrist_dev_offset_mm). One centre
+# then misplaces the palm by 2 d sin(dev / 2) where the wrist deviates (1.7 mm at d = 5 mm and 20 deg), and a
+# calibration trial that turns the wrist so passes that error to the digits' geometry (two population subjects with
+# such a wrist: thumbs 1.2-1.5 mm off at the tip, 1.0-1.2 simulated without it). The offset is tried where the
+# trial's still-finger frames (the protocol's wrist phase, which also finds the wrist centre) turn the wrist through
+# both, so that one centre and two can be told apart: flexion over WRIST_PHASE_FLEX_DEG and deviation over
+# WRIST_PHASE_DEV_DEG (2nd-98th percentile; the simulated wrist phase turns about 100 and 35 deg; normal active
+# ranges are about 150 and 50: flexion 80 + extension 70, radial 20 + ulnar 30). Elsewhere (no wrist phase: the 18
+# real trials) the model keeps one centre, as the paper's: nothing in such a trial tells the two apart, and fitted
+# there the offset took up other misfit (README, the population section).
 WRIST_PHASE_FLEX_DEG = 30.0
 WRIST_PHASE_DEV_DEG = 15.0
 
