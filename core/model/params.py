@@ -117,7 +117,8 @@ class HandModel:
     arch: PalmArch | None = None
     # The wrist's radio-ulnar deviation axis this far (mm) distal of its flexion axis, on the line from the wrist
     # centre to the middle finger's MCP centre (both axes as the palm frame has them); 0: the paper's one wrist
-    # centre. Calibration fits it only where the trial turns the wrist through both with the fingers still.
+    # centre. Calibration tries it only where the trial turns the wrist through both with the fingers still, and keeps
+    # it from 1 mm (calibrate.WRIST_OFFSET_MIN_MM).
     wrist_dev_offset_mm: float = 0.0
 
     def __post_init__(self) -> None:
