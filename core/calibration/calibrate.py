@@ -209,13 +209,15 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     model0, packing = _initial_model(subject, geo, wrist_c, ref, root.markers)
     if not pivoted:  # nothing in the trial locates the wrist centre: its anatomical estimate holds it
         packing = replace(packing, centre_prior_mm=model0.bracelet_centre_mm)
-    ba, frames, keep, packing, obs, phase = _fit(model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames)
-    ba, packing, tried_mm = _wrist_axes(packing, ba, obs, phase[0])
+    ba, frames, keep, packing, obs, (two_shown, spans) = _fit(
+        model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames
+    )
+    ba, packing, tried_mm = _wrist_axes(packing, ba, obs, two_shown)
     ba = _palm_arch(packing, ba, obs, ms, notes)
     noise = _trial_noise(trials)
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
     if pivoted:
-        notes.append(_wrist_axes_note(ba, packing.wrist_offset, phase[1], tried_mm))
+        notes.append(_wrist_axes_note(ba, packing.wrist_offset, spans, tried_mm))
     if not ba.converged and ba.last_gain >= UNCONVERGED_NOTE_GAIN:
         notes.append(unconverged_note(ba))
     used = frames[keep]
