@@ -74,6 +74,7 @@ def evaluate(
     from handtrack.io import read_trial
     from handtrack.io.results import read_angles_csv, read_arch_angles, read_positions_csv
     from handtrack.model.layout import MARKER_INDEX, POSITION_POINTS, STATE_INDEX, digit_marker_labels
+    from handtrack.model.params import misfit_mm
     from handtrack.simulate.population import OFFSET_MM
     from handtrack.simulate.session import read_contacts, simulate_session
     from handtrack.tracking.api import track
@@ -91,6 +92,7 @@ def evaluate(
         )
         model, opts = cal.model, TrackerOptions(**{"joint_limits": limits, "scheme": scheme, **dict(overrides)})
         out_row["verdict"] = cal.report.verdict
+        out_row["misfit"] = misfit_mm(model)
         out_row["arch_fitted"] = model.arch is not None
         out_row["arch_cal_range"] = float(np.ptp(np.percentile(np.degrees(cal.angles_rad[:, -1]), [2, 98]))) if (
             model.arch is not None) else 0.0  # fmt: skip
@@ -200,6 +202,10 @@ def main(
           + "".join(f", {k}={v}" for k, v in overrides))  # fmt: skip
     verdicts = [r["verdict"] for r in rows]
     print("calibration verdicts: " + ", ".join(f"{v} {verdicts.count(v)}" for v in ("pass", "warn", "fail")))
+    misfit = np.array([r["misfit"] for r in rows])
+    print("calibration misfit mm (params.misfit_mm), min / median / max per digit T I M R L: "
+          + "  ".join(f"{lo:.2f}/{med:.2f}/{hi:.2f}" for lo, med, hi in zip(misfit.min(0), np.median(misfit, 0),
+                                                                           misfit.max(0))))  # fmt: skip
     fitted = [r for r in rows if r["arch_fitted"]]
     print(
         f"palm arch fitted on {len(fitted)} of {len(rows)}"

@@ -60,6 +60,7 @@ from handtrack.model.layout import (
 )
 from handtrack.model.limits import LIMITS_KEY, learned_limits
 from handtrack.model.params import (
+    MISFIT_NOTE_MM,
     NOISE_KEY,
     NOISE_REF_MM,
     RATE_REF_HZ,
@@ -69,7 +70,6 @@ from handtrack.model.params import (
 )
 
 MIN_DURATION_S = 2.0
-MISFIT_NOTE_MM = 0.2  # a digit whose markers miss the model by this much beyond their noise is noted
 _X = np.array([1.0, 0.0, 0.0])
 
 

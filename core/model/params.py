@@ -42,6 +42,10 @@ RATE_REF_HZ = 120.0
 # noise alone leaves on the training population (seeds 100-119, both hands, markers fixed on their segments): its
 # 95th percentile over subject-hands is 1.59-1.65 per digit (median 1.49-1.58); a digit over it misfits (misfit_mm)
 RESIDUAL_PER_NOISE = 1.6
+# A digit whose markers miss the model by this much beyond their noise (misfit_mm) misfits: the calibration report
+# notes it, its placement offsets are held harder (calibrate.misfit_weight), and a thumb's joint markers carry their
+# skin-slide noise in proportion up to it (tracking.filters.thumb_slide_sd_mm)
+MISFIT_NOTE_MM = 0.2
 
 
 @dataclass(frozen=True)
@@ -260,15 +264,29 @@ def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.
     return np.column_stack([np.cross(y, z), y, z])
 
 
-def misfit_mm(model) -> np.ndarray:
-    """(5,) per digit of DIGITS: how far its markers missed the calibrated model beyond what their noise explains
-    (mm), from the model's meta (:func:`digit_misfit_mm`); zeros for a model calibrated before both were stored."""
+def _residuals_and_noise(model) -> tuple[dict, float] | None:
+    """The calibration's marker residuals (mm per label) and marker noise (mm) from the model's meta, or None for a
+    model calibrated before both were stored."""
     meta = getattr(model, "meta", None)
     resid = meta.get("marker_residual_mm") if isinstance(meta, dict) else None
     noise = meta.get(NOISE_KEY) if isinstance(meta, dict) else None
     if not isinstance(resid, dict) or not isinstance(noise, (int, float)) or not np.isfinite(noise):
+        return None
+    return resid, float(noise)
+
+
+def misfit_known(model) -> bool:
+    """Whether the model's meta gives its digits' misfit (:func:`misfit_mm`)."""
+    return _residuals_and_noise(model) is not None
+
+
+def misfit_mm(model) -> np.ndarray:
+    """(5,) per digit of DIGITS: how far its markers missed the calibrated model beyond what their noise explains
+    (mm), from the model's meta (:func:`digit_misfit_mm`); zeros for a model calibrated before both were stored."""
+    known = _residuals_and_noise(model)
+    if known is None:
         return np.zeros(len(DIGITS))
-    return digit_misfit_mm(resid, float(noise), model.marker_set)
+    return digit_misfit_mm(known[0], known[1], model.marker_set)
 
 
 def digit_misfit_mm(residual_mm: dict[str, float], noise_mm: float, marker_set: MarkerSet) -> np.ndarray:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handtrack.model.layout import ARCH, DIGITS, FINGERS, N_PAPER_STATES, N_STATES, STATE_INDEX, MarkerSet
-from handtrack.model.params import HandModel
+from handtrack.model.params import MISFIT_NOTE_MM, HandModel, misfit_known, misfit_mm
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.uncertainty import STATE_DIGIT, factors, sd_scale
@@ -66,15 +66,35 @@ def skin_slide_states(ms: MarkerSet) -> np.ndarray:
     return out
 
 
+# The thumb's joint markers carry the option's skin-slide noise where the model misfits the thumb, not where it fits:
+# the noise stands for the slide of real thumbs' skin that the 5-DoF chain does not represent (their calibration
+# misfit 0.3-3.1 mm on the 18 Qualisys trials, every one over MISFIT_NOTE_MM), and on a thumb the model fits it
+# drowns the IP marker's half-angle slide, which shows the IP while the nail marker is hidden (population, tips lost
+# first, seeds 0-19: worst forward hidden tip 2.15 -> 1.64 mm, seed 17 right's thumb; README, the tracking section).
+# Linear in the misfit up to the level at which a digit misfits, where it is whole.
+THUMB_SLIDE_FULL_MISFIT_MM = MISFIT_NOTE_MM
+
+
+def thumb_slide_sd_mm(model: HandModel, opts: TrackerOptions) -> float:
+    """The thumb's joint markers' skin-slide SD (mm): ``thumb_skin_slide_sd_mm`` times the calibration's thumb misfit
+    (``params.misfit_mm``) over THUMB_SLIDE_FULL_MISFIT_MM, at most once; the option's whole where the model's meta
+    does not give the misfit (a model calibrated before its residuals were stored)."""
+    if not misfit_known(model):
+        return opts.thumb_skin_slide_sd_mm
+    misfit = float(misfit_mm(model)[DIGITS.index("T")])
+    return opts.thumb_skin_slide_sd_mm * min(1.0, misfit / THUMB_SLIDE_FULL_MISFIT_MM)
+
+
 def skin_slide_variances(model: HandModel, opts: TrackerOptions) -> np.ndarray:
     """(M,) each joint marker's extra variance along its arc (mm^2; 0 for the others): the fingers'
-    ``skin_slide_sd_mm``, the thumb's ``thumb_skin_slide_sd_mm``."""
+    ``skin_slide_sd_mm``, the thumb's ``thumb_slide_sd_mm``."""
     ms = model.marker_set
     sd = np.zeros(ms.n)
+    thumb = thumb_slide_sd_mm(model, opts)
     for d in DIGITS:
         for m in ms.digit_markers(d):
             if m.joint >= 0:
-                sd[ms.index[m.label]] = opts.thumb_skin_slide_sd_mm if d == "T" else opts.skin_slide_sd_mm
+                sd[ms.index[m.label]] = thumb if d == "T" else opts.skin_slide_sd_mm
     return sd**2
 
 

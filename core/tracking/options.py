@@ -35,11 +35,14 @@ skin_slide_sd_mm : extra noise of a finger's joint marker along its arc (the ski
     more resting digits moved over twice their marker lines (16 against 12 of 72); real
     fingertips hidden on purpose are mixed (six trials: ring 2.68 mm against 1.58 without; the
     other twelve: forward worst 13.55 against 7.09 mm, smoothed mean 1.68 against 1.87).
-thumb_skin_slide_sd_mm : the same for the thumb's joint markers, kept at 2 mm: the model fits
-    real thumbs worst (1.5-2.4 mm RMS on the Qualisys trials; a 5-DoF chain), so a hidden thumb
-    tip must not be read from the IP marker's slide (real thumb tips hidden on purpose: 2.19 and
-    2.70 mm with it, 2.84 and 2.57 without; the simulator, whose thumb follows the model exactly,
-    prefers none).
+thumb_skin_slide_sd_mm : the same for the thumb's joint markers, 2 mm where the calibration found the thumb
+    misfitting, in proportion below (``core.tracking.filters.thumb_slide_sd_mm``: times its misfit over
+    ``params.MISFIT_NOTE_MM``, 0.2 mm, at most once). The model fits real thumbs worst (1.5-2.4 mm RMS on the
+    Qualisys trials; a 5-DoF chain; their misfit 0.3-3.1 mm, so every one carries the whole 2 mm), so a hidden real
+    thumb tip must not be read from the IP marker's slide (real thumb tips hidden on purpose: 2.19 and 2.70 mm with
+    it, 2.84 and 2.57 without). A thumb the model fits (the population's, misfit 0.00) carries none: there the noise
+    drowned the IP marker's half-angle slide that shows the IP while the nail marker is hidden (tips lost first,
+    seeds 0-19: worst forward hidden tip 2.15 -> 1.64 mm, PIP/DIP/IP 2.28 -> 1.88 deg).
 finger_shift_sd_mm : a common shift of a finger's PIP, DIP and nail markers along its proximal phalanx, taken as
     measurement noise the three share (each frame's own; SD in mm; 0: none). The model's MCP centre is fixed in the
     palm; on the real Qualisys trials a resting finger's distal markers moved along the finger together against the
@@ -122,7 +125,7 @@ class TrackerOptions:
     skin_slide_sd_mm: float = _opt(0.0, "Skin slide", "extra uncertainty of a finger's joint marker along its arc",
                                    "mm")  # fmt: skip
     thumb_skin_slide_sd_mm: float = _opt(2.0, "Thumb skin slide", "extra uncertainty of a thumb joint marker along "
-                                         "its arc", "mm")  # fmt: skip
+                                         "its arc, where the calibration found the thumb misfitting", "mm")  # fmt: skip
     finger_shift_sd_mm: float = _opt(1.0, "Finger shift", "how far a finger's PIP, DIP and nail markers may shift "
                                      "together along it from where its fixed MCP centre puts them", "mm")  # fmt: skip
     knuckle_sd_mm: float = _opt(1.8, "Knuckle marker noise", "how far a finger's MCP (knuckle) marker may stray "

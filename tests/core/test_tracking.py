@@ -818,22 +818,38 @@ def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own(session):
     np.testing.assert_array_equal(off[others], default[others])
 
 
-def test_skin_slide_noise_is_the_thumbs_by_default_and_each_digits_own(session):
-    """The extra noise along a joint marker's arc: by default none on the fingers' joint markers and 2 mm on the
-    thumb's (the thumb's model misfits real thumbs most); the nail markers never carry it; each option moves only
-    its own digits' markers."""
+def test_skin_slide_noise_is_the_thumbs_as_far_as_its_calibration_misfits_and_each_digits_own(session):
+    """The extra noise along a joint marker's arc: by default none on the fingers' joint markers, and on the thumb's
+    ``thumb_skin_slide_sd_mm`` (2 mm) times the calibration's thumb misfit over THUMB_SLIDE_FULL_MISFIT_MM, at most
+    once (the model misfits real thumbs, 0.3-3.1 mm; a thumb it fits needs none); the whole 2 mm for a model whose
+    meta has no residuals. The nail markers never carry it; each option moves only its own digits' markers."""
     from handtrack.model.layout import DIGITS
+    from handtrack.model.params import NOISE_KEY, RESIDUAL_PER_NOISE, misfit_mm
+    from handtrack.tracking.filters import THUMB_SLIDE_FULL_MISFIT_MM
 
     _, model = session
     ms = model.marker_set
     joint = {d: [ms.index[m.label] for m in ms.digit_markers(d) if m.joint >= 0] for d in DIGITS}
     nails = [ms.index[m.label] for d in DIGITS for m in ms.digit_markers(d) if m.joint < 0]
     fingers = [r for d in "IMRL" for r in joint[d]]
-    default = Tracker(model, 120.0).bank.slide_var
-    assert np.all(default[fingers] == 0.0) and np.allclose(default[joint["T"]], 2.0**2)
-    assert np.all(default[nails] == 0.0) and np.all(default[list(ms.root_rows) + list(ms.palm_rows)] == 0.0)
-    both = Tracker(model, 120.0, TrackerOptions(skin_slide_sd_mm=1.5, thumb_skin_slide_sd_mm=0.0)).bank.slide_var
-    assert np.allclose(both[fingers], 1.5**2) and np.all(both[joint["T"]] == 0.0) and np.all(both[nails] == 0.0)
+    noise = 0.4
+    floor = RESIDUAL_PER_NOISE * noise  # what noise alone leaves of the residual
+
+    def with_thumb_misfit(m):
+        resid = {lab: (floor**2 + (m**2 if lab.startswith("T_") else 0.0)) ** 0.5 for lab in ms.digit_labels}
+        return replace(model, meta=model.meta | {"marker_residual_mm": resid, NOISE_KEY: noise})
+
+    for m, want in ((0.0, 0.0), (0.5 * THUMB_SLIDE_FULL_MISFIT_MM, 1.0), (THUMB_SLIDE_FULL_MISFIT_MM, 2.0), (3.0, 2.0)):
+        fitted = with_thumb_misfit(m)
+        assert misfit_mm(fitted)[0] == pytest.approx(m, abs=1e-9)
+        slide = Tracker(fitted, 120.0).bank.slide_var
+        assert np.allclose(slide[joint["T"]], want**2) and np.all(slide[fingers] == 0.0), m
+        assert np.all(slide[nails] == 0.0) and np.all(slide[list(ms.root_rows) + list(ms.palm_rows)] == 0.0)
+    unknown = replace(model, meta={k: v for k, v in model.meta.items() if k != "marker_residual_mm"})  # an old model
+    assert np.allclose(Tracker(unknown, 120.0).bank.slide_var[joint["T"]], 2.0**2)
+    both = Tracker(with_thumb_misfit(3.0), 120.0, TrackerOptions(skin_slide_sd_mm=1.5, thumb_skin_slide_sd_mm=0.0))
+    assert np.allclose(both.bank.slide_var[fingers], 1.5**2) and np.all(both.bank.slide_var[joint["T"]] == 0.0)
+    assert np.all(both.bank.slide_var[nails] == 0.0)
 
 
 @pytest.mark.parametrize("scheme", ["full", "cascade"])
