@@ -70,7 +70,8 @@ def skin_slide_states(ms: MarkerSet) -> np.ndarray:
 # the noise stands for the slide of real thumbs' skin that the 5-DoF chain does not represent (their calibration
 # misfit 0.3-3.1 mm on the 18 Qualisys trials, every one over MISFIT_NOTE_MM), and on a thumb the model fits it
 # drowns the IP marker's half-angle slide, which shows the IP while the nail marker is hidden (population, tips lost
-# first, seeds 0-19: worst forward hidden tip 2.15 -> 1.64 mm, seed 17 right's thumb; README, the tracking section).
+# first, seeds 0-19: worst forward hidden tip 2.15 -> 1.64 mm, seed 17 right's thumb; README, "The worst subjects'
+# thumbs").
 # Linear in the misfit up to the level at which a digit misfits, where it is whole.
 THUMB_SLIDE_FULL_MISFIT_MM = MISFIT_NOTE_MM
 
