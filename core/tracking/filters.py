@@ -120,6 +120,24 @@ def finger_shift(ms: MarkerSet, sd_mm: float) -> tuple[np.ndarray, np.ndarray, n
     return digit, var, axis
 
 
+def knuckle_sd_floors(model: HandModel, marker_sd_mm: float, knuckle_sd_mm: float) -> dict[str, float]:
+    """Per finger's MCP (knuckle) marker label its SD floor (mm): ``knuckle_sd_mm`` (if larger than ``marker_sd_mm``)
+    where the calibration found the finger misfitting, from ``marker_sd_mm`` in proportion to its misfit below
+    MISFIT_NOTE_MM (as the thumb's slide, :func:`thumb_slide_sd_mm`); the whole where the meta has no misfit. The
+    knuckle's own noise stands for the skin's slide over the MCP joint on real hands (their fingers' misfit
+    0.24-1.76 mm on the 18 Qualisys trials, every one over MISFIT_NOTE_MM); on a finger the model fits it lets a
+    finger seen by its knuckle marker alone coast through a fast flexion (population seed 28 right's ring)."""
+    ms = model.marker_set
+    extra = max(0.0, knuckle_sd_mm - marker_sd_mm)
+    misfit = misfit_mm(model) if misfit_known(model) else np.full(len(DIGITS), np.inf)
+    return {
+        m.label: marker_sd_mm + extra * min(1.0, float(misfit[DIGITS.index(d)]) / MISFIT_NOTE_MM)
+        for d in FINGERS
+        for m in ms.digit_markers(d)
+        if m.joint == 0
+    }
+
+
 def marker_variances(model: HandModel, marker_sd_mm: float, knuckle_sd_mm: float = 0.0) -> np.ndarray:
     """Measurement variance per marker (M,): the marker SD (a finger's MCP marker: ``knuckle_sd_mm`` if larger), or
     the calibration's fit residual if larger.
@@ -131,9 +149,9 @@ def marker_variances(model: HandModel, marker_sd_mm: float, knuckle_sd_mm: float
     slide over the MCP joint (``TrackerOptions.knuckle_sd_mm``).
     """
     ms = model.marker_set
-    knuckles = {m.label for d in FINGERS for m in ms.digit_markers(d) if m.joint == 0}
+    knuckle_floor = knuckle_sd_floors(model, marker_sd_mm, knuckle_sd_mm)
     fit = model.meta.get("marker_residual_mm", {}) if isinstance(model.meta, dict) else {}
-    floor = [max(marker_sd_mm, knuckle_sd_mm) if lab in knuckles else marker_sd_mm for lab in ms.labels]
+    floor = [knuckle_floor.get(lab, marker_sd_mm) for lab in ms.labels]
     sd = np.array([max(f, float(fit.get(lab, 0.0)) / np.sqrt(3.0)) for f, lab in zip(floor, ms.labels)])
     return sd**2
 
