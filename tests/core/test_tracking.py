@@ -795,27 +795,34 @@ def test_a_finger_whose_distal_markers_shift_together_along_it_is_not_read_as_fl
     np.testing.assert_array_equal(ring(hidden, 1.0), ring(hidden, 0.0))
 
 
-def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own(session):
-    """Each finger's MCP (knuckle) marker is measured with at least ``knuckle_sd_mm`` (1.8 mm) in place of the
-    marker noise (the skin over the knuckle slides); the calibration's residual still wins where it is larger; the
+def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own_as_far_as_its_finger_misfits(session):
+    """Each finger's MCP (knuckle) marker is measured with at least ``knuckle_sd_mm`` (1.8 mm) in place of the marker
+    noise (0.6; the skin over a real knuckle slides) where the calibration found that finger misfitting
+    (``params.MISFIT_NOTE_MM`` or more), from the marker noise in proportion to the misfit below it, and with the
+    whole 1.8 for a model whose meta has no residuals; the calibration's residual still wins where it is larger; the
     thumb's markers, the nails and the other joint markers keep the marker noise; 0 gives the knuckles it too."""
+    from handtrack.model.params import MISFIT_NOTE_MM, NOISE_KEY, RESIDUAL_PER_NOISE
+
     _, model = session
     ms = model.marker_set
-    fit = model.meta["marker_residual_mm"]
-    knuckles = [ms.index[m.label] for d in "IMRL" for m in ms.digit_markers(d) if m.joint == 0]
-    assert len(knuckles) == 4 and all(ms.labels[r].endswith("_MCP") and ms.labels[r][0] in "IMRL" for r in knuckles)
-    expect = {
-        r: max(1.8 if r in knuckles else 0.6, fit.get(lab, 0.0) / np.sqrt(3.0)) ** 2 for r, lab in enumerate(ms.labels)
-    }
-    default = Tracker(model, 120.0).bank.r_var
-    np.testing.assert_allclose(default, [expect[r] for r in range(ms.n)], rtol=1e-12)
-    assert (default[knuckles] >= 1.8**2).all() and default[ms.index["T_TM"]] < 1.8**2
-    off = Tracker(model, 120.0, TrackerOptions(knuckle_sd_mm=0.0)).bank.r_var
-    np.testing.assert_allclose(
-        off[knuckles], [max(0.6, fit.get(ms.labels[r], 0.0) / np.sqrt(3.0)) ** 2 for r in knuckles]
-    )
-    others = [r for r in range(ms.n) if r not in knuckles]
-    np.testing.assert_array_equal(off[others], default[others])
+    knuckles = {d: ms.index[f"{d}_MCP"] for d in "IMRL"}
+    assert all(ms.digit_markers(d)[0].label == f"{d}_MCP" and ms.digit_markers(d)[0].joint == 0 for d in "IMRL")
+    noise = 0.4
+    misfit = {"T": 0.0, "I": 0.0, "M": 0.5 * MISFIT_NOTE_MM, "R": MISFIT_NOTE_MM, "L": 1.0}
+    resid = {lab: ((RESIDUAL_PER_NOISE * noise) ** 2 + misfit[lab[0]] ** 2) ** 0.5 for lab in ms.digit_labels}
+    fitted = replace(model, meta=model.meta | {"marker_residual_mm": resid, NOISE_KEY: noise})
+    floor = {"I": 0.6, "M": 1.2, "R": 1.8, "L": 1.8}  # 0.6 + 1.2 x min(1, misfit / MISFIT_NOTE_MM)
+    expect = [
+        max(floor.get(lab[0], 0.6) if r in knuckles.values() else 0.6, resid.get(lab, 0.0) / np.sqrt(3.0)) ** 2
+        for r, lab in enumerate(ms.labels)
+    ]
+    got = Tracker(fitted, 120.0).bank.r_var
+    np.testing.assert_allclose(got, expect, rtol=1e-12)
+    assert got[knuckles["I"]] == pytest.approx(0.6**2) and got[knuckles["L"]] == pytest.approx(1.8**2)
+    old = replace(model, meta={k: v for k, v in model.meta.items() if k != "marker_residual_mm"})
+    np.testing.assert_allclose(Tracker(old, 120.0).bank.r_var[list(knuckles.values())], 1.8**2)
+    off = Tracker(fitted, 120.0, TrackerOptions(knuckle_sd_mm=0.0)).bank.r_var
+    np.testing.assert_allclose(off, [max(0.6, resid.get(lab, 0.0) / np.sqrt(3.0)) ** 2 for lab in ms.labels])
 
 
 def test_skin_slide_noise_is_the_thumbs_as_far_as_its_calibration_misfits_and_each_digits_own(session):
