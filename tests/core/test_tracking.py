@@ -507,16 +507,17 @@ def test_reported_sd_is_the_calibrated_filter_sd(session, scheme, process, smoot
 
 @pytest.mark.parametrize("smooth", [False, True])
 def test_a_digit_with_two_or_more_markers_hidden_reports_the_k_many_sd(session, smooth):
-    """Where two or more of a digit's markers are hidden the reported SD takes ``k many`` (wider than ``k hidden`` in
-    every calibrated group of the full filter), where one is, ``k hidden``: the compiled frame loop (forward) and the
-    smoother's path agree with ``calibrated_sd`` given each digit's count of hidden markers. The index's PIP, DIP and
-    nail markers are hidden for 30 frames, its nail alone for 30 more."""
+    """Where two or more of a digit's markers are hidden the reported SD takes ``k many`` (at least ``k hidden`` in
+    every calibrated group of the full filter; the smoothed finger MCP's came out equal), where one is, ``k hidden``:
+    the compiled frame loop (forward) and the smoother's path agree with ``calibrated_sd`` given each digit's count of
+    hidden markers. The index's PIP, DIP and nail markers are hidden for 30 frames, its nail alone for 30 more; its
+    PIP, whose group's k many differs from its k hidden, tells those frames apart."""
     from handtrack.tracking.uncertainty import CALIBRATION, GROUPS, calibrated_sd, sd_scale
 
     passed = "smoothed" if smooth else "forward"
     which = {"scheme": TrackerOptions().scheme, "process": TrackerOptions().process}
     for group, (_, _, kh, km) in CALIBRATION[which["scheme"]][which["process"]][passed].items():
-        assert km > kh, group
+        assert km >= kh, group
     out, model = session
     data = read_trial(out / "pinch.c3d").select()
     pts = data.points.copy()
@@ -535,6 +536,7 @@ def test_a_digit_with_two_or_more_markers_hidden_reports_the_k_many_sd(session, 
     k, c, kh, km = CALIBRATION[which["scheme"]][which["process"]][passed][
         next(g for g in GROUPS if "I_PIP_flex" in GROUPS[g])
     ]
+    assert km != kh  # the PIP's k many differs from its k hidden, so a frame given the wrong one would show
     n = hidden[:, DIGITS.index("I")]
     for frames, factor in ((np.flatnonzero(n >= 2), km), (np.flatnonzero(n == 1), kh), (np.flatnonzero(n == 0), k)):
         assert len(frames) >= 25, factor  # each kind of frame is there (the 30-frame gaps, and the rest)
