@@ -58,7 +58,13 @@ knuckle_sd_mm : the least measurement noise of a finger's MCP (knuckle) marker, 
     finger's MCP-PIP marker distance varied 1.2 mm SD while its distal distances held within 0.2 mm, and the
     filter read the slide as flexion. With 1.8 mm (3x the marker noise) resting digits moving more than twice
     their marker lines went 12 -> 9 of 72 (Pinky / Ring trials 4 -> 3 of 24); the population simulator, whose
-    knuckle markers do not slide, is unchanged (its worst tips, PIP/DIP/IP and hidden tips within 0.02).
+    knuckle markers do not slide, is unchanged (its worst tips, PIP/DIP/IP and hidden tips within 0.02). Since
+    taken only as far as the calibration finds the finger misfitting, as the thumb's slide
+    (``core.tracking.filters.knuckle_sd_floors``: from ``marker_sd_mm`` up to this in proportion to the finger's
+    misfit over ``params.MISFIT_NOTE_MM``; every real finger's misfit, 0.24-1.76 mm, is over it, so every real
+    knuckle keeps 1.8). On a finger the model fits, the wide knuckle let a finger seen by its knuckle marker alone
+    coast through a fast flexion: population seeds 20-39, the worst forward hidden tip 3.60 -> 1.57 mm (seed 28
+    right's ring, 17 frames of a 160 deg/s flexion with only the knuckle seen).
 gate : innovation gate on each marker's squared Mahalanobis distance (0 disables); the default
     is the chi-square(3) 0.9999 quantile, so a genuine sample is rejected about once in 10^4.
 coupling : while a fingertip marker is hidden, tie the last joint (DIP; thumb IP) to the one
@@ -129,7 +135,8 @@ class TrackerOptions:
     finger_shift_sd_mm: float = _opt(1.0, "Finger shift", "how far a finger's PIP, DIP and nail markers may shift "
                                      "together along it from where its fixed MCP centre puts them", "mm")  # fmt: skip
     knuckle_sd_mm: float = _opt(1.8, "Knuckle marker noise", "how far a finger's MCP (knuckle) marker may stray "
-                                "from the model: the skin over the knuckle slides (per axis)", "mm")  # fmt: skip
+                                "from the model: the skin over the knuckle slides (per axis), where the calibration "
+                                "found the finger misfitting", "mm")  # fmt: skip
     coupling: bool = _opt(True, "DIP-PIP coupling", "while a fingertip marker is hidden, tie DIP to PIP "
                           "(thumb IP to MCP) as this trial's visible frames show", flag="--no-coupling")  # fmt: skip
     coupling_memory_s: float = _opt(2.0, "Coupling memory", "time constant of the learned DIP-PIP line", "s")
