@@ -44,7 +44,7 @@ RATE_REF_HZ = 120.0
 RESIDUAL_PER_NOISE = 1.6
 # A digit whose markers miss the model by this much beyond their noise (misfit_mm) misfits: the calibration report
 # notes it, its placement offsets are held harder (calibrate.misfit_weight), and a thumb's joint markers carry their
-# skin-slide noise in proportion up to it (tracking.filters.thumb_slide_sd_mm)
+# skin-slide noise and a finger's knuckle marker its own noise in proportion up to it (tracking.filters.misfit_share)
 MISFIT_NOTE_MM = 0.2
 
 
@@ -264,29 +264,16 @@ def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.
     return np.column_stack([np.cross(y, z), y, z])
 
 
-def _residuals_and_noise(model) -> tuple[dict, float] | None:
-    """The calibration's marker residuals (mm per label) and marker noise (mm) from the model's meta, or None for a
-    model calibrated before both were stored."""
+def misfit_mm(model, unknown: float = 0.0) -> np.ndarray:
+    """(5,) per digit of DIGITS: how far its markers missed the calibrated model beyond what their noise explains
+    (mm), from the model's meta (:func:`digit_misfit_mm`); ``unknown`` for every digit of a model calibrated before
+    both were stored."""
     meta = getattr(model, "meta", None)
     resid = meta.get("marker_residual_mm") if isinstance(meta, dict) else None
     noise = meta.get(NOISE_KEY) if isinstance(meta, dict) else None
     if not isinstance(resid, dict) or not isinstance(noise, (int, float)) or not np.isfinite(noise):
-        return None
-    return resid, float(noise)
-
-
-def misfit_known(model) -> bool:
-    """Whether the model's meta gives its digits' misfit (:func:`misfit_mm`)."""
-    return _residuals_and_noise(model) is not None
-
-
-def misfit_mm(model) -> np.ndarray:
-    """(5,) per digit of DIGITS: how far its markers missed the calibrated model beyond what their noise explains
-    (mm), from the model's meta (:func:`digit_misfit_mm`); zeros for a model calibrated before both were stored."""
-    known = _residuals_and_noise(model)
-    if known is None:
-        return np.zeros(len(DIGITS))
-    return digit_misfit_mm(known[0], known[1], model.marker_set)
+        return np.full(len(DIGITS), float(unknown))
+    return digit_misfit_mm(resid, float(noise), model.marker_set)
 
 
 def digit_misfit_mm(residual_mm: dict[str, float], noise_mm: float, marker_set: MarkerSet) -> np.ndarray:

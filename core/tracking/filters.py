@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handtrack.model.layout import ARCH, DIGITS, FINGERS, N_PAPER_STATES, N_STATES, STATE_INDEX, MarkerSet
-from handtrack.model.params import MISFIT_NOTE_MM, HandModel, misfit_known, misfit_mm
+from handtrack.model.params import MISFIT_NOTE_MM, HandModel, misfit_mm
 from handtrack.tracking.bundles import FilterBank
 from handtrack.tracking.options import TrackerOptions
 from handtrack.tracking.uncertainty import STATE_DIGIT, factors, sd_scale
@@ -72,18 +72,19 @@ def skin_slide_states(ms: MarkerSet) -> np.ndarray:
 # drowns the IP marker's half-angle slide, which shows the IP while the nail marker is hidden (population, tips lost
 # first, seeds 0-19: worst forward hidden tip 2.15 -> 1.64 mm, seed 17 right's thumb; README, "The worst subjects'
 # thumbs").
-# Linear in the misfit up to the level at which a digit misfits, where it is whole.
-THUMB_SLIDE_FULL_MISFIT_MM = MISFIT_NOTE_MM
+# Linear in the misfit up to the level at which a digit misfits, where it is whole (the knuckle's noise the same,
+# knuckle_sd_floors).
+def misfit_share(model: HandModel) -> np.ndarray:
+    """(5,) per digit of DIGITS the share of its misfit-bound noise it carries: its calibration misfit
+    (``params.misfit_mm``) over MISFIT_NOTE_MM, at most 1; 1 where the model's meta does not give the misfit (a
+    model calibrated before its residuals were stored)."""
+    return np.minimum(1.0, misfit_mm(model, unknown=np.inf) / MISFIT_NOTE_MM)
 
 
 def thumb_slide_sd_mm(model: HandModel, opts: TrackerOptions) -> float:
-    """The thumb's joint markers' skin-slide SD (mm): ``thumb_skin_slide_sd_mm`` times the calibration's thumb misfit
-    (``params.misfit_mm``) over THUMB_SLIDE_FULL_MISFIT_MM, at most once; the option's whole where the model's meta
-    does not give the misfit (a model calibrated before its residuals were stored)."""
-    if not misfit_known(model):
-        return opts.thumb_skin_slide_sd_mm
-    misfit = float(misfit_mm(model)[DIGITS.index("T")])
-    return opts.thumb_skin_slide_sd_mm * min(1.0, misfit / THUMB_SLIDE_FULL_MISFIT_MM)
+    """The thumb's joint markers' skin-slide SD (mm): ``thumb_skin_slide_sd_mm`` times the thumb's
+    :func:`misfit_share`."""
+    return opts.thumb_skin_slide_sd_mm * float(misfit_share(model)[DIGITS.index("T")])
 
 
 def skin_slide_variances(model: HandModel, opts: TrackerOptions) -> np.ndarray:
@@ -122,16 +123,16 @@ def finger_shift(ms: MarkerSet, sd_mm: float) -> tuple[np.ndarray, np.ndarray, n
 
 def knuckle_sd_floors(model: HandModel, marker_sd_mm: float, knuckle_sd_mm: float) -> dict[str, float]:
     """Per finger's MCP (knuckle) marker label its SD floor (mm): ``knuckle_sd_mm`` (if larger than ``marker_sd_mm``)
-    where the calibration found the finger misfitting, from ``marker_sd_mm`` in proportion to its misfit below
-    MISFIT_NOTE_MM (as the thumb's slide, :func:`thumb_slide_sd_mm`); the whole where the meta has no misfit. The
+    where the calibration found the finger misfitting, from ``marker_sd_mm`` by the finger's :func:`misfit_share`
+    (as the thumb's slide, :func:`thumb_slide_sd_mm`). The
     knuckle's own noise stands for the skin's slide over the MCP joint on real hands (their fingers' misfit
     0.24-1.76 mm on the 18 Qualisys trials, every one over MISFIT_NOTE_MM); on a finger the model fits it lets a
     finger seen by its knuckle marker alone coast through a fast flexion (population seed 28 right's ring)."""
     ms = model.marker_set
     extra = max(0.0, knuckle_sd_mm - marker_sd_mm)
-    misfit = misfit_mm(model) if misfit_known(model) else np.full(len(DIGITS), np.inf)
+    share = misfit_share(model)
     return {
-        m.label: marker_sd_mm + extra * min(1.0, float(misfit[DIGITS.index(d)]) / MISFIT_NOTE_MM)
+        m.label: marker_sd_mm + extra * float(share[DIGITS.index(d)])
         for d in FINGERS
         for m in ms.digit_markers(d)
         if m.joint == 0

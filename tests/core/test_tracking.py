@@ -829,12 +829,11 @@ def test_a_finger_knuckle_marker_has_a_noise_floor_of_its_own_as_far_as_its_fing
 
 def test_skin_slide_noise_is_the_thumbs_as_far_as_its_calibration_misfits_and_each_digits_own(session):
     """The extra noise along a joint marker's arc: by default none on the fingers' joint markers, and on the thumb's
-    ``thumb_skin_slide_sd_mm`` (2 mm) times the calibration's thumb misfit over THUMB_SLIDE_FULL_MISFIT_MM, at most
+    ``thumb_skin_slide_sd_mm`` (2 mm) times the calibration's thumb misfit over MISFIT_NOTE_MM, at most
     once (the model misfits real thumbs, 0.3-3.1 mm; a thumb it fits needs none); the whole 2 mm for a model whose
     meta has no residuals. The nail markers never carry it; each option moves only its own digits' markers."""
     from handtrack.model.layout import DIGITS
-    from handtrack.model.params import NOISE_KEY, RESIDUAL_PER_NOISE, misfit_mm
-    from handtrack.tracking.filters import THUMB_SLIDE_FULL_MISFIT_MM
+    from handtrack.model.params import MISFIT_NOTE_MM, NOISE_KEY, RESIDUAL_PER_NOISE, misfit_mm
 
     _, model = session
     ms = model.marker_set
@@ -848,7 +847,7 @@ def test_skin_slide_noise_is_the_thumbs_as_far_as_its_calibration_misfits_and_ea
         resid = {lab: (floor**2 + (m**2 if lab.startswith("T_") else 0.0)) ** 0.5 for lab in ms.digit_labels}
         return replace(model, meta=model.meta | {"marker_residual_mm": resid, NOISE_KEY: noise})
 
-    for m, want in ((0.0, 0.0), (0.5 * THUMB_SLIDE_FULL_MISFIT_MM, 1.0), (THUMB_SLIDE_FULL_MISFIT_MM, 2.0), (3.0, 2.0)):
+    for m, want in ((0.0, 0.0), (0.5 * MISFIT_NOTE_MM, 1.0), (MISFIT_NOTE_MM, 2.0), (3.0, 2.0)):
         fitted = with_thumb_misfit(m)
         assert misfit_mm(fitted)[0] == pytest.approx(m, abs=1e-9)
         slide = Tracker(fitted, 120.0).bank.slide_var
