@@ -489,12 +489,10 @@ def bundle_adjust(
         w = np.where(norms > huber_mm, huber_mm / np.maximum(norms, 1e-12), 1.0) * vis  # (T, 20 + P)
         sw = np.sqrt(w)[..., None]
         # per-frame analytic Jacobians (T, 3 rows, 23)
-        a = np.empty((n_t, n_r, na))
-        q = np.zeros(N_STATES)
-        for t in range(n_t):
-            q[6 : 6 + na] = ang[t]
-            _, jac = kin.markers_and_jacobian(q)
-            a[t] = (jac[rows, :, 6 : 6 + na] * sw[t][:, :, None]).reshape(n_r, na)
+        q = np.zeros((n_t, N_STATES))
+        q[:, 6 : 6 + na] = ang
+        jac = kin.markers_and_jacobians_many(q)[1]
+        a = (jac[:, rows, :, 6 : 6 + na] * sw[:, :, :, None]).reshape(n_t, n_r, na)
         # shared-parameter Jacobian by forward differences (T, 3 rows, P); steps ~1e-4 mm or rad. Parameters that
         # move disjoint markers (one per digit, say) share an evaluation
         b = np.empty((n_t, n_r, n_p))

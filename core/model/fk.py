@@ -189,6 +189,14 @@ def points_jacobian_rows(q, tree, rows, n_rows, pts, jac, s) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
+def jacobians_many(qs, tree, pts, jac) -> None:
+    """Points of a stack of states ``qs`` (T, 29) into ``pts`` (T, P, 3), and the Jacobians (T, M, 3, 29) of the
+    first M points (M = ``jac.shape[1]``)."""
+    for t in range(qs.shape[0]):
+        points_jacobian(qs[t], tree, jac.shape[1], pts[t], jac[t])
+
+
+@numba.njit(cache=True, nogil=True)
 def points_many(qs, tree, out) -> None:
     """Points of a stack of states ``qs`` (T, 29) into ``out`` (T, P, 3)."""
     jac = np.empty((0, 3, qs.shape[1]))

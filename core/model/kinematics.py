@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handtrack.model.fk import points_jacobian, points_many
+from handtrack.model.fk import jacobians_many, points_jacobian, points_many
 from handtrack.model.layout import FINGERS, MARKER_LABELS, N_MARKERS, N_STATES, POSITION_POINTS
 from handtrack.model.params import HandModel
 from handtrack.model.tree import MIRROR, KinematicTree, TreeArrays, build_tree, rotvec_matrix
@@ -59,6 +59,15 @@ class HandKinematics:
         q = np.ascontiguousarray(q, dtype=np.float64)
         points_jacobian(q, self.arrays, self.n_markers, self._pts, self._jac)
         return self._pts[: self.n_markers], self._jac
+
+    def markers_and_jacobians_many(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Marker positions (T, M, 3) and their Jacobians (T, M, 3, 29) for a stack of states (T, 29), as new arrays:
+        :meth:`markers_and_jacobian` per state, in one compiled loop."""
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        pts = np.empty((qs.shape[0], len(self.point_names), 3))
+        jac = np.empty((qs.shape[0], self.n_markers, 3, N_STATES))
+        jacobians_many(qs, self.arrays, pts, jac)
+        return pts[:, : self.n_markers], jac
 
     def points_many(self, qs: np.ndarray) -> np.ndarray:
         """Points for a stack of states (T, 29) -> (T, P, 3)."""

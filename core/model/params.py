@@ -261,7 +261,9 @@ def finger_rest_rotation(base_mm: np.ndarray, abduction_axis: np.ndarray) -> np.
     z = np.asarray(abduction_axis, float)
     z = z - np.dot(z, y) * y
     z = z / np.linalg.norm(z)
-    return np.column_stack([np.cross(y, z), y, z])
+    (y0, y1, y2), (z0, z1, z2) = y, z  # y x z by hand: np.cross on two 3-vectors costs ten times more
+    x = np.array([y1 * z2 - y2 * z1, y2 * z0 - y0 * z2, y0 * z1 - y1 * z0])
+    return np.column_stack([x, y, z])
 
 
 def misfit_mm(model, unknown: float = 0.0) -> np.ndarray:

@@ -20,6 +20,10 @@ from handtrack.model.params import HandModel
 
 _X, _Y, _Z = np.eye(3)
 MIRROR = np.diag([-1.0, 1.0, 1.0])
+_EYE = np.eye(3)  # read-only constants the builder stacks into new arrays (one np.eye per frame cost a fifth of it)
+_EYE.setflags(write=False)
+_NO_AXIS = np.zeros(3)
+_NO_AXIS.setflags(write=False)
 
 
 class TreeArrays(NamedTuple):
@@ -54,8 +58,8 @@ class _TreeBuilder:
 
     def frame(self, name, parent, rot0=None, trans0=(0, 0, 0), axis=None, state=None, scale=1.0) -> str:
         p = -1 if parent is None else self.index[parent]
-        r = np.eye(3) if rot0 is None else np.asarray(rot0, float)
-        ax = np.zeros(3) if axis is None else np.asarray(axis, float)
+        r = _EYE if rot0 is None else np.asarray(rot0, float)
+        ax = _NO_AXIS if axis is None else np.asarray(axis, float)
         s = -1 if state is None else STATE_INDEX[state]
         self.index[name] = len(self.frames)
         self.frames.append((name, p, r, np.asarray(trans0, float), ax, s, float(scale)))
@@ -119,10 +123,10 @@ def rotvec_matrix(rotvec) -> np.ndarray:
     v = np.asarray(rotvec, float)
     angle = float(np.sqrt(v @ v))
     if angle < 1e-12:
-        return np.eye(3)
+        return _EYE.copy()
     k = v / angle
     kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
+    return _EYE + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
 
 
 def matrix_rotvec(rot) -> np.ndarray:

@@ -161,6 +161,18 @@ def test_full_jacobian_matches_finite_differences(kin, rng):
         _assert_jacobian_close(analytic, numeric)
 
 
+def test_a_stack_of_states_gives_each_states_own_markers_and_jacobian(kin, rng):
+    """The calibration's batched Jacobians are the single-state ones, to the bit (a calibration must not move)."""
+    qs = random_states(rng, 7)
+    pts, jac = kin.markers_and_jacobians_many(qs)
+    assert pts.shape == (7, kin.n_markers, 3) and jac.shape == (7, kin.n_markers, 3, N_STATES)
+    for t, q in enumerate(qs):
+        one_pts, one_jac = kin.markers_and_jacobian(q)
+        np.testing.assert_array_equal(pts[t], one_pts)
+        np.testing.assert_array_equal(jac[t], one_jac)
+    assert not np.array_equal(jac[0], jac[1])  # each state its own
+
+
 @pytest.mark.parametrize("hand", ["right", "left"])
 def test_a_joint_marker_off_its_joint_rides_the_distal_segment_and_keeps_an_exact_jacobian(hand, rng):
     """``marker_along_mm``: the offset turns with the segment distal of the joint, the rest of the marker at half
