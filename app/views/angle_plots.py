@@ -14,6 +14,36 @@ GROUPS = {"wrist": [6, 7]} | {
 }
 ARCH_PLOTS = {"ring": ("CMC4 (arch)", True), "little": ("CMC5 (arch)", False)}  # label, scaled by the ratio
 PENS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00"]
+FIT_ROW_MIN_PX = 75  # the fit row's plot, time axis and its label included
+
+
+class SparseAxis(pg.AxisItem):
+    """An axis whose labelled values sit at least ``MIN_LABEL_PX`` apart: pyqtgraph puts two or more intervals on an
+    axis however short, and on the digits' short rows their labels overlapped (the fit row's 0.6 / 0.8 / 1.0)."""
+
+    MIN_LABEL_PX = 18.0
+
+    def tickSpacing(self, minVal: float, maxVal: float, size: float):
+        levels = super().tickSpacing(minVal, maxVal, size)
+        dif = abs(maxVal - minVal)
+        if not levels or dif == 0 or size <= 0:
+            return levels
+        major = levels[0][0]
+        if size * major / dif >= self.MIN_LABEL_PX:
+            return levels
+        while size * major / dif < self.MIN_LABEL_PX:
+            major = _next_nice(major)
+        return [(major, 0.0)]  # the major values alone: a minor level's labels would crowd it again
+
+
+def _next_nice(x: float) -> float:
+    """The next spacing after ``x`` among 1, 2 and 5 times a power of ten."""
+    power = 10.0 ** np.floor(np.log10(x))
+    mantissa = x / power
+    for step in (2.0, 5.0, 10.0):
+        if mantissa < step * (1 - 1e-9):
+            return float(step * power)
+    return float(20.0 * power)
 
 
 class AnglePlotsWidget(pg.GraphicsLayoutWidget):
@@ -38,9 +68,10 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
         first = None
         rows = list(GROUPS.items()) + [("fit", [])]
         for row, (group, idx) in enumerate(rows):
-            plot = self.addPlot(row=row, col=0)
+            plot = self.addPlot(row=row, col=0, axisItems={"left": SparseAxis("left")})
             plot.setLabel("left", group, "mm" if group == "fit" else "deg")
             plot.getAxis("bottom").enableAutoSIPrefix(False)  # seconds, never "ms" on an empty plot
+            plot.getAxis("left").enableAutoSIPrefix(False)  # mm and deg as they are: a fit under 1 mm read "500 mmm"
             plot.setDownsampling(auto=True, mode="peak")
             plot.setClipToView(True)
             legend = pg.LegendItem(labelTextSize="7pt", verSpacing=-6)
@@ -68,6 +99,11 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
             self.plots.append(plot)
         self.ci.layout.setColumnStretchFactor(0, 6)
         self.ci.layout.setColumnStretchFactor(1, 1)
+        for row in range(len(rows)):
+            self.ci.layout.setRowStretchFactor(row, 1)
+        # the fit row carries the time axis too; without a floor the taller legends of an arched palm's ring and
+        # little rows squeezed it to a line
+        self.plots[-1].setMinimumHeight(FIT_ROW_MIN_PX)
         first.setXRange(0, 10, padding=0)  # before any trial: ten seconds, not -400..400 ms
         self.plots[-1].setLabel("bottom", "time", "s")
         self.scene().sigMouseClicked.connect(self._clicked)

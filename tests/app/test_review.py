@@ -146,3 +146,24 @@ def test_clicking_a_plot_moves_the_3d_hand_there(qtbot, tmp_path):
     assert not fill.isVisible()
     rows = page.summary.row_texts(0)
     assert rows[1] == "done" and 0.0 <= float(rows[7]) <= 100.0  # the share of frames with a hinge SD over 5 deg
+    # on every row, digits' and fit's alike, the labelled values sit far enough apart not to overlap
+    from handtrack_app.views.angle_plots import SparseAxis
+
+    for plot in page.plots.plots:
+        axis = plot.getAxis("left")
+        lo, hi = axis.range
+        size = axis.geometry().height()
+        spacing = axis.tickValues(lo, hi, size)[0][0]
+        assert size * spacing / (hi - lo) >= SparseAxis.MIN_LABEL_PX, (axis.labelText, size, spacing, lo, hi)
+
+
+def test_a_short_axis_labels_fewer_values_and_a_long_one_as_pyqtgraph_does(qtbot):
+    import pyqtgraph as pg
+
+    from handtrack_app.views.angle_plots import SparseAxis
+
+    sparse, plain = SparseAxis("left"), pg.AxisItem("left")
+    assert plain.tickSpacing(0.55, 1.05, 40.0)[0][0] == 0.2  # 16 px apart: the fit row's overlapping labels
+    assert sparse.tickSpacing(0.55, 1.05, 40.0) == [(0.5, 0.0)]  # 40 px apart
+    assert sparse.tickSpacing(-5.0, 85.0, 45.0) == [(50.0, 0.0)]  # a digit's row: 0 and 50 deg, not every 20
+    assert sparse.tickSpacing(-5.0, 85.0, 400.0) == plain.tickSpacing(-5.0, 85.0, 400.0)  # room enough: unchanged
