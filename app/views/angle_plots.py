@@ -26,7 +26,7 @@ class SparseAxis(pg.AxisItem):
     def tickSpacing(self, minVal: float, maxVal: float, size: float):
         levels = super().tickSpacing(minVal, maxVal, size)
         dif = abs(maxVal - minVal)
-        if not levels or dif == 0 or size <= 0:
+        if not levels or not np.isfinite(dif) or dif == 0 or size <= 0:  # nothing to thin (and no endless loop)
             return levels
         major = levels[0][0]
         if size * major / dif >= self.MIN_LABEL_PX:

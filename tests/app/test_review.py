@@ -167,3 +167,4 @@ def test_a_short_axis_labels_fewer_values_and_a_long_one_as_pyqtgraph_does(qtbot
     assert sparse.tickSpacing(0.55, 1.05, 40.0) == [(0.5, 0.0)]  # 40 px apart
     assert sparse.tickSpacing(-5.0, 85.0, 45.0) == [(50.0, 0.0)]  # a digit's row: 0 and 50 deg, not every 20
     assert sparse.tickSpacing(-5.0, 85.0, 400.0) == plain.tickSpacing(-5.0, 85.0, 400.0)  # room enough: unchanged
+    assert sparse.tickSpacing(1.0, 1.0, 40.0) == []  # an empty range, as pyqtgraph's own
