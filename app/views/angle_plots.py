@@ -74,7 +74,7 @@ class AnglePlotsWidget(pg.GraphicsLayoutWidget):
             plot.getAxis("left").enableAutoSIPrefix(False)  # mm and deg as they are: a fit under 1 mm read "500 mmm"
             plot.setDownsampling(auto=True, mode="peak")
             plot.setClipToView(True)
-            legend = pg.LegendItem(labelTextSize="7pt", verSpacing=-6)
+            legend = pg.LegendItem(labelTextSize="7pt", verSpacing=-8)
             self.addItem(legend, row=row, col=1)  # beside the plot, not over its curves
             self.legends[group] = legend
             if first is None:
