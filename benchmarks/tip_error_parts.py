@@ -68,7 +68,10 @@ def evaluate(seed: int, hand: str, noise_mm: float) -> list[dict]:
             err = np.einsum("tij,tj->ti", frame, est[:, tip] - pos[:, tip])
             err = err[np.isfinite(err).all(axis=1)]
             turn = rotvec_matrix(true.digits[d].base_rotvec).T @ rotvec_matrix(model.digits[d].base_rotvec)
-            side = 1.0 if hand == "right" else -1.0  # the radial direction is mirrored on a left hand
+            # read in a right hand's sense: the lab's radial direction and the simulator's placement offset (the
+            # marker frame's x) are mirrored on a left hand; the roll, in the model's canonical frame, is flipped with
+            # the across error so that their correlation is the canonical one
+            side = 1.0 if hand == "right" else -1.0
             rows.append(
                 {
                     "digit": d,
