@@ -23,7 +23,7 @@ PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flex
 between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle, and per
 trial the little MCP's range tracked without limits next to its marker-line range over the same frames and the
 median difference (the lines join skin markers, which sit dorsal of the joint centres, so their zero is not the
-model's). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does; ``--set NAME=VALUE`` sets
+model's), and the calibration report's SD of each finger's roll (a star where it warns). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does; ``--set NAME=VALUE`` sets
 a tracker option (a ``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``.
 
 ``--all`` calibrates each of the 18 trials on itself; with ``--placements`` the 18 are grouped by marker placement
@@ -236,6 +236,13 @@ def placement_models(files: list[Path], hand: str, grouped: bool = False) -> tup
     return out, refused
 
 
+def roll_sds(model) -> str:
+    """The calibration report's roll SD per finger (its ``<finger> axes' roll uncertainty`` checks), a star on a warning."""
+    checks = model.meta.get("quality", {}).get("checks", ())
+    return " ".join(f"{c['item'][0].upper()} {c['value']:.2f}{'*' if c['verdict'] != 'pass' else ''}"
+                    for c in checks if c["item"].endswith("axes' roll uncertainty"))  # fmt: skip
+
+
 def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool = False, grouped: bool = False) -> int:
     """The 18 trials (the six here and the twelve of ../shared/realdata/qualisys-hand-flexion-more), each calibrated
     on itself (``grouped``: per marker placement) with estimated thicknesses, against the generalisation issue's
@@ -266,8 +273,8 @@ def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool
         print(f"{f.stem}: fit {'stopped short' if short else 'converged'} | RMS " + " ".join(f"{d} {v:.1f}" for d, v in r["rms"].items())
               + " | corr " + (" ".join(f"{s} {v:.2f}" for s, v in r["corr"].items()) or "-")
               + f" | arch {arch} | L_MCP free {r['l_mcp_free'][0]:.0f}..{r['l_mcp_free'][1]:.0f}"
-              + f" (lines {r['l_mcp_lines'][0]:.0f}..{r['l_mcp_lines'][1]:.0f}, median {r['l_mcp_lines'][2]:+.0f} from them)",
-              flush=True)  # fmt: skip
+              + f" (lines {r['l_mcp_lines'][0]:.0f}..{r['l_mcp_lines'][1]:.0f}, median {r['l_mcp_lines'][2]:+.0f} from them)"
+              + f" | roll SD {roll_sds(model) or '-'}", flush=True)  # fmt: skip
     print(f"\n{len(files)} trials; refused {len(refused)}: {refused or ''}; frames lost {lost}")
     print(f"digits with predicted-marker RMS over 3 mm: {len(over_3mm)}: {', '.join(over_3mm)}")
     for ref, what in (("", "marker-line angle in the flexion plane"), ("3d_", "3-D marker-line angle, signed")):

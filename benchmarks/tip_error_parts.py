@@ -40,7 +40,7 @@ def evaluate(seed: int, hand: str, noise_mm: float) -> list[dict]:
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
     from handtrack.io.results import read_positions_csv
-    from handtrack.model.layout import POSITION_POINTS
+    from handtrack.model.layout import DIGIT_NAMES, POSITION_POINTS
     from handtrack.model.params import HandModel
     from handtrack.model.tree import rotvec_matrix
     from handtrack.simulate.population import OFFSET_MM, lateral_sizes, placement_rng
@@ -53,7 +53,10 @@ def evaluate(seed: int, hand: str, noise_mm: float) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, noise_mm=noise_mm)
-        model = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()]).model
+        cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
+        model = cal.model
+        # the report's roll SD per finger (the fit's own, quality check "<finger> axes' roll uncertainty")
+        reported = {c.item.split()[0]: c.value for c in cal.report.checks if c.item.endswith("axes' roll uncertainty")}
         true = HandModel.load(out / "truth" / "model.json")
         pos = read_positions_csv(out / "truth" / "grasp_positions.csv")
         est = track(model, read_trial(out / "grasp.c3d").select()).positions(model)
@@ -80,6 +83,7 @@ def evaluate(seed: int, hand: str, noise_mm: float) -> list[dict]:
                     "var": err.var(axis=0),
                     "roll_deg": float(np.degrees(Rotation.from_matrix(turn).as_rotvec()[1])) * side,
                     "common_mm": float(common[k]),
+                    "roll_sd_deg": reported.get(DIGIT_NAMES[d], np.nan),
                     "across_bias_mm": float(err[:, 1].mean()) * side,
                 }
             )
@@ -113,6 +117,18 @@ def main() -> int:
         shares = " ".join(f"{v:12.2f}" for v in (*bias2, *var))
         print(f"{d}      {np.sqrt(mse).mean():.2f} / {np.sqrt(mse).max():.2f} mm    | {shares} | {roll.std():.2f} deg"
               f"      | {_corr(across, roll)} / {_corr(across, common)}")  # fmt: skip
+    # whether the calibration report's roll SD is honest: the true roll error over it, per finger
+    print("finger  reported roll SD median / max | true error / reported SD: RMS, share within 1 / 2 SD, worst")
+    for d in "IMRL":
+        sel = [r for r in rows if r["digit"] == d and np.isfinite(r["roll_sd_deg"])]
+        if not sel:
+            continue
+        sd = np.array([r["roll_sd_deg"] for r in sel])
+        z = np.abs(np.array([r["roll_deg"] for r in sel])) / sd
+        print(
+            f"{d}       {np.median(sd):.2f} / {sd.max():.2f} deg                 | {np.sqrt(np.mean(z**2)):.2f}, "
+            f"{100 * np.mean(z <= 1):.0f} % / {100 * np.mean(z <= 2):.0f} %, {z.max():.2f}"
+        )
     return 0
 
 

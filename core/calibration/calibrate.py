@@ -30,6 +30,7 @@ from handtrack.calibration.checks import (
     offset_checks,
     plane_check,
     provenance_notes,
+    roll_checks,
     rom_checks,
     visibility_checks,
     wrist_checks,
@@ -68,6 +69,7 @@ from handtrack.model.params import (
     HandModel,
     digit_misfit_mm,
 )
+from handtrack.model.tree import rotvec_matrix
 
 MIN_DURATION_S = 2.0
 _X = np.array([1.0, 0.0, 0.0])
@@ -226,6 +228,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     checks += along_checks(ba.model)
     checks += length_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
+    checks += roll_checks(finger_roll_sd(packing, ba), ba.model)
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])
     notes += widened
     held = {i for i, _, _ in packing.held}  # a still digit's depth is among the held parameters
@@ -704,6 +707,25 @@ def _palm_positions(
     for k, lab in enumerate(labels):
         if np.isfinite(local[:, k]).all(axis=1).any():
             out[lab] = tuple(map(float, np.nanmedian(local[:, k], axis=0)))
+    return out
+
+
+def finger_roll_sd(packing: fit.Packing, ba: fit.BundleResult) -> dict[str, float]:
+    """Per finger whose axes the fit did not hold (a still finger's are held at the markers' geometry): the SD of
+    its roll, its rest frame turned about its length (deg), from the fit's covariance of its abduction axis's tilt.
+    The tilt turns the axis by a small rotation vector w; the rest frame, its y along the wrist-MCP line and its z
+    the axis made normal to y, turns with it about y by w . y."""
+    if ba.param_cov is None:
+        return {}
+    held = {i for i, _, _ in packing.held}
+    out = {}
+    for k, d in enumerate(FINGERS):
+        rows = [fit.TILTS.start + 2 * k, fit.TILTS.start + 2 * k + 1]
+        if held & set(rows):
+            continue
+        y = rotvec_matrix(ba.model.digits[d].base_rotvec)[:2, 1]  # the tilt's rotation vector has no z
+        cov = ba.param_cov[np.ix_(rows, rows)]
+        out[d] = float(np.degrees(np.sqrt(max(float(y @ cov @ y), 0.0))))
     return out
 
 

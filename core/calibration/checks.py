@@ -275,6 +275,34 @@ def offset_checks(model) -> list[Check]:
     return checks
 
 
+# A finger's roll, its flexion axes turned about its length (the wrist-MCP line), is the parameter a calibration trial
+# shows least: while the finger bends at its MCP alone a roll moves its markers as an abduction does, so only the
+# markers' height over the joints and the curl at PIP and DIP tell the two apart (README, *What the tip error is made
+# of*). Its error turns a curled finger's tip sideways by the roll times the tip's distance from that line, at most
+# the finger's length: 0.6 deg is about 1 mm at the tip of a 95 mm middle finger, the population's worst subjects'
+# fingertip error being 1.3 mm in all. The SD is the fit's own (its information matrix, frames taken as
+# independent), which on simulated hands covers the true roll error (``benchmarks/tip_error_parts.py``).
+ROLL_PASS_DEG = 0.6
+
+
+def roll_checks(roll_sd_deg: dict[str, float], model) -> list[Check]:
+    """Per finger whose axes the trial decided (``roll_sd_deg``, finger letter to the fit's SD of its roll, deg):
+    whether the trial pinned its roll, with what the SD means at the curled fingertip."""
+    checks = []
+    for d, sd in roll_sd_deg.items():
+        name = DIGIT_NAMES[d]
+        tip_mm = np.radians(sd) * float(np.sum(model.digits[d].lengths_mm))
+        v = "pass" if sd <= ROLL_PASS_DEG else "warn"
+        hint = f"up to {tip_mm:.1f} mm sideways at the curled fingertip"
+        if v != "pass":
+            arch = model.arch is not None and d in "RL"  # the arch's oblique axis turns them about their length too
+            hint += (f": the trial shows little of how the {name}'s flexion axes turn about its length"
+                     + (" (the palm arch's oblique axis takes up part of it)" if arch else "")
+                     + f"; curl the {name} at all three joints in the calibration trial")  # fmt: skip
+        checks.append(Check("model", f"{name} axes' roll uncertainty", sd, "deg", v, hint))
+    return checks
+
+
 def along_checks(model) -> list[Check]:
     """How far each digit's joint markers sit off their joints along it (the fitted offsets along the digit),
     largest per digit. The fit holds them within ``ALONG_MAX_MM``; one there is a warning: the marker is that far

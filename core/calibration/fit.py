@@ -383,6 +383,7 @@ class BundleResult:
     # optimistic), from the last linearisation; set against a prior's SD it says whether the trial or the prior
     # decided the parameter
     param_sd: np.ndarray | None = None
+    param_cov: np.ndarray | None = None  # their covariance (mm, rad), of which param_sd is the diagonal's root
     moves: np.ndarray | None = None  # marker_dependence of its packing: another fit of the same layout reuses it
     # whether it stopped because its cost stopped falling (by tol, or no step lowered it), not at its iteration
     # limit; and the share of its cost its last iteration took off
@@ -549,9 +550,13 @@ def bundle_adjust(
     vinv_wt = np.linalg.solve(v + 1e-6 * np.eye(na), wm.transpose(0, 2, 1))
     info = u - wm.transpose(1, 0, 2).reshape(n_p, -1) @ vinv_wt.reshape(-1, n_p)
     try:
-        param_sd = MARKER_NOISE_MM * np.sqrt(np.abs(np.diag(np.linalg.inv(info))))
+        inv = np.linalg.inv(info)
+        param_sd = MARKER_NOISE_MM * np.sqrt(np.abs(np.diag(inv)))
+        param_cov = MARKER_NOISE_MM**2 * inv
     except np.linalg.LinAlgError:
-        param_sd = None
+        param_cov = param_sd = None
     norms = np.linalg.norm(res, axis=2)
     norms[~vis] = np.nan
-    return BundleResult(x, packing.model(x), ang, norms, done, param_sd, moves, converged, 0.0 if lam > 1e8 else rel)
+    return BundleResult(
+        x, packing.model(x), ang, norms, done, param_sd, param_cov, moves, converged, 0.0 if lam > 1e8 else rel
+    )

@@ -16,6 +16,7 @@ abduction / thumb TM range    >= 10 deg  >= 5 deg   (TM: >= 20 / >= 10 deg)
 marker visibility             >= 90 %    >= 70 %    a marker too often hidden
 label order along each digit  >= 90 %    >= 75 %    of frames with MCP < PIP < DIP < TIP from the base
 marker off the midline        <= 3 mm    else warn  the fitted offset across the digit (at most 4 mm)
+finger axes' roll SD         <= 0.6 deg else warn  the trial barely tells the roll from abduction (***)
 ============================  =========  =========  ==============================================
 
 (*) per-frame lengths from the geometric method, whose base-joint estimate ignores that joint's
@@ -23,6 +24,8 @@ own half-angle tilt (up to ~2 mm SD on simulated data with full MCP flexion); th
 refined by the bundle adjustment, so this spread measures marker stability, not model error.
 (**) the fitted link against the nominal hand's scaled by the fingers' size; the distal link,
 which ends at the nail marker, 60-150 % (``checks.LENGTH_BAND``, ``TIP_LENGTH_BAND``).
+(***) the fit's own SD of each finger's flexion axes turned about its length; 0.6 deg is about 1 mm sideways at
+a curled middle fingertip (``checks.ROLL_PASS_DEG``). A still finger's axes are held, so it has none.
 """
 
 from __future__ import annotations

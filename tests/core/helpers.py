@@ -20,10 +20,12 @@ def calibration_case(
     duration_s: float = 30.0,
     noise_mm: float = 0.4,
     occlusion: float = 0.03,
+    hold: dict[int, float] | None = None,
 ):
     """(subject, trial, true model, true states) for a simulated calibration trial.
 
-    ``freeze`` lists state indices held at their first value (a joint that does not move).
+    ``freeze`` lists state indices held at their first value (a joint that does not move); ``hold`` maps state
+    indices to a value (rad) they are held at.
     """
     model = make_subject(seed, hand)
     kin = HandKinematics(model)
@@ -31,6 +33,8 @@ def calibration_case(
     q = calibration_trajectory(rng, duration_s)
     for i in freeze:
         q[:, i] = q[0, i]
+    for i, value in (hold or {}).items():
+        q[:, i] = value
     obs, _ = observe(kin, q, rng, noise_mm=noise_mm, occlusion=occlusion)
     subject: Subject = subject_of(model)
     return subject, MarkerData(MARKER_LABELS, RATE_HZ, obs, f"sim{seed}"), model, q

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from handtrack.calibration.calibrate import CalibrationError, calibrate
 from handtrack.calibration.subject import Subject, SubjectError
@@ -103,6 +104,37 @@ def test_good_trial_passes(calibrated):
     res, _, _ = calibrated
     assert res.report.verdict in ("pass", "warn"), res.report.text()
     assert res.model.meta["quality"]["verdict"] == res.report.verdict
+
+
+def _roll_sd(report) -> dict[str, float]:
+    """The report's roll SD per finger name (its ``<finger> axes' roll uncertainty`` checks)."""
+    return {c.item.split()[0]: c.value for c in report.checks if c.item.endswith("axes' roll uncertainty")}
+
+
+def test_each_fingers_roll_is_reported_with_an_sd_that_covers_its_true_error(calibrated):
+    """The report gives each finger's roll (its flexion axes turned about its length, the calibration's weakest
+    parameter) the fit's SD, and the true roll error lies within it. Tolerance: 3.5 SD; over 20 population hands
+    (``benchmarks/tip_error_parts.py 10``) the true error over the SD was 0.86-1.25 RMS per finger, 2.68 at worst.
+    A full trial pins it to well under the check's 0.6 deg."""
+    res, truth, _ = calibrated
+    sd = _roll_sd(res.report)
+    assert set(sd) == {DIGIT_NAMES[d] for d in "IMRL"}, res.report.text()
+    for d in "IMRL":
+        turn = rotvec_matrix(truth.digits[d].base_rotvec).T @ rotvec_matrix(res.model.digits[d].base_rotvec)
+        error = np.degrees(Rotation.from_matrix(turn).as_rotvec()[1])  # about the rest frame's y, the length
+        assert sd[DIGIT_NAMES[d]] < 0.6, (d, sd)
+        assert abs(error) <= 3.5 * sd[DIGIT_NAMES[d]], (d, error, sd)
+
+
+def test_a_finger_kept_straight_at_pip_and_dip_has_its_roll_told_less_well():
+    """A finger bent at its MCP alone moves under a roll as under an abduction; only its curl and the markers'
+    height over the joints tell them apart. With the little finger's PIP and DIP held straight through the trial its
+    reported roll SD grows: measured 2.0-3.1x the other fingers' median on three subjects (seeds 21, 22 middle; 23
+    little), so at least 1.75x."""
+    little = {STATE_INDEX[f"L_{j}"]: 0.0 for j in ("PIP_flex", "DIP_flex")}
+    subject, trial, _, _ = calibration_case(23, hold=little, duration_s=20)
+    sd = _roll_sd(calibrate(subject, [trial]).report)
+    assert sd["little"] >= 1.75 * np.median([sd[n] for n in ("index", "middle", "ring")]), sd
 
 
 def test_finger_that_hardly_moves_fails_its_range_of_motion():
