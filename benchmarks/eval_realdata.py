@@ -29,7 +29,8 @@ a tracker option (a ``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``
 ``--all`` calibrates each of the 18 trials on itself; with ``--placements`` the 18 are grouped by marker placement
 (the forearm markers' spacing, as above: 9 placements, several shared by more than one task; the digit markers'
 spacing mostly agrees within a group, within 0.85 mm in the group of five and 1-2.3 mm in three others, but the thumb
-IP-tip spacing of Middle_flexion_trial2 and Pinky_flexion_trial1 differs by 4.5 mm, so that pair may be two placements)
+IP-tip spacing of Middle_flexion_trial2 and Pinky_flexion_trial1 differs by 4.5 mm, which the thumb's own flexion spans:
+README, the placement paragraph of the real-data section)
 and each placement is calibrated once, on all of its trials.
 """
 
