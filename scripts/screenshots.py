@@ -2,7 +2,7 @@
 
 Run (needs a display; under CI-like machines use Xvfb):
     xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python scripts/screenshots.py [OUTDIR]
-Writes step1_session.png ... step5_live.png (default OUTDIR: resources/screenshots).
+Writes step1_session.png ... step5_live.png and real_qualisys_calibration.png (default OUTDIR: resources/screenshots).
 The whole screen is grabbed, so the VTK (OpenGL) view is captured too.
 """
 
@@ -54,6 +54,19 @@ def _arched_session(folder: Path) -> None:
     from handtrack.simulate.session import simulate_session
 
     simulate_session(folder, 0, offset_mm=OFFSET_MM, population=True, arch=True)
+
+
+REAL_TRIAL = ROOT / "tests" / "data" / "realdata" / "qualisys-hand-flexion" / "Middle_flexion_trial0.csv"
+QUALISYS_MAP = ROOT / "resources" / "label_maps" / "qualisys-ganguly-2021.json"
+
+
+def _real_subject(window: MainWindow) -> None:
+    """The subject page filled as for the real recordings: their label map, no calipers (thicknesses estimated)."""
+    window.set_label_map(str(QUALISYS_MAP))
+    page = window.subject_page
+    page.subject_edit.setText("G01")
+    page.estimate_box.setChecked(True)
+    page.save_button.click()
 
 
 def main() -> None:
@@ -153,6 +166,15 @@ def main() -> None:
     later(100, lambda: window.open_session(failing))
     later(100, lambda: (window.go_to("calibration"), window.calibration_page.run()))
     later(calibrated, lambda: shoot("step3c_review_fail.png"))
+    # a real Qualisys trial (the study's own marker set through its label map, thicknesses estimated): one finger
+    # moves, so the review fails the rest and asks for a reason to accept it
+    real = tmp / "G01"
+    later(100, lambda: (real.mkdir(), window.open_session(real)))
+    later(300, lambda: _real_subject(window))
+    later(100, lambda: (window.go_to("calibration"), window.calibration_page.load_trial(REAL_TRIAL)))
+    later(100, lambda: window.calibration_page.run())
+    later(calibrated, lambda: None)
+    later(1500, lambda: shoot("real_qualisys_calibration.png"))  # the 3-D view draws the model a moment later
     later(500, lambda: app.quit())
 
     def run(k=0):
