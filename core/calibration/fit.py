@@ -458,7 +458,8 @@ def bundle_adjust(
     prior[alo] = (MARKER_NOISE_MM / ALONG_SD_MM) ** 2 * weight[packing.along_rows]
     walls = _walls(packing, n_p)
     prior[TILTS] = (MARKER_NOISE_MM / ABD_TILT_SD) ** 2
-    prior[packing.arch_params] = (MARKER_NOISE_MM / np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD]))[: 2 * packing.arch]
+    arch_sd = np.array([ARCH_OBLIQUITY_SD, ARCH_RATIO_SD])[: 2 * packing.arch]
+    prior[packing.arch_params] = (MARKER_NOISE_MM / arch_sd) ** 2
     prior[packing.wrist_offset_param] = (MARKER_NOISE_MM / WRIST_OFFSET_SD_MM) ** 2
     mean = np.zeros(n_p)  # the priors' centres: zero but for a held wrist centre's and a still finger's
     if packing.centre_prior_mm is not None:

@@ -151,13 +151,33 @@ def test_shared_jacobian_evaluations_give_the_model_one_evaluation_per_parameter
     assert {lab[0] for lab in labels[ratio]} == {"R"}  # CMC4 = ratio x CMC5: the 4th alone
 
 
-def test_calibration_keeps_a_rigid_palm_rigid(tmp_path):
+def test_calibration_keeps_a_rigid_palm_rigid(tmp_path, monkeypatch):
+    """A palm that does not arch is kept rigid. And the priors of the fit that decides so hold the arch's axis
+    obliquity and ratio with their stated SDs (45 +- 30 deg, 0.5 +- 0.15): linearised where the arch is straight,
+    where neither moves a marker, the fit's own SDs of them are the priors' (their weights were once the SDs' ratio
+    to the marker noise unsquared: 0.27 for the ratio)."""
+    from handtrack.calibration import fit
+
+    calls = []
+    bundle_adjust = fit.bundle_adjust
+
+    def spy(packing, observed, angles0, *args, **kwargs):
+        calls.append((packing, observed, angles0))
+        return bundle_adjust(packing, observed, angles0, *args, **kwargs)
+
+    monkeypatch.setattr(fit, "bundle_adjust", spy)
     out = tmp_path / "rigid"
     simulate_session(out, 0, hand="right", offset_mm=OFFSET_MM, population=True)
     cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
     assert cal.model.arch is None
     assert any(n.startswith("palm kept rigid") for n in cal.report.notes)
     assert read_arch_angles(out / "truth" / "pinch_angles.csv") is None
+    packing, observed, angles0 = next(c for c in calls if c[0].arch)  # the decision's fit, its arch flat at first
+    assert np.all(angles0[:, -1] == 0.0)
+    straight = bundle_adjust(packing, observed[:100], angles0[:100], iterations=1)  # linearised at the start
+    np.testing.assert_allclose(
+        straight.param_sd[packing.arch_params], [fit.ARCH_OBLIQUITY_SD, fit.ARCH_RATIO_SD], rtol=1e-3
+    )
 
 
 def test_the_real_little_finger_fits_with_the_arch():
