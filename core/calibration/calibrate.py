@@ -215,9 +215,11 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
         model0, packing, can, ms, root_ok, max_frames, notes, pivot_frames
     )
     ba, packing, tried_mm = _wrist_axes(packing, ba, obs, two_shown)
-    ba = _palm_arch(packing, ba, obs, ms, notes)
+    ba, arch_rigid_mm = _palm_arch(packing, ba, obs, ms, notes)
     noise = _trial_noise(trials)
     ba, packing = _misfit_held(packing, ba, obs, ms, noise, notes)
+    if ba.model.arch is not None:  # the arch as the final fit has it (the misfit refit moves it too)
+        notes.append(arch_note(ba, arch_rigid_mm, _ring_little_rows(ms)))
     if pivoted:
         notes.append(_wrist_axes_note(ba, packing.wrist_offset, spans, tried_mm))
     if not ba.converged and ba.last_gain >= UNCONVERGED_NOTE_GAIN:
@@ -643,7 +645,9 @@ def _ring_little_rows(ms: MarkerSet) -> np.ndarray:
 
 
 def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: MarkerSet, notes: list[str]):
-    """The rigid palm's fit ``ba``, or the fit with the palm arch where the trial shows one (see ARCH_MIN_*)."""
+    """The rigid palm's fit ``ba`` and None, or the fit with the palm arch where the trial shows one (see
+    ARCH_MIN_*) and the rigid palm's RMS misfit of the ring and little markers, for the arch's note (``arch_note``:
+    written once the fit is final, since a later refit moves the arch too). A rigid palm's note is written here."""
     rl = _ring_little_rows(ms)
     start = _repack(packing, ba, arch=True)
     angles0 = np.c_[ba.angles, np.zeros(len(ba.angles))]
@@ -663,22 +667,30 @@ def _palm_arch(packing: fit.Packing, ba: fit.BundleResult, obs: np.ndarray, ms: 
     if keep:
         angles0[half] = trial.angles  # the decision's frames start where it left them; the others rigid, arch flat
         arched = fit.bundle_adjust(_repack(start, trial, arch=True), obs, angles0, iterations=12, moves=trial.moves)
-        lo, hi, before, after = figures(arched, ba.residual_mm)
-        arched = _arch_zeroed(arched)
-        a = arched.model.arch  # its zero: the offset _arch_zeroed set (fit.arch_of starts it at 0)
-        lo, hi = lo - np.degrees(a.offset_rad), hi - np.degrees(a.offset_rad)
-        notes.append(
-            f"palm arch fitted: the 5th carpometacarpal joint moved {lo:.0f} to {hi:.0f} deg (the 4th "
-            f"{a.ratio:.2f} times that, axis {np.degrees(fit.arch_obliquity(a)):.0f} deg oblique), and the ring and "
-            f"little fingers' markers fit {before:.2f} -> {after:.2f} mm RMS; joint centres from anatomy "
-            f"({fit.ARCH_CENTRE_FRACTION:g} of the way from the wrist centre to the MCPs)"
-        )
-        return arched
+        return _arch_zeroed(arched), float(np.sqrt(np.nanmean(ba.residual_mm[:, rl] ** 2)))
     notes.append(
         f"palm kept rigid: an arch would move {hi - lo:.1f} deg and fit the ring and little fingers' markers "
         f"{before:.2f} -> {after:.2f} mm RMS (needs {ARCH_MIN_RANGE_DEG:g} deg and {100 * ARCH_MIN_GAIN:.0f} % better)"
     )
-    return ba
+    return ba, None
+
+
+ARCH_NOTE = "palm arch fitted"  # how the report's note on a fitted arch starts
+
+
+def arch_note(arched: fit.BundleResult, rigid_mm: float, rl: np.ndarray) -> str:
+    """The report's note on the fitted arch of ``arched`` (its angles counted from the flattest palm): its range,
+    ratio and axis, and how it fits the ring and little markers (residual columns ``rl``) against the rigid palm's
+    ``rigid_mm`` RMS."""
+    a = arched.model.arch
+    lo, hi = (round(float(v)) for v in np.percentile(np.degrees(arched.angles[:, -1]), [2, 98]))  # no "-0"
+    after = float(np.sqrt(np.nanmean(arched.residual_mm[:, rl] ** 2)))
+    return (
+        f"{ARCH_NOTE}: the 5th carpometacarpal joint moved {lo:.0f} to {hi:.0f} deg (the 4th {a.ratio:.2f} times "
+        f"that, axis {np.degrees(fit.arch_obliquity(a)):.0f} deg oblique), and the ring and little fingers' markers "
+        f"fit {rigid_mm:.2f} -> {after:.2f} mm RMS; joint centres from anatomy ({fit.ARCH_CENTRE_FRACTION:g} of the "
+        "way from the wrist centre to the MCPs)"
+    )
 
 
 def _arch_zeroed(arched: fit.BundleResult) -> fit.BundleResult:

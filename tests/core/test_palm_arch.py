@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from handtrack.calibration.calibrate import calibrate
+from handtrack.calibration.fit import arch_obliquity
 from handtrack.calibration.subject import Subject
 from handtrack.calibration.thickness import with_estimated_thicknesses
 from handtrack.cli import main
@@ -182,13 +183,20 @@ def test_calibration_keeps_a_rigid_palm_rigid(tmp_path, monkeypatch):
 
 def test_the_real_little_finger_fits_with_the_arch():
     """Pinky_flexion_trial0: the rigid palm left the little finger 3.8 mm RMS from its markers; with the arch it
-    fits within 3 mm, and its MCP stays within the physiological range without joint limits."""
+    fits within 3 mm, and its MCP stays within the physiological range without joint limits. Its markers misfit,
+    so the fit is run again with their offsets held harder, which moves the arch too: the report's note on the arch
+    gives the saved model's ratio and axis (it had given the arch before that refit: a ratio of 1.09 here where the
+    model has 1.01; 0.70 and 61 deg on this trial's five-trial placement, whose model has 0.75 and 64)."""
     data = read_trial(DATA / "qualisys-hand-flexion" / "Pinky_flexion_trial0.csv").select(
         label_map=load_label_map(QUALISYS_MAP)
     )
     cal = calibrate(with_estimated_thicknesses({"subject": "ganguly2021", "hand": "right"}, [data]), [data])
     model = cal.model
     assert model.arch is not None
+    assert any(n.startswith("markers' offsets across the digit held") for n in cal.report.notes)  # the refit ran
+    note = next(n for n in cal.report.notes if n.startswith("palm arch fitted"))
+    assert f"the 4th {model.arch.ratio:.2f} times" in note, (note, model.arch.ratio)
+    assert f"axis {np.degrees(arch_obliquity(model.arch)):.0f} deg oblique" in note, note
     free = track(model, data, replace(TrackerOptions(), joint_limits=False))
     assert np.isfinite(free.states).all()
     kin = HandKinematics(model)
