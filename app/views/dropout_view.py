@@ -7,6 +7,12 @@ import pyqtgraph as pg
 
 from handtrack.model.layout import MARKER_LABELS, MarkerSet
 
+# The flagged frames' row above the markers is kept this tall on screen, whatever the rows' count and the widget's
+# height, so that its name stays clear of the first marker group's (at 26 markers and 100 px the rows are 4 px: a
+# row's worth of band put the two names on each other)
+FLAG_BAND_PX = 24.0
+NO_FLAG_BAND_ROWS = 1.5  # the margin above the markers without flags, in rows
+
 
 class DropoutRasterWidget(pg.PlotWidget):
     def __init__(self, parent=None) -> None:
@@ -21,9 +27,26 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.flags = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush=pg.mkBrush("#c62828"))
         self.flags.setToolTip("flagged frames: a digit re-initialised or no longer fitting its markers")
         self.addItem(self.flags)
+        self.rows = len(MARKER_LABELS)
+        self.flag_times = np.zeros(0)
         self.set_labels(MARKER_LABELS)
         self.setMinimumHeight(140)
         self.setMouseEnabled(x=True, y=False)
+        self.getPlotItem().vb.sigResized.connect(self._place_band)
+
+    def band_rows(self) -> float:
+        """The height of the band above the markers, in rows: FLAG_BAND_PX on screen where there are flags."""
+        height = self.getPlotItem().vb.height()
+        if not self.has_flags or height <= 2 * FLAG_BAND_PX:
+            return NO_FLAG_BAND_ROWS
+        return max(NO_FLAG_BAND_ROWS, FLAG_BAND_PX * self.rows / (height - FLAG_BAND_PX))
+
+    def _place_band(self, *_) -> None:
+        """The y range, the flags' row and its name, for the band's height now."""
+        band = self.band_rows()
+        self.flags.setData(self.flag_times, np.full(len(self.flag_times), -band / 2))
+        self._set_ticks()
+        self.getPlotItem().setYRange(-band, self.rows, padding=0)
 
     def set_labels(self, labels: tuple[str, ...]) -> None:
         """Rows in marker-set order: root (bracelet "WR" or forearm markers), the digits, palm markers."""
@@ -38,8 +61,12 @@ class DropoutRasterWidget(pg.PlotWidget):
                 groups.append((ms.palm_rows[0], "palm"))
         except ValueError:
             groups = [(0, "")]
-        # major ticks name each group's first marker; every marker is a minor tick; flags above row 0
-        major = ([(-0.75, "flags")] if self.has_flags else []) + [(i + 0.5, name) for i, name in groups]
+        self.groups = groups
+        self._set_ticks()
+
+    def _set_ticks(self) -> None:
+        """Major ticks name each group's first marker; every marker is a minor tick; flags in the band above."""
+        major = ([(-self.band_rows() / 2, "flags")] if self.has_flags else []) + [(i + 0.5, n) for i, n in self.groups]
         self.getPlotItem().getAxis("left").setTicks([major, [(i + 0.5, "") for i in range(len(self.labels))]])
 
     def set_visibility(
@@ -69,13 +96,11 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.image.setRect(start, 0, n / rate_hz, visible.shape[1])
         if ending_now:
             self.getPlotItem().setLabel("bottom", "seconds before now", "s")
-        self.getPlotItem().setYRange(-1.5, visible.shape[1], padding=0)
+        self.rows = visible.shape[1]
+        self._place_band()
 
     def set_flags(self, times_s: np.ndarray) -> None:
-        """Mark flagged frames (re-initialised or misfitting digits) in a row above the markers."""
-        times_s = np.asarray(times_s, dtype=float)
-        self.flags.setData(times_s, np.full(len(times_s), -0.75))
-        if len(times_s) and not self.has_flags:
-            self.has_flags = True
-            labels, self.labels = self.labels, ()
-            self.set_labels(labels)  # the "flags" row gets its name
+        """Mark flagged frames (re-initialised or misfitting digits) in a row above the markers (none: no row)."""
+        self.flag_times = np.asarray(times_s, dtype=float)
+        self.has_flags = len(self.flag_times) > 0
+        self._place_band()

@@ -12,7 +12,7 @@ from PySide6.QtCore import Qt
 from handtrack.calibration.quality import report_cards
 from handtrack.cli import main
 from handtrack.io.c3d import write_c3d
-from handtrack.model.layout import STATE_INDEX
+from handtrack.model.layout import MARKER_LABELS, STATE_INDEX
 from handtrack_app.main_window import MainWindow
 from tests.conftest import SAMPLE
 from tests.core.helpers import calibration_case
@@ -168,3 +168,30 @@ def test_a_short_axis_labels_fewer_values_and_a_long_one_as_pyqtgraph_does(qtbot
     assert sparse.tickSpacing(-5.0, 85.0, 45.0) == [(50.0, 0.0)]  # a digit's row: 0 and 50 deg, not every 20
     assert sparse.tickSpacing(-5.0, 85.0, 400.0) == plain.tickSpacing(-5.0, 85.0, 400.0)  # room enough: unchanged
     assert sparse.tickSpacing(1.0, 1.0, 40.0) == []  # an empty range, as pyqtgraph's own
+
+
+def test_the_flags_row_keeps_its_name_clear_of_the_first_marker_groups_at_any_height(qtbot):
+    """The flagged frames' row sits in a band above the markers kept FLAG_BAND_PX tall on screen: on a real
+    marker set (26 rows) at the tracking page's 100-odd px a one-row band had put "flags" on "arm" (4 px apart) and
+    cut it at the top. Its name is at least 12 px from the first group's and inside the plot, short or tall; the
+    flags are drawn in its middle; without flags there is no such row."""
+    from handtrack_app.views.dropout_view import FLAG_BAND_PX, DropoutRasterWidget
+
+    labels = ("RS", "US", "EM", "EL") + MARKER_LABELS[4:] + ("CMC2", "CMC5")
+    raster = DropoutRasterWidget()
+    qtbot.addWidget(raster)
+    raster.set_visibility(np.ones((900, len(labels)), dtype=bool), 150.0, labels=labels)
+    raster.set_flags(np.array([4.5, 4.6]))
+    for height in (150, 400):
+        raster.resize(500, height)
+        raster.show()
+        qtbot.waitExposed(raster)
+        qtbot.wait(50)
+        vb = raster.getPlotItem().vb
+        ticks = dict((name, y) for y, name in raster.getPlotItem().getAxis("left")._tickLevels[0])
+        to_px = vb.height() / (vb.viewRange()[1][1] - vb.viewRange()[1][0])
+        assert (ticks["arm"] - ticks["flags"]) * to_px >= 12.0, (height, ticks, to_px)
+        assert (ticks["flags"] - vb.viewRange()[1][0]) * to_px >= FLAG_BAND_PX / 2 - 1e-6  # not cut at the top
+        assert np.allclose(raster.flags.data["y"], ticks["flags"])
+    raster.set_flags(np.zeros(0))
+    assert "flags" not in [name for _, name in raster.getPlotItem().getAxis("left")._tickLevels[0]]
