@@ -28,6 +28,8 @@ class BatchSummaryWidget(QTableWidget):
         self.verticalHeader().setVisible(False)
         self.cellClicked.connect(lambda row, _col: self.trialChosen.emit(row))
         self.setToolTip(
+            f"Missing: share of marker samples not recorded. Rejected: marker samples the filter set aside as outliers "
+            f"(a swapped label or a stray marker: too far from where the model expects it). "
             f"Fit: RMS distance of the seen markers from the model. Flagged: frames with a re-initialised digit "
             f"or one the model no longer fits. SD > 5°: share of frames where some hinge's uncertainty exceeds 5°. "
             f"Amber: median fit over {LOOK_FIT_MM:g} mm or flagged frames."
