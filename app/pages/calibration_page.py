@@ -195,6 +195,7 @@ class CalibrationPage(QWidget):
         self.raster.set_visibility(trial.visible(), trial.rate_hz, labels=trial.labels)
         self.scrubber.setRange(0, trial.n_frames - 1)
         self.scrubber.setEnabled(True)
+        self.view.reframe()  # a new trial: its hand may lie anywhere in the lab
         self._show_frame(0)
         self.run_button.setEnabled(self.subject is not None)
         return True

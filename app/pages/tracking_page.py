@@ -261,6 +261,7 @@ class TrackingPage(QWidget):
         self.plots.set_arch(self.kin.model.arch_ratio)
         self.plots.set_states(result.states, result.rate_hz, result.first_frame, result.fit_rms_mm, result.sd)
         trial = self.trials[path]
+        self.view.reframe()  # another trial: its hand may lie elsewhere in the lab
         self.raster.set_visibility(trial.visible(), result.rate_hz, labels=trial.labels, first_frame=result.first_frame)
         flagged = [t for t, f in enumerate(result.flags) if "reinit:" in f or "misfit:" in f]
         self.raster.set_flags((result.first_frame + np.array(flagged, dtype=float)) / result.rate_hz)

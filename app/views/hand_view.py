@@ -147,9 +147,16 @@ class HandViewWidget(QVTKRenderWindowInteractor):
         return actor, glyph
 
     def set_model(self, model, labels: tuple[str, ...] | None = None) -> None:
-        """Size the joints to the subject (half the caliper thickness) and name the markers."""
+        """Size the joints to the subject (half the caliper thickness) and name the markers; the next frame shown
+        frames the camera anew (another subject, or another session's hand elsewhere in the lab)."""
         self.radii = joint_radii(model)
         self.labels = tuple(labels or model.marker_set.labels)
+        self.reframe()
+
+    def reframe(self) -> None:
+        """Frame the camera on the next frame shown (a new trial, which may lie anywhere in the lab's space); the
+        camera the operator turned stays while frames of one trial are shown."""
+        self._framed = False
 
     def show_frame(self, markers: np.ndarray, joints: np.ndarray | None = None, predicted: np.ndarray | None = None):
         self._last = (markers, joints, predicted)
@@ -312,6 +319,9 @@ class HandViewPanel(QWidget):
 
     def set_model(self, model, labels=None) -> None:
         self.view.set_model(model, labels)
+
+    def reframe(self) -> None:
+        self.view.reframe()
 
     def show_frame(self, markers, joints=None, predicted=None) -> None:
         self.view.show_frame(markers, joints, predicted)

@@ -11,6 +11,7 @@ from PySide6.QtCore import Qt
 
 from handtrack.calibration.quality import report_cards
 from handtrack.cli import main
+from handtrack.io import read_trial
 from handtrack.io.c3d import write_c3d
 from handtrack.model.layout import MARKER_LABELS, STATE_INDEX
 from handtrack_app.main_window import MainWindow
@@ -195,3 +196,33 @@ def test_the_flags_row_keeps_its_name_clear_of_the_first_marker_groups_at_any_he
         assert np.allclose(raster.flags.data["y"], ticks["flags"])
     raster.set_flags(np.zeros(0))
     assert "flags" not in [name for _, name in raster.getPlotItem().getAxis("left")._tickLevels[0]]
+
+
+def test_the_3d_view_frames_a_new_trials_hand_wherever_it_lies(qtbot):
+    """The camera frames the hand once and then stays where the operator turns it; a new model or trial frames it
+    anew. It had stayed on the first session's hand: a real trial opened next, recorded 2 m away in its lab's
+    coordinates, left the view empty."""
+    from handtrack.model.params import HandModel
+    from handtrack_app.views.hand_view import HandViewWidget
+
+    model = HandModel.load(SAMPLE / "truth" / "model.json")
+    markers = read_trial(SAMPLE / "grasp.c3d").points[0]
+    view = HandViewWidget()
+    qtbot.addWidget(view)
+    view.resize(400, 400)
+    view.show()
+    qtbot.waitExposed(view)
+    view.set_model(model)
+    view.show_frame(markers)
+    first = np.array(view.renderer.GetActiveCamera().GetFocalPoint())
+    assert np.linalg.norm(first - np.nanmean(markers, axis=0)) < 50.0
+    far = markers + np.array([2000.0, -1500.0, 300.0])
+    view.show_frame(far)  # the same trial's frames: the camera stays
+    np.testing.assert_allclose(view.renderer.GetActiveCamera().GetFocalPoint(), first)
+    view.reframe()  # a new trial
+    view.show_frame(far)
+    moved = np.array(view.renderer.GetActiveCamera().GetFocalPoint())
+    assert np.linalg.norm(moved - np.nanmean(far, axis=0)) < 50.0, moved
+    view.set_model(model)  # a new model frames anew too
+    view.show_frame(markers)
+    assert np.linalg.norm(np.array(view.renderer.GetActiveCamera().GetFocalPoint()) - first) < 1e-6
