@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 from handtrack.calibration import fit
 from handtrack.calibration.checks import (
     along_checks,
+    arch_checks,
     coverage_notes,
     digit_idx,
     estimated_check,
@@ -231,6 +232,7 @@ def calibrate(subject: Subject, trials: list[MarkerData], max_frames: int = CALI
     checks += length_checks(ba.model)
     checks += rom_checks(np.degrees(ba.angles))
     checks += roll_checks(finger_roll_sd(packing, ba), ba.model)
+    checks += arch_checks(ba.model)
     limits, widened = learned_limits(np.degrees(ba.angles), STATE_NAMES[6 : 6 + ba.angles.shape[1]])
     notes += widened
     held = {i for i, _, _ in packing.held}  # a still digit's depth is among the held parameters

@@ -303,6 +303,23 @@ def roll_checks(roll_sd_deg: dict[str, float], model) -> list[Check]:
     return checks
 
 
+def arch_checks(model) -> list[Check]:
+    """With the palm arch: whether its 4th carpometacarpal joint moves with the 5th (CMC4 = ratio x CMC5). Real hands
+    flex both together, the 5th about twice the 4th (README, the palm's arch); a fit with the 4th turning against the
+    5th is the arch taking up some other misfit of the ring and little markers, not an arch."""
+    if model.arch is None:
+        return []
+    ratio = float(model.arch.ratio)
+    v = "pass" if ratio >= 0.0 else "warn"
+    hint = (
+        "CMC4 flexes with CMC5"
+        if v == "pass"
+        else "the fitted arch turns the 4th metacarpal against the 5th, which no hand does: it is taking up some "
+        "other misfit of the ring and little markers; calibrate with the ring and little fingers flexing"
+    )
+    return [Check("model", "ring/little arch CMC4/CMC5", ratio, "", v, hint)]
+
+
 def along_checks(model) -> list[Check]:
     """How far each digit's joint markers sit off their joints along it (the fitted offsets along the digit),
     largest per digit. The fit holds them within ``ALONG_MAX_MM``; one there is a warning: the marker is that far

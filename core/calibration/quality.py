@@ -17,6 +17,7 @@ marker visibility             >= 90 %    >= 70 %    a marker too often hidden
 label order along each digit  >= 90 %    >= 75 %    of frames with MCP < PIP < DIP < TIP from the base
 marker off the midline        <= 3 mm    else warn  the fitted offset across the digit (at most 4 mm)
 finger axes' roll SD         <= 0.6 deg else warn  the trial barely tells the roll from abduction (***)
+arch ratio CMC4 / CMC5        >= 0       else warn  CMC4 turning against CMC5 is no arch (with the arch)
 ============================  =========  =========  ==============================================
 
 (*) per-frame lengths from the geometric method, whose base-joint estimate ignores that joint's

@@ -98,6 +98,7 @@ def test_calibration_fits_the_arch_a_trial_shows_and_tracking_follows_it(arched,
     model = cal.model
     assert model.arch is not None
     assert any(n.startswith("palm arch fitted") for n in cal.report.notes)
+    assert next(c for c in cal.report.checks if c.item == "ring/little arch CMC4/CMC5").verdict == "pass"
     # the rigid palm's fit misfits the ring and little markers by 0.7-2 mm; the arch explains them, so no digit's
     # marker offsets are held harder (read before the arch, this hand's ring and little were held 14x and 97x)
     assert not any(n.startswith("markers' offsets across the digit held") for n in cal.report.notes)
@@ -240,3 +241,18 @@ def test_a_little_finger_thrown_off_with_its_arch_is_re_solved_with_the_arch(arc
     assert err[0] > 20, err.round(1)  # it really was off
     assert any("reinit:L" in e for e in events[:10]), events
     assert err[9] < 2.0 and arch_err[9] < 2.0, (err.round(1), arch_err.round(1))
+
+
+def test_an_arch_turning_cmc4_against_cmc5_is_flagged(arched):
+    """Real hands flex the 4th and 5th carpometacarpal joints together. A fitted arch whose ratio is negative
+    (Middle_flexion_trial0 calibrated on itself: -0.18, its ring and little fingers at rest) is no arch but a misfit
+    taken up, and the report says so on the ring's card; a rigid palm has no such check."""
+    from handtrack.calibration.checks import arch_checks
+    from handtrack.calibration.quality import card_of
+
+    model = arched[1].model
+    (check,) = arch_checks(model)
+    assert check.verdict == "pass" and check.value == model.arch.ratio > 0
+    (against,) = arch_checks(replace(model, arch=replace(model.arch, ratio=-0.18)))
+    assert against.verdict == "warn" and "against the 5th" in against.hint and card_of(against) == "ring"
+    assert arch_checks(replace(model, arch=None)) == []
