@@ -23,8 +23,9 @@ PIP/DIP only). A finger's lines are measured in its flexion plane (``marker_flex
 between two lines is not flexion); ``--all`` also prints both counts against the signed 3-D angle, and per
 trial the little MCP's range tracked without limits next to its marker-line range over the same frames and the
 median difference (the lines join skin markers, which sit dorsal of the joint centres, so their zero is not the
-model's), and the calibration report's SD of each finger's roll (a star where it warns). ``--smooth`` tracks with the smoother, as ``handtrack track --smooth`` does; ``--set NAME=VALUE`` sets
-a tracker option (a ``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``.
+model's), and the calibration report's SD of each finger's roll (a star where it warns). ``--smooth`` tracks with
+the smoother, as ``handtrack track --smooth`` does; ``--set NAME=VALUE`` sets a tracker option (a
+``TrackerOptions`` field), e.g. ``--set skin_slide_sd_mm=0``.
 
 ``--all`` calibrates each of the 18 trials on itself; with ``--placements`` the 18 are grouped by marker placement
 (the forearm markers' spacing, as above: 9 placements, several shared by more than one task; the digit markers'
