@@ -173,7 +173,7 @@ def test_a_short_axis_labels_fewer_values_and_a_long_one_as_pyqtgraph_does(qtbot
 
 def test_the_flags_row_keeps_its_name_clear_of_the_first_marker_groups_at_any_height(qtbot):
     """The flagged frames' row sits in a band above the markers kept FLAG_BAND_PX tall on screen: on a real
-    marker set (26 rows) at the tracking page's 100-odd px a one-row band had put "flags" on "arm" (4 px apart) and
+    marker set (26 rows) at the tracking page's 100-odd px a one-row band had put "flags" on "arm" (5 px apart) and
     cut it at the top. Its name is at least 12 px from the first group's and inside the plot, short or tall; the
     flags are drawn in its middle; without flags there is no such row."""
     from handtrack_app.views.dropout_view import FLAG_BAND_PX, DropoutRasterWidget
