@@ -285,15 +285,28 @@ def _marker_rms(ba: fit.BundleResult, labels: tuple[str, ...]) -> dict[str, floa
     return {lab: float(np.sqrt(np.nanmean(ba.residual_mm[:, k] ** 2))) for k, lab in enumerate(labels)}
 
 
+# Frame-to-frame jitter below this (mm SD per axis) is a trace smoothed by its capture software, not a marker's
+# noise: the real Qualisys exports read 0.004-0.007 mm (MarkerData.noise_sd_mm), the population simulator 0.2-0.8
+FILTERED_NOISE_MM = 0.05
+
+
 def _noise_notes(noise: float, trials: list[MarkerData], notes: list[str]) -> None:
     """Notes on the trials' marker noise (``_trial_noise``) and, if slower than the reference, their rate."""
     if not np.isfinite(noise):
         return
-    notes.append(
-        f"marker noise {noise:.2f} mm SD per axis (read from the trial's frame-to-frame jitter)"
-        + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
-           "they were calibrated at" if noise / NOISE_REF_MM >= 1.005 else "")  # not "widen 1.00x" at 0.401 mm
-    )  # fmt: skip
+    if noise < FILTERED_NOISE_MM:
+        notes.append(
+            f"the markers jitter {noise:.3f} mm SD per axis from frame to frame: the trial looks smoothed by its "
+            "capture software, so its marker noise cannot be read from it; the tracker keeps its reported SDs at "
+            f"the {NOISE_REF_MM} mm they were calibrated at, and a digit's misfit counts all of its markers' distance "
+            "from the model"
+        )
+    else:
+        notes.append(
+            f"marker noise {noise:.2f} mm SD per axis (read from the trial's frame-to-frame jitter)"
+            + (f": the tracker's reported SDs widen {noise / NOISE_REF_MM:.2f}x for it, over the {NOISE_REF_MM} mm "
+               "they were calibrated at" if noise / NOISE_REF_MM >= 1.005 else "")  # not "widen 1.00x" at 0.401 mm
+        )  # fmt: skip
     rate = min(tr.rate_hz for tr in trials)
     if rate < RATE_REF_HZ:
         notes.append(

@@ -613,3 +613,32 @@ def test_a_wrist_phase_finds_how_far_the_deviation_axis_lies_from_the_flexion_ax
             assert cal.model.wrist_dev_offset_mm == 0.0
             assert any(n.startswith("wrist with one centre") and "came out" in n for n in cal.report.notes)
             assert "deviation axis" not in trial_note
+
+
+def test_a_trial_smoothed_by_its_capture_software_is_said_to_be_so_not_given_a_noise():
+    """A real Qualisys export jitters 0.004-0.007 mm from frame to frame: its software smoothed it, so that is no
+    marker noise, and the report says so instead of "marker noise 0.01 mm". A raw simulated trial reads its noise
+    (0.4 mm); the same trial through a 9-frame moving average jitters 0.03 mm and is called smoothed; the note on a
+    slow capture rate stays either way."""
+    from pathlib import Path
+
+    from scipy.ndimage import uniform_filter1d
+
+    from handtrack.calibration.calibrate import FILTERED_NOISE_MM, _noise_notes, _trial_noise
+    from handtrack.io import read_trial
+    from handtrack.io.labels import load_label_map
+
+    root = Path(__file__).resolve().parents[2]
+    real = read_trial(root / "tests" / "data" / "realdata" / "qualisys-hand-flexion" / "Pinky_flexion_trial0.csv")
+    real = real.select(label_map=load_label_map(root / "resources" / "label_maps" / "qualisys-ganguly-2021.json"))
+    _, raw, _, _ = calibration_case(11, duration_s=5, occlusion=0.0)
+    smooth = MarkerData(raw.labels, raw.rate_hz, uniform_filter1d(raw.points, 9, axis=0), "smoothed")
+    slow = smooth.decimated(2)  # 60 Hz
+    for trial, smoothed in ((real, True), (raw, False), (smooth, True), (slow, True)):
+        notes: list[str] = []
+        noise = _trial_noise([trial])
+        _noise_notes(noise, [trial], notes)
+        assert (noise < FILTERED_NOISE_MM) == smoothed, (trial.source, noise)
+        assert any("looks smoothed by its capture software" in n for n in notes) == smoothed, notes
+        assert any(n.startswith("marker noise 0.40 mm") for n in notes) == (trial is raw), notes
+        assert any(n.startswith("captured at 60 Hz") for n in notes) == (trial is slow), notes
