@@ -48,6 +48,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from handtrack.calibration.calibrate import UNCONVERGED_NOTE, calibrate  # noqa: E402
+from handtrack.calibration.checks import reported_rolls  # noqa: E402
+from handtrack.calibration.quality import QualityReport  # noqa: E402
 from handtrack.calibration.thickness import with_estimated_thicknesses  # noqa: E402
 from handtrack.geometry.rigid import marker_flexion_deg  # noqa: E402
 from handtrack.geometry.rootframe import placement_groups  # noqa: E402
@@ -239,10 +241,9 @@ def placement_models(files: list[Path], hand: str, grouped: bool = False) -> tup
 
 
 def roll_sds(model) -> str:
-    """The calibration report's roll SD per finger (its ``<finger> axes' roll uncertainty`` checks), a star on a warning."""
-    checks = model.meta.get("quality", {}).get("checks", ())
-    return " ".join(f"{c['item'][0].upper()} {c['value']:.2f}{'*' if c['verdict'] != 'pass' else ''}"
-                    for c in checks if c["item"].endswith("axes' roll uncertainty"))  # fmt: skip
+    """The calibration report's roll SD per finger (``checks.reported_rolls``), a star on a warning."""
+    rolls = reported_rolls(QualityReport.from_dict(model.meta.get("quality", {})).checks)
+    return " ".join(f"{n[0].upper()} {c.value:.2f}{'*' if c.verdict != 'pass' else ''}" for n, c in rolls.items())
 
 
 def summary_of_all(hand: str, only: str = "", scheme: str = "full", smooth: bool = False, grouped: bool = False) -> int:

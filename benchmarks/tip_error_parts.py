@@ -37,6 +37,7 @@ def evaluate(seed: int, hand: str, noise_mm: float) -> list[dict]:
     from scipy.spatial.transform import Rotation
 
     from handtrack.calibration.calibrate import calibrate
+    from handtrack.calibration.checks import reported_rolls
     from handtrack.calibration.subject import Subject
     from handtrack.io import read_trial
     from handtrack.io.results import read_positions_csv
@@ -55,8 +56,7 @@ def evaluate(seed: int, hand: str, noise_mm: float) -> list[dict]:
         simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, noise_mm=noise_mm)
         cal = calibrate(Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select()])
         model = cal.model
-        # the report's roll SD per finger (the fit's own, quality check "<finger> axes' roll uncertainty")
-        reported = {c.item.split()[0]: c.value for c in cal.report.checks if c.item.endswith("axes' roll uncertainty")}
+        reported = {n: c.value for n, c in reported_rolls(cal.report.checks).items()}  # the report's roll SDs
         true = HandModel.load(out / "truth" / "model.json")
         pos = read_positions_csv(out / "truth" / "grasp_positions.csv")
         est = track(model, read_trial(out / "grasp.c3d").select()).positions(model)

@@ -283,6 +283,12 @@ def offset_checks(model) -> list[Check]:
 # fingertip error being 1.3 mm in all. The SD is the fit's own (its information matrix, frames taken as
 # independent), which on simulated hands covers the true roll error (``benchmarks/tip_error_parts.py``).
 ROLL_PASS_DEG = 0.6
+ROLL_ITEM = "axes' roll uncertainty"  # the check's item after the finger's name
+
+
+def reported_rolls(checks) -> dict[str, Check]:
+    """The report's roll checks (``roll_checks``) by finger name, from a report's ``checks``."""
+    return {c.item.split()[0]: c for c in checks if c.item.endswith(ROLL_ITEM)}
 
 
 def roll_checks(roll_sd_deg: dict[str, float], model) -> list[Check]:
@@ -299,7 +305,7 @@ def roll_checks(roll_sd_deg: dict[str, float], model) -> list[Check]:
             hint += (f": the trial shows little of how the {name}'s flexion axes turn about its length"
                      + (" (the palm arch's oblique axis takes up part of it)" if arch else "")
                      + f"; curl the {name} at all three joints in the calibration trial")  # fmt: skip
-        checks.append(Check("model", f"{name} axes' roll uncertainty", sd, "deg", v, hint))
+        checks.append(Check("model", f"{name} {ROLL_ITEM}", sd, "deg", v, hint))
     return checks
 
 

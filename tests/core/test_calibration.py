@@ -107,8 +107,10 @@ def test_good_trial_passes(calibrated):
 
 
 def _roll_sd(report) -> dict[str, float]:
-    """The report's roll SD per finger name (its ``<finger> axes' roll uncertainty`` checks)."""
-    return {c.item.split()[0]: c.value for c in report.checks if c.item.endswith("axes' roll uncertainty")}
+    """The report's roll SD per finger name (``checks.reported_rolls``)."""
+    from handtrack.calibration.checks import reported_rolls
+
+    return {n: c.value for n, c in reported_rolls(report.checks).items()}
 
 
 def test_each_fingers_roll_is_reported_with_an_sd_that_covers_its_true_error(calibrated):
