@@ -116,16 +116,24 @@ class MainWindow(QMainWindow):
         self.session_page.notes.blockSignals(True)
         self.session_page.notes.setPlainText(self.state.notes)
         self.session_page.notes.blockSignals(False)
+        self.calibration_page.clear()  # the previous session's trials, fit and subject are another subject's
+        self.subject_page.clear_subject()
         if session.subject is not None:
             self.subject_page.set_subject(session.subject)
             self.calibration_page.set_subject(session.subject)
         elif session.subject_error:
             self.statusBar().showMessage(session.subject_error)
         cal = [t for t in session.trials if t.stem.lower().startswith("calibration")]
-        chosen = [Path(p) for p in (self.state.calibration_trials or [])] or cal
-        if chosen and chosen[0].exists():
-            self.calibration_page.load_trial(chosen[0])
+        # the trials of the accepted model, or else the first calibration file: the others (a retake, a recording
+        # recovered after a crash) are the operator's to add, never fitted unasked
+        chosen = [Path(p) for p in (self.state.calibration_trials or [])] or cal[:1]
+        others = [p.name for p in cal if p not in chosen]
+        gone = [p for p in chosen if not p.exists()]
+        if len(gone) < len(chosen):  # the calibration's trials (those still there; a missing one is said below)
+            self.calibration_page.load_trials([p for p in chosen if p.exists()])
         self.tracking_page.clear()  # the previous session's trials and model are another subject's
+        self.live_page.forget_model()
+        self.model = None
         self.tracking_page.add_trials([str(t) for t in session.trials if t not in chosen])
         if session.model_path is not None:
             try:
@@ -138,6 +146,14 @@ class MainWindow(QMainWindow):
         app_settings.remember_session(str(session.path))
         self.session_page.refresh_recent()
         self.statusBar().showMessage(f"Opened {session.path}")
+        if others:
+            self.statusBar().showMessage(
+                f"Opened {session.path}; other calibration files here: {', '.join(others)} (Add trial… fits them too)"
+            )
+        if gone:
+            self.statusBar().showMessage(
+                f"Opened {session.path}; calibration trial(s) no longer there: {', '.join(str(p) for p in gone)}"
+            )
         if recovered:
             self.recovery_notice = QMessageBox(
                 QMessageBox.Icon.Information, "Recording recovered", "\n".join(recovered), parent=self
@@ -205,8 +221,8 @@ class MainWindow(QMainWindow):
         self.model = model
         self.tracking_page.set_model(model)
         self.live_page.set_model(model)
-        if self.calibration_page.trial is not None:
-            self.state.calibration_trials = [self.calibration_page.trial.source]
+        if self.calibration_page.trials:
+            self.state.calibration_trials = [t.source for t in self.calibration_page.trials]
         self._autosave()
         self.statusBar().showMessage(f"Model accepted and saved to {self.session.path / 'MODEL.json'}")
         self.go_to("tracking")

@@ -2,7 +2,8 @@
 
 Run (needs a display; under CI-like machines use Xvfb):
     xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python scripts/screenshots.py [OUTDIR]
-Writes step1_session.png ... step5_live.png and real_qualisys_calibration.png (default OUTDIR: resources/screenshots).
+Writes step1_session.png ... step5_live.png, real_qualisys_calibration.png and real_qualisys_placement.png (default
+OUTDIR: resources/screenshots).
 The whole screen is grabbed, so the VTK (OpenGL) view is captured too.
 """
 
@@ -58,6 +59,7 @@ def _arched_session(folder: Path) -> None:
 
 REAL_TRIAL = ROOT / "tests" / "data" / "realdata" / "qualisys-hand-flexion" / "Middle_flexion_trial0.csv"
 QUALISYS_MAP = ROOT / "resources" / "label_maps" / "qualisys-ganguly-2021.json"
+PLACEMENT_TRIALS = [REAL_TRIAL.with_name(f"{n}_flexion_trial0.csv") for n in ("Index", "Pinky", "Ring")]
 
 
 def _real_subject(window: MainWindow) -> None:
@@ -175,6 +177,11 @@ def main() -> None:
     later(100, lambda: window.calibration_page.run())
     later(calibrated, lambda: None)
     later(1500, lambda: shoot("real_qualisys_calibration.png"))  # the 3-D view draws the model a moment later
+    # three trials of one marker placement (index, little and ring flexion), calibrated together as a lab would
+    later(100, lambda: window.calibration_page.load_trials(PLACEMENT_TRIALS))
+    later(100, lambda: window.calibration_page.run())
+    later(calibrated, lambda: window.calibration_page.shown_box.setCurrentIndex(1))
+    later(1500, lambda: shoot("real_qualisys_placement.png"))
     later(500, lambda: app.quit())
 
     def run(k=0):

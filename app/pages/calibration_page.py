@@ -1,4 +1,7 @@
-"""Calibration: load the trial, see its dropout, fit the model off the GUI thread, review, accept."""
+"""Calibration: load the trial(s), see their dropout, fit the model off the GUI thread, review, accept.
+
+A marker placement is calibrated once, on one trial or on several (say one per digit, as some labs record it):
+the model is fitted on all of them together, as ``handtrack calibrate SUBJECT MODEL T1 T2 ...`` does."""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QFont, QPageSize, QPainter, QPdfWriter
 from PySide6.QtWidgets import (
+    QComboBox,
     QFileDialog,
     QFrame,
     QHBoxLayout,
@@ -47,13 +51,25 @@ class CalibrationPage(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.subject = None
-        self.trial: MarkerData | None = None
+        self.trials: list[MarkerData] = []  # the placement's calibration trials, fitted together
+        self.trial: MarkerData | None = None  # the one of them shown (dropout raster, 3-D view)
         self.result: CalibrationResult | None = None
         self.job: Job | None = None
         layout = QVBoxLayout(self)
         row = QHBoxLayout()
-        self.load_button = QPushButton("Load calibration trial…")
+        self.load_button = QPushButton("Load calibration trial(s)…")
+        self.load_button.setToolTip(
+            "One trial, or several of one marker placement (select them together): the model is fitted on all"
+        )
         self.load_button.clicked.connect(self._choose)
+        self.add_button = QPushButton("Add trial…")
+        self.add_button.setToolTip("Add another trial of the same marker placement to the calibration")
+        self.add_button.setEnabled(False)
+        self.add_button.clicked.connect(self._choose_more)
+        self.shown_box = QComboBox()  # which of several trials the raster and the 3-D view show
+        self.shown_box.setToolTip("The trial shown in the dropout raster and the 3-D view")
+        self.shown_box.setVisible(False)
+        self.shown_box.currentIndexChanged.connect(self._show_trial)
         self.live_button = QPushButton("Record live…")
         self.live_button.setToolTip("Record the calibration trial from a motion-capture stream (LSL)")
         self.live_button.setEnabled(False)
@@ -71,13 +87,21 @@ class CalibrationPage(QWidget):
         self.report_button = QPushButton("Export report…")
         self.report_button.setEnabled(False)
         self.report_button.clicked.connect(self._choose_report)
-        for w in (self.load_button, self.live_button, self.trial_label):
+        for w in (self.load_button, self.add_button, self.live_button):
             row.addWidget(w)
         row.addStretch(1)
         row.addWidget(self.run_button)
         row.addWidget(self.report_button)
         row.addWidget(self.accept_button)
         layout.addLayout(row)
+        # the trial(s): which one is shown (of several), and what they are; a long name wraps, never widens the page
+        trials_row = QHBoxLayout()
+        self.shown_box.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+        self.shown_box.setMinimumContentsLength(28)
+        self.trial_label.setWordWrap(True)
+        trials_row.addWidget(self.shown_box)
+        trials_row.addWidget(self.trial_label, 1)
+        layout.addLayout(trials_row)
         self.verdict_label = QLabel("")
         self.verdict_label.setStyleSheet("font-size: 14pt; font-weight: 600;")
         layout.addWidget(self.verdict_label)
@@ -141,6 +165,24 @@ class CalibrationPage(QWidget):
         split.setSizes([160, 600])
         layout.addWidget(split, 1)
 
+    def clear(self) -> None:
+        """Forget the trials, the fit and the subject (another session is opened)."""
+        self.play_button.setChecked(False)
+        self.trials, self.trial, self.result, self.subject = [], None, None, None
+        self.trial_label.setText("No trial loaded")
+        self.verdict_label.setText("")
+        self.verdict_label.setStyleSheet("font-size: 14pt; font-weight: 600;")
+        for b in (self.run_button, self.accept_button, self.report_button, self.add_button, self.scrubber):
+            b.setEnabled(False)
+        self.shown_box.clear()
+        self.shown_box.setVisible(False)
+        self.table.setRowCount(0)
+        self.cards.set_report(QualityReport(()))
+        self.forced_label.setText("")
+        self.notes_label.setText("")
+        self.raster.reset()
+        self.view.show_nothing()
+
     def set_subject(self, subject) -> None:
         self.subject = subject
         self.run_button.setEnabled(self.trial is not None and subject is not None)
@@ -165,20 +207,45 @@ class CalibrationPage(QWidget):
             self.live_dialog.close()
 
     def _choose(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Calibration trial", "", TRIAL_FILTER)
-        if path:
-            self.load_trial(path)
+        paths, _ = QFileDialog.getOpenFileNames(self, "Calibration trial(s)", "", TRIAL_FILTER)
+        if paths:
+            self.load_trials(paths)
+
+    def _choose_more(self) -> None:
+        paths, _ = QFileDialog.getOpenFileNames(self, "Add calibration trial(s)", "", TRIAL_FILTER)
+        if paths:
+            self.load_trials(paths, add=True)
 
     def load_trial(self, path: str | Path) -> bool:
-        try:
-            trial = read_trial(path).select(label_map=self.label_map)
-        except ValueError as exc:
-            QMessageBox.warning(
-                self, "Cannot use this trial", f"{exc}\n\nChoose another file, or check its marker labels."
-            )
-            return False
-        self.trial = trial
-        if self.result is not None:  # the previous fit belongs to another trial: review it no longer
+        """Calibrate from this one trial (replacing those loaded)."""
+        return self.load_trials([path])
+
+    def load_trials(self, paths, add: bool = False) -> bool:
+        """Calibrate from these trials (``add``: and those already loaded), fitted together: one marker placement.
+        A file that cannot be read is named in a message and nothing changes: the trials loaded before stay."""
+        read = list(self.trials) if add else []
+        seen = {Path(t.source).resolve() for t in read}
+        for path in paths:
+            if Path(path).resolve() in seen:  # each file once, however its path is written
+                continue
+            seen.add(Path(path).resolve())
+            try:
+                trial = read_trial(path).select(label_map=self.label_map)
+                if read and trial.labels != read[0].labels:
+                    raise ValueError(
+                        f"{trial.source}: its markers differ from {read[0].source}'s; the trials calibrated together "
+                        "must share one marker set"
+                    )
+            except ValueError as exc:
+                QMessageBox.warning(
+                    self, "Cannot use this trial", f"{exc}\n\nChoose another file, or check its marker labels."
+                )
+                return False
+            read.append(trial)
+        if not read or (add and len(read) == len(self.trials)):
+            return bool(read)
+        self.trials = read
+        if self.result is not None:  # the previous fit belongs to other trials: review it no longer
             self.result = None
             self.verdict_label.setText("New trial loaded: calibrate again")
             self.verdict_label.setStyleSheet("font-size: 14pt; font-weight: 600;")
@@ -188,25 +255,59 @@ class CalibrationPage(QWidget):
             self.cards.set_report(QualityReport(()))
             self.forced_label.setText("")
             self.notes_label.setText("")
-        notes = "".join(f"\nNote: {n.split(': ', 1)[-1]}" for n in trial.notices)  # e.g. a forearm marker not exported
-        self.trial_label.setText(
-            f"{Path(path).name}: {trial.n_frames} frames, {trial.duration_s:.1f} s at {trial.rate_hz:g} Hz{notes}"
-        )
-        self.raster.set_visibility(trial.visible(), trial.rate_hz, labels=trial.labels)
-        self.scrubber.setRange(0, trial.n_frames - 1)
-        self.scrubber.setEnabled(True)
-        self.view.reframe()  # a new trial: its hand may lie anywhere in the lab
-        self._show_frame(0)
+        self.trial_label.setText(self._trials_text())
+        self.shown_box.blockSignals(True)
+        self.shown_box.clear()
+        self.shown_box.addItems([f"{Path(t.source).name} ({t.n_frames} frames)" for t in read])
+        self.shown_box.setCurrentIndex(0)
+        self.shown_box.blockSignals(False)
+        self.shown_box.setVisible(len(read) > 1)
+        self.add_button.setEnabled(True)
+        self._show_trial(0)
         self.run_button.setEnabled(self.subject is not None)
         return True
 
-    def run(self) -> None:
-        if self.trial is None or self.subject is None:
+    def _trials_text(self) -> str:
+        """One trial: its name, frames, length and rate; several: how many and their frames in all. Then the trials'
+        notices (e.g. a forearm marker not exported), each with its trial's name when there are several."""
+        ts = self.trials
+        if len(ts) == 1:
+            t = ts[0]
+            text = f"{Path(t.source).name}: {t.n_frames} frames, {t.duration_s:.1f} s at {t.rate_hz:g} Hz"
+        else:
+            text = f"{len(ts)} trials fitted together: {sum(t.n_frames for t in ts)} frames, "
+            text += f"{sum(t.duration_s for t in ts):.1f} s"
+        for t in ts:
+            where = f"{Path(t.source).name}: " if len(ts) > 1 else ""
+            text += "".join(f"\nNote: {where}{n.split(': ', 1)[-1]}" for n in t.notices)
+        return text
+
+    def _show_trial(self, k: int) -> None:
+        """Show trial ``k`` of those loaded in the dropout raster and the 3-D view."""
+        if not 0 <= k < len(self.trials):
             return
-        subject, trial = self.subject, self.trial
+        trial = self.trial = self.trials[k]
+        self.raster.set_visibility(trial.visible(), trial.rate_hz, labels=trial.labels)
+        self.scrubber.blockSignals(True)
+        self.scrubber.setRange(0, trial.n_frames - 1)
+        self.scrubber.setValue(0)
+        self.scrubber.blockSignals(False)
+        self.scrubber.setEnabled(True)
+        self.view.reframe()  # a new trial: its hand may lie anywhere in the lab
+        self._show_frame(0)
+
+    def _first_frame(self) -> int:
+        """The shown trial's first frame among the trials' frames as calibration concatenated them."""
+        k = next(i for i, t in enumerate(self.trials) if t is self.trial)
+        return sum(t.n_frames for t in self.trials[:k])
+
+    def run(self) -> None:
+        if not self.trials or self.subject is None:
+            return
+        subject, trials = self.subject, list(self.trials)
         self.run_button.setEnabled(False)
-        self.verdict_label.setText("Calibrating…")
-        self.job = Job(lambda progress, stop: calibrate(subject, [trial]), self)
+        self.verdict_label.setText("Calibrating…" if len(trials) == 1 else f"Calibrating on {len(trials)} trials…")
+        self.job = Job(lambda progress, stop: calibrate(subject, trials), self)
         self.job.jobFinished.connect(self._finished)
         self.job.jobFailed.connect(self._failed)
         self.job.start()
@@ -243,9 +344,11 @@ class CalibrationPage(QWidget):
         if self.trial is None:
             return
         joints = predicted = None
-        if self.result is not None:
-            fi = self.result.frame_index
-            k = int(np.argmin(np.abs(fi - frame)))  # the nearest frame the model was fitted on
+        first = self._first_frame() if self.result is not None else 0
+        fi = self.result.frame_index - first if self.result is not None else np.zeros(0, int)
+        mine = np.flatnonzero((fi >= 0) & (fi < self.trial.n_frames))  # the fitted frames of the trial shown
+        if len(mine):
+            k = int(mine[np.argmin(np.abs(fi[mine] - frame))])  # the nearest frame the model was fitted on
             kin = HandKinematics(self.result.model)
             q = root_from_markers(kin, np.nan_to_num(self.trial.points[fi[k]]), self.trial.visible()[fi[k]])
             angles = self.result.angles_rad[k]  # 23, or 24 with the palm arch

@@ -160,6 +160,14 @@ class LivePage(QWidget):
         if self.state == "idle":
             self.status.setText(f"Model ready ({model.hand} hand): pick the stream and press Start live tracking.")
 
+    def forget_model(self) -> None:
+        """Another session is opened: its subject is not tracked with the last one's model (a live run still going
+        keeps the model it started with until it stops)."""
+        if self.state in ("starting", "running", "stopping"):
+            return
+        self.model = self.kin = None
+        self.status.setText("No model yet: accept a calibrated model on the calibration step first.")
+
     def set_folder(self, folder: str | Path) -> None:
         self.folder = Path(folder)
 

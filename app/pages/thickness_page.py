@@ -131,6 +131,16 @@ class ThicknessPage(QWidget):
                 edit.setEnabled(not on)
         self.validate()
 
+    def clear_subject(self) -> None:
+        """Empty what belongs to one subject (ID, thicknesses, the estimate box) when another session is opened, so
+        that no caliper reading of the last subject is saved as this one's; the bracelet and marker height, which
+        belong to the lab's kit, stay."""
+        self.subject_edit.clear()
+        self.estimate_box.setChecked(False)
+        for lab in THICKNESS_LABELS:
+            self.fields[lab].clear()
+        self.validate()
+
     def set_subject(self, subject: Subject) -> None:
         self.estimate_box.setChecked(bool(estimated_labels(subject)))
         self.subject_edit.setText(subject.subject)

@@ -99,6 +99,12 @@ class DropoutRasterWidget(pg.PlotWidget):
         self.rows = visible.shape[1]
         self._place_band()
 
+    def reset(self) -> None:
+        """No trial: an empty raster. (Not ``clear``: PlotWidget binds that name to its PlotItem's, which takes the
+        raster's items off the plot.)"""
+        self.image.clear()
+        self.set_flags(np.zeros(0))
+
     def set_flags(self, times_s: np.ndarray) -> None:
         """Mark flagged frames (re-initialised or misfitting digits) in a row above the markers (none: no row)."""
         self.flag_times = np.asarray(times_s, dtype=float)

@@ -158,6 +158,18 @@ class HandViewWidget(QVTKRenderWindowInteractor):
         camera the operator turned stays while frames of one trial are shown."""
         self._framed = False
 
+    def show_nothing(self) -> None:
+        """Show nothing (no trial loaded); the next frame shown frames the camera anew."""
+        self._last = None
+        for glyph in (self._marker_glyph, self._joint_glyph):
+            glyph.SetInputData(vtkPolyData())
+        self._tube.SetInputData(vtkPolyData())
+        self._planes_poly.ShallowCopy(vtkPolyData())
+        for a in self._label_actors:
+            a.SetVisibility(False)
+        self.reframe()
+        self.GetRenderWindow().Render()
+
     def show_frame(self, markers: np.ndarray, joints: np.ndarray | None = None, predicted: np.ndarray | None = None):
         self._last = (markers, joints, predicted)
         seen = np.isfinite(markers).all(axis=1)
@@ -322,6 +334,9 @@ class HandViewPanel(QWidget):
 
     def reframe(self) -> None:
         self.view.reframe()
+
+    def show_nothing(self) -> None:
+        self.view.show_nothing()
 
     def show_frame(self, markers, joints=None, predicted=None) -> None:
         self.view.show_frame(markers, joints, predicted)

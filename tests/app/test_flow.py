@@ -221,8 +221,44 @@ def test_cancel_mid_batch(qtbot, session, no_dialogs):
     assert not no_dialogs  # cancelling is not an error dialog
 
 
-def test_reopening_restores_the_session(qtbot, session, no_dialogs):
-    window = _calibrated_window(qtbot, session)
+def _split_calibration(session: Path) -> tuple[Path, Path]:
+    """The session's calibration trial as two files of one marker placement (its first and second halves), as a lab
+    records one trial per digit: the session's calibration trials are then both."""
+    from handtrack.io import read_trial, write_trial
+    from handtrack.io.markerdata import MarkerData
+
+    whole = read_trial(session / "calibration.c3d")
+    (session / "calibration.c3d").unlink()
+    half = whole.n_frames // 2 + 123  # unequal halves: a frame offset mistaken for the other's shows
+    parts = session / "calibration_a.c3d", session / "calibration_b.c3d"
+    for path, points in zip(parts, (whole.points[:half], whole.points[half:])):
+        write_trial(MarkerData(whole.labels, whole.rate_hz, points, str(path)), path)
+    return parts
+
+
+def test_reopening_restores_the_session_with_a_placement_calibrated_on_two_trials(qtbot, session, no_dialogs):
+    first, second = _split_calibration(session)
+    shutil.copy(SAMPLE / "subject.json", session / "subject.json")
+    window = MainWindow(session)
+    qtbot.addWidget(window)
+    cal = window.calibration_page
+    assert [Path(t.source).name for t in cal.trials] == [first.name]  # the first; the other is the operator's to add
+    assert second.name in window.statusBar().currentMessage() and cal.shown_box.isHidden()
+    assert cal.load_trials([second], add=True)
+    assert [Path(t.source).name for t in cal.trials] == [first.name, second.name]
+    assert cal.shown_box.count() == 2 and not cal.shown_box.isHidden() and "2 trials" in cal.trial_label.text()
+    with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as sig:
+        cal.run()
+    result = sig.args[0]
+    n1 = cal.trials[0].n_frames
+    assert result.model.meta["trials"] == [str(first), str(second)]  # fitted on both, as `calibrate A B` is
+    assert (result.frame_index < n1).any() and (result.frame_index >= n1).any()
+    cal.shown_box.setCurrentIndex(1)  # the second trial in the 3-D view: its own frames' fitted angles
+    assert cal.trial is cal.trials[1] and cal.scrubber.maximum() == cal.trials[1].n_frames - 1
+    cal.scrubber.setValue(400)
+    markers, joints, predicted = cal.view.view._last
+    assert joints is not None and np.nanmedian(np.linalg.norm(markers - predicted, axis=1)) < 1.5
+    assert cal.accept()
     window.session_page.operator.setText("MS")
     window.session_page.operator.editingFinished.emit()
     window.close()
@@ -233,6 +269,13 @@ def test_reopening_restores_the_session(qtbot, session, no_dialogs):
     assert again.subject_page.subject_edit.text() == "SIM01"
     assert again.session_page.operator.text() == "MS"
     assert again.windowTitle().endswith("SIM01")
+    assert [t.source for t in again.calibration_page.trials] == [str(first), str(second)]  # the model's trials
+    assert again.tracking_page.files.count() == 1  # neither is offered for tracking: pinch only
+    # a trial of another marker set is refused by name, and the two stay
+    other = session / "other.csv"
+    other.write_text("frame,time,A_x,A_y,A_z\n0,0,1,2,3\n1,0.01,1,2,3\n")
+    assert not again.calibration_page.load_trials([other], add=True)
+    assert "other.csv" in no_dialogs[-1] and len(again.calibration_page.trials) == 2
 
 
 def test_calibration_report_export(qtbot, session, tmp_path, no_dialogs):

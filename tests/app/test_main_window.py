@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import shutil
 
+from handtrack.model.layout import THICKNESS_LABELS
 from handtrack_app import settings as app_settings
 from handtrack_app.main_window import MainWindow
 from tests.conftest import SAMPLE
@@ -50,3 +51,22 @@ def test_opening_another_session_forgets_the_previous_trials_and_model(qtbot, tm
     listed = [window.tracking_page.files.item(i).text() for i in range(window.tracking_page.files.count())]
     assert listed == [str((second / "pinch.c3d").resolve())]
     assert window.tracking_page.model is None and not window.tracking_page.results
+    # nor may its calibration trial, caliper readings or model live on in a new, empty session
+    model = HandModel.load(SAMPLE / "truth" / "model.json")
+    window.live_page.set_model(model)
+    window.model = model
+    assert window.calibration_page.trial is not None and window.subject_page.fields["I_PIP"].text() != ""
+    bracelet = window.subject_page.fields["bracelet_length"].text()
+    window.open_session(tmp_path / "third")
+    cal = window.calibration_page
+    assert cal.trials == [] and cal.trial is None and cal.subject is None and not cal.run_button.isEnabled()
+    assert window.subject_page.subject_edit.text() == ""
+    assert all(window.subject_page.fields[lab].text() == "" for lab in THICKNESS_LABELS)
+    assert not window.subject_page.save_button.isEnabled()
+    assert window.subject_page.fields["bracelet_length"].text() == bracelet  # the lab's kit, not the subject
+    assert window.live_page.model is None and window.model is None
+    # and the emptied page shows the next trial: its dropout raster on the plot, over the trial's length
+    assert cal.load_trial(SAMPLE / "calibration.c3d")
+    assert cal.raster.image in cal.raster.getPlotItem().items
+    shown = cal.raster.image.mapRectToParent(cal.raster.image.boundingRect())
+    assert abs(shown.width() - cal.trial.duration_s) < 0.01 and shown.height() == len(cal.trial.labels)
