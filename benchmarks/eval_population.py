@@ -2,7 +2,7 @@
 and the spread, never one seed.
 
 Run: .venv/bin/python benchmarks/eval_population.py [N_SUBJECTS] [--no-limits] [--arch] [--scheme S] [--tips-first]
-[--noise MM] [--rate-step K] [--soft-tissue S] [--along-mm A] [--first-seed S] [--workers K] [--set NAME=VALUE ...] [--trials T ...] (default 20 subjects, seeds 0-19,
+[--family sample] [--noise MM] [--rate-step K] [--soft-tissue S] [--along-mm A] [--first-seed S] [--workers K] [--set NAME=VALUE ...] [--trials T ...] (default 20 subjects, seeds 0-19,
 markers with 0.4 mm of noise; ``--rate-step K``: every Kth frame of every trial, the calibration's too, as a camera at 120 / K Hz;
 ``--scheme cascade``: the paper's four filters instead of the default one; ``--tips-first``: occlusions as a
 real grasping recording loses markers, mostly fingertips in longer gaps, instead of evenly over the digit markers;
@@ -68,6 +68,7 @@ def evaluate(
     along_mm: float = 0.0,
     overrides: tuple = (),
     trials: tuple = ("pinch", "grasp"),
+    family: str = "population",
 ) -> dict:
     from handtrack.calibration.calibrate import calibrate
     from handtrack.calibration.subject import Subject
@@ -84,9 +85,14 @@ def evaluate(
     out_row: dict = {"seed": seed, "hand": hand}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first,
-                         noise_mm=noise_mm, soft_tissue=soft_tissue, along_mm=along_mm,
-                         flexion="flexion" in trials)  # fmt: skip
+        if family == "sample":  # the bundled sample's narrower simulator: 0.3 mm offsets in all three axes
+            simulate_session(
+                out, seed, hand=hand, tips_first=tips_first, noise_mm=noise_mm, flexion="flexion" in trials
+            )
+        else:
+            simulate_session(out, seed, hand=hand, offset_mm=OFFSET_MM, population=True, arch=arch, tips_first=tips_first,
+                             noise_mm=noise_mm, soft_tissue=soft_tissue, along_mm=along_mm,
+                             flexion="flexion" in trials)  # fmt: skip
         cal = calibrate(
             Subject.load(out / "subject.json"), [read_trial(out / "calibration.c3d").select().decimated(step)]
         )
@@ -186,16 +192,17 @@ def main(
     along_mm: float = 0.0,
     overrides: tuple = (),
     trials: tuple = ("pinch", "grasp"),
+    family: str = "population",
 ) -> None:
     seeds = range(first_seed, first_seed + n)
     jobs = [
-        (s, h, limits, arch, scheme, tips_first, noise_mm, step, soft_tissue, along_mm, overrides, trials)
+        (s, h, limits, arch, scheme, tips_first, noise_mm, step, soft_tissue, along_mm, overrides, trials, family)
         for s in seeds
         for h in ("right", "left")
     ]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(evaluate, *zip(*jobs)))
-    print(f"{len(rows)} subject-hands (seeds {seeds[0]}-{seeds[-1]}, right and left), joint limits "
+    print(f"{len(rows)} subject-hands (seeds {seeds[0]}-{seeds[-1]}, right and left, the {family} simulator), joint limits "
           f"{'on' if limits else 'off'}, palm {'arching' if arch else 'rigid'}, filter layout {scheme}, "
           f"occlusions {'tips first' if tips_first else 'even'}, marker noise {noise_mm:g} mm, "
           f"capture {120 / step:g} Hz, soft tissue {soft_tissue:g}, joint markers off their joints {along_mm:g} mm SD"
@@ -311,6 +318,12 @@ if __name__ == "__main__":
         choices=["pinch", "grasp", "flexion"],
         help="which trials to track; flexion: each finger flexed in turn at the real flexion trials' speed",
     )
+    ap.add_argument(
+        "--family",
+        default="population",
+        choices=["population", "sample"],
+        help="the subjects' simulator: the population's (default), or the bundled sample's narrower one",
+    )
     from eval_realdata import add_set_argument, option_overrides
 
     add_set_argument(ap)
@@ -330,4 +343,5 @@ if __name__ == "__main__":
         a.along_mm,
         tuple(option_overrides(a.set).items()),
         tuple(a.trials),
+        a.family,
     )
