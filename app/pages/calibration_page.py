@@ -166,7 +166,13 @@ class CalibrationPage(QWidget):
         layout.addWidget(split, 1)
 
     def clear(self) -> None:
-        """Forget the trials, the fit and the subject (another session is opened)."""
+        """Forget the trials, the fit and the subject (another session is opened). A calibration still running is
+        left to finish unseen: its model is the last session's subject's."""
+        if self.job is not None:
+            for signal in (self.job.jobFinished, self.job.jobFailed):
+                signal.disconnect()
+            self.job = None
+        self._set_busy(False)
         self.play_button.setChecked(False)
         self.trials, self.trial, self.result, self.subject = [], None, None, None
         self.trial_label.setText("No trial loaded")
@@ -185,7 +191,7 @@ class CalibrationPage(QWidget):
 
     def set_subject(self, subject) -> None:
         self.subject = subject
-        self.run_button.setEnabled(self.trial is not None and subject is not None)
+        self.run_button.setEnabled(self.trial is not None and subject is not None and self.job is None)
 
     def set_folder(self, folder: str | Path) -> None:
         """The session folder: live recordings are saved there."""
@@ -305,16 +311,24 @@ class CalibrationPage(QWidget):
         if not self.trials or self.subject is None:
             return
         subject, trials = self.subject, list(self.trials)
-        self.run_button.setEnabled(False)
+        self._set_busy(True)
         self.verdict_label.setText("Calibrating…" if len(trials) == 1 else f"Calibrating on {len(trials)} trials…")
         self.job = Job(lambda progress, stop: calibrate(subject, trials), self)
         self.job.jobFinished.connect(self._finished)
         self.job.jobFailed.connect(self._failed)
         self.job.start()
 
+    def _set_busy(self, busy: bool) -> None:
+        """While a calibration runs, its trials stay as they are (its frames are theirs): no load, add or fit."""
+        self.run_button.setEnabled(not busy and bool(self.trials) and self.subject is not None)
+        self.load_button.setEnabled(not busy)
+        self.add_button.setEnabled(not busy and bool(self.trials))
+        self.live_button.setEnabled(not busy and self.folder is not None)
+
     def _finished(self, result: CalibrationResult) -> None:
         self.result = result
-        self.run_button.setEnabled(True)
+        self.job = None
+        self._set_busy(False)
         self.table.set_report(result.report)
         self.cards.set_report(result.report)
         self.notes_label.setText("\n".join(f"• {n[0].upper()}{n[1:]}" for n in result.report.notes))
@@ -334,7 +348,8 @@ class CalibrationPage(QWidget):
         self.calibrationFinished.emit(result)
 
     def _failed(self, message: str) -> None:
-        self.run_button.setEnabled(True)
+        self.job = None
+        self._set_busy(False)
         self.verdict_label.setText("Calibration failed")
         QMessageBox.warning(
             self, "Calibration failed", f"{message}\n\nFix the trial or the subject entries and try again."

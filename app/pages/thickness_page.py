@@ -133,8 +133,8 @@ class ThicknessPage(QWidget):
 
     def clear_subject(self) -> None:
         """Empty what belongs to one subject (ID, thicknesses, the estimate box) when another session is opened, so
-        that no caliper reading of the last subject is saved as this one's; the bracelet and marker height, which
-        belong to the lab's kit, stay."""
+        that no caliper reading of the last subject is saved as this one's; the hand, the bracelet and the marker
+        height, which the protocol and the lab's kit fix, stay."""
         self.subject_edit.clear()
         self.estimate_box.setChecked(False)
         for lab in THICKNESS_LABELS:

@@ -249,6 +249,8 @@ def test_reopening_restores_the_session_with_a_placement_calibrated_on_two_trial
     assert cal.shown_box.count() == 2 and not cal.shown_box.isHidden() and "2 trials" in cal.trial_label.text()
     with qtbot.waitSignal(cal.calibrationFinished, timeout=120_000) as sig:
         cal.run()
+        assert not (cal.load_button.isEnabled() or cal.add_button.isEnabled() or cal.run_button.isEnabled())
+    assert cal.load_button.isEnabled() and cal.add_button.isEnabled() and cal.run_button.isEnabled()
     result = sig.args[0]
     n1 = cal.trials[0].n_frames
     assert result.model.meta["trials"] == [str(first), str(second)]  # fitted on both, as `calibrate A B` is

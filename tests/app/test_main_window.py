@@ -70,3 +70,11 @@ def test_opening_another_session_forgets_the_previous_trials_and_model(qtbot, tm
     assert cal.raster.image in cal.raster.getPlotItem().items
     shown = cal.raster.image.mapRectToParent(cal.raster.image.boundingRect())
     assert abs(shown.width() - cal.trial.duration_s) < 0.01 and shown.height() == len(cal.trial.labels)
+    # a calibration still running when another session opens ends unseen: its model is the last subject's
+    window.open_session(first)
+    cal.run()
+    job = cal.job
+    window.open_session(tmp_path / "fourth")
+    qtbot.waitUntil(lambda: not job.running(), timeout=120_000)  # (the event loop must run: the thread quits by it)
+    qtbot.wait(50)  # its signals, had they stayed connected, are delivered by now
+    assert cal.result is None and cal.trials == [] and cal.load_button.isEnabled()
