@@ -95,7 +95,8 @@ def simulate_session(
     """Simulate subject ``seed`` and write ``subject.json``, three C3D trials (four with ``flexion``) and ``truth/``.
 
     ``population``: a subject of ``core.simulate.population`` (pass ``offset_mm`` = its 1 mm) instead
-    of the sample session's narrower simulator. ``tips_first``: occlusions as a real grasping recording
+    of the sample session's narrower simulator, whose markers sit ``offset_mm`` off in all three axes, placed once
+    for the session (the calibration trial's draw; before, each trial drew a placement of its own). ``tips_first``: occlusions as a real grasping recording
     loses markers (``trials.occlusion_shares``: mostly fingertips, the thumb's above all, in longer gaps)
     instead of evenly over the digit markers. ``soft_tissue`` (population only): the skin slide of the digit
     markers (``population.soft_tissue_shift``) at that multiple of ``population.STA_MM_PER_RAD``; 0: none.
@@ -135,6 +136,7 @@ def simulate_session(
         arng = arch_rng(seed)
         for name, q in trajectories.items():  # the calibration starts with the palm flat for 2 s
             q[:, ARCH] = arch_motion(q, arng, flat_s=2.0 if name == "calibration" else 0.0)
+    placement: dict = {}  # the sample's markers are placed once for the session (observe's ``placement``)
     for name, q in trajectories.items():
         if population:  # placement errors across the digit, fixed on the skin; the hand may be outside the model
             truth = true_points(kin, q, dev_offset)
@@ -147,7 +149,7 @@ def simulate_session(
                 obs += along_offsets(kin, truth, along_rng(seed), along_mm)
         else:
             obs, truth = observe(kin, q, rng, noise_mm=noise_mm, offset_mm=offset_mm, occlusion=occlusion,
-                                 tips_first=tips_first)  # fmt: skip
+                                 tips_first=tips_first, placement=placement)  # fmt: skip
         n_missing = (~np.isfinite(obs).all(axis=2)).sum(axis=1)
         data = MarkerData(MARKER_LABELS, RATE_HZ, obs, str(out / f"{name}.c3d"))
         write_c3d(data, out / f"{name}.c3d")

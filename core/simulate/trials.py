@@ -342,8 +342,14 @@ def observe(
     clear_start: int = 12,
     truth: np.ndarray | None = None,
     tips_first: bool = False,
+    placement: dict | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What a camera system records: markers + placement offsets fixed on the skin + noise, with occlusion bursts.
+
+    ``placement``: one session's markers, placed once: the first trial observed with it keeps its draw of the
+    offsets there (``placement["offsets"]``), and the later ones use that instead of their own (which is still
+    drawn, so their noise and occlusions are what they would have been). Without it each trial has a placement of
+    its own, as if every marker were taken off and stuck on again between trials.
 
     Returns (markers (T, M, 3) with NaN for occluded samples, true points (T, M + 21, 3)); M is
     the model's marker count (24 for the protocol). Occlusions come in bursts of 6-48 frames on
@@ -357,6 +363,8 @@ def observe(
     obs = truth[:, :n_markers].copy()
     offsets = rng.normal(0.0, offset_mm, (n_markers, 3))
     offsets[:k] = 0.0  # the bracelet is a rigid, known rectangle (other root markers: learned as placed)
+    if placement is not None:
+        offsets = placement.setdefault("offsets", offsets)
     obs += placement_shift(kin, q, offsets, model_pts) + rng.normal(0.0, noise_mm, obs.shape)
     if occlusion > 0:
         lo_len, hi_len = (19, 69) if tips_first else (6, 49)
