@@ -134,7 +134,8 @@ class MainWindow(QMainWindow):
         self.tracking_page.clear()  # the previous session's trials and model are another subject's
         self.live_page.forget_model()
         self.model = None
-        self.tracking_page.add_trials([str(t) for t in session.trials if t not in chosen])
+        # the task trials: neither the calibration's nor any other calibration file
+        self.tracking_page.add_trials([str(t) for t in session.trials if t not in chosen and t not in cal])
         if session.model_path is not None:
             try:
                 self.model = HandModel.load(session.model_path)

@@ -244,6 +244,7 @@ def test_reopening_restores_the_session_with_a_placement_calibrated_on_two_trial
     cal = window.calibration_page
     assert [Path(t.source).name for t in cal.trials] == [first.name]  # the first; the other is the operator's to add
     assert second.name in window.statusBar().currentMessage() and cal.shown_box.isHidden()
+    assert window.tracking_page.files.count() == 1  # nor is the other offered for tracking: pinch only
     assert cal.load_trials([second], add=True)
     assert [Path(t.source).name for t in cal.trials] == [first.name, second.name]
     assert cal.shown_box.count() == 2 and not cal.shown_box.isHidden() and "2 trials" in cal.trial_label.text()
