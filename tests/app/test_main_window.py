@@ -35,7 +35,7 @@ def test_unusable_folder_is_a_message_not_a_crash(qtbot, monkeypatch, tmp_path):
     assert window.session is None
 
 
-def test_opening_another_session_forgets_the_previous_trials_and_model(qtbot, tmp_path):
+def test_opening_another_session_forgets_the_previous_trials_and_model(qtbot, tmp_path, monkeypatch):
     """The first session's trials are another subject's, and its model must not track the second's."""
     from handtrack.model.params import HandModel
 
@@ -70,7 +70,11 @@ def test_opening_another_session_forgets_the_previous_trials_and_model(qtbot, tm
     assert cal.raster.image in cal.raster.getPlotItem().items
     shown = cal.raster.image.mapRectToParent(cal.raster.image.boundingRect())
     assert abs(shown.width() - cal.trial.duration_s) < 0.01 and shown.height() == len(cal.trial.labels)
-    # a calibration still running when another session opens ends unseen: its model is the last subject's
+    # a calibration still running when another session opens ends unseen: its model is the last subject's (a
+    # stand-in for the fit, which takes its half second: the page's wiring is what is tested here)
+    import time
+
+    monkeypatch.setattr("handtrack_app.pages.calibration_page.calibrate", lambda s, t: time.sleep(0.5) or "fitted")
     window.open_session(first)
     cal.run()
     job = cal.job
