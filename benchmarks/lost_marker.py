@@ -94,7 +94,8 @@ def main() -> None:
     ]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = [r for rs in pool.map(evaluate, *zip(*jobs)) for r in rs]
-    names = {"T": ("TM", "MCP", "IP", "TIP")}
+    from handtrack.model.layout import FINGER_JOINTS, THUMB_JOINTS
+
     print(
         f"{len(jobs)} subject-hands ({args.family} simulator), {args.trial}, forward; per marker lost for the whole trial, over digits and subjects:"
     )
@@ -107,7 +108,7 @@ def main() -> None:
             label = (
                 "none lost"
                 if k == -1
-                else f"{'T' if thumb else 'finger'} {(names['T'] if thumb else ('MCP', 'PIP', 'DIP', 'TIP'))[k]} lost"
+                else f"{'T' if thumb else 'finger'} {(THUMB_JOINTS if thumb else FINGER_JOINTS)[k]} lost"
             )
             print(
                 f"  {'thumb' if thumb else 'fingers':7s} {label:16s} tip worst {tip.max():5.2f} median {np.median(tip):5.2f} mm | "

@@ -232,9 +232,10 @@ class CalibrationPage(QWidget):
         read = list(self.trials) if add else []
         seen = {Path(t.source).resolve() for t in read}
         for path in paths:
-            if Path(path).resolve() in seen:  # each file once, however its path is written
+            where = Path(path).resolve()
+            if where in seen:  # each file once, however its path is written
                 continue
-            seen.add(Path(path).resolve())
+            seen.add(where)
             try:
                 trial = read_trial(path).select(label_map=self.label_map)
                 if read and trial.labels != read[0].labels:

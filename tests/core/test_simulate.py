@@ -107,3 +107,23 @@ def test_the_flexion_trial_moves_as_the_real_flexions_and_leaves_the_other_trial
     assert 60.0 <= rms[0] <= 145.0, rms  # deg/s
     assert 5.3 <= rms[1] <= 12.3, rms  # deg
     assert 0.48 <= rms[2] / rms[1] <= 1.12, rms
+
+
+def test_a_sessions_markers_are_placed_once_for_all_its_trials():
+    """``observe(placement=)``: the later trials keep the first trial's placement offsets (markers stay stuck on
+    between trials) while their noise and occlusions are drawn as without it; without it each trial has its own."""
+    from handtrack.simulate.subject import make_subject
+    from handtrack.simulate.trials import calibration_trajectory, observe
+
+    kin = HandKinematics(make_subject(1, "right"))
+    q = calibration_trajectory(np.random.default_rng(0), 2.0)
+    placement: dict = {}
+    first, _ = observe(kin, q, np.random.default_rng(1), noise_mm=0.0, occlusion=0.0, placement=placement)
+    again, _ = observe(kin, q, np.random.default_rng(2), noise_mm=0.0, occlusion=0.0, placement=placement)
+    anew, _ = observe(kin, q, np.random.default_rng(2), noise_mm=0.0, occlusion=0.0)
+    np.testing.assert_allclose(again, first, atol=1e-9)  # the same skin offsets: the same markers
+    assert np.abs(anew - first).max() > 0.1  # a placement of its own (0.3 mm SD per axis)
+    # the first trial's draw is its own, and the noise and occlusions of a later one are what they would have been
+    plain, _ = observe(kin, q, np.random.default_rng(1))
+    kept, _ = observe(kin, q, np.random.default_rng(1), placement={})
+    np.testing.assert_array_equal(kept, plain)
